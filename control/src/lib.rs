@@ -1,0 +1,2 @@
+//! trocar control: robot model, controllers, simulator, FRI and the control daemon.
+pub mod model;

@@ -1,0 +1,1 @@
+//! trocar shared messages and transports (under construction).
