@@ -1,0 +1,2 @@
+//! Subcommands of `trocar-control`, one module each.
+pub mod model;
