@@ -49,9 +49,9 @@ fn parse_list(name: &str, text: &str) -> Result<Vec<f64>> {
     text.split(',')
         .enumerate()
         .map(|(i, s)| {
-            s.trim().parse::<f64>().with_context(|| {
-                format!("--{name}: value {} ('{}') is not a number", i + 1, s.trim())
-            })
+            s.trim()
+                .parse::<f64>()
+                .with_context(|| format!("--{name}: value {} ('{}') is not a number", i + 1, s.trim()))
         })
         .collect()
 }
@@ -76,12 +76,7 @@ fn load(urdf: &Option<PathBuf>, base: &str, tip: &str, locks: &[String]) -> Resu
 
 pub fn run(command: ModelCommand) -> Result<()> {
     match command {
-        ModelCommand::Show {
-            urdf,
-            base,
-            tip,
-            locks,
-        } => {
+        ModelCommand::Show { urdf, base, tip, locks } => {
             let chain = load(&urdf, &base, &tip, &locks)?;
             print_chain(&chain);
             Ok(())
@@ -134,14 +129,7 @@ fn print_chain(chain: &Chain) {
         };
         println!(
             "{:<16} {:<10} {:>9.4} {:>9.4} {:>8.4} {:>8.2} {:>8.4}  {}",
-            j.name,
-            kind,
-            j.limits.lower,
-            j.limits.upper,
-            j.limits.velocity,
-            j.limits.effort,
-            j.inertia.m,
-            j.child_link
+            j.name, kind, j.limits.lower, j.limits.upper, j.limits.velocity, j.limits.effort, j.inertia.m, j.child_link
         );
     }
     println!(

@@ -10,19 +10,12 @@
 //! m = max(k, j) and the composites I^c_m = Σ_{i≥m} Iᵢ, B^c_m = Σ_{i≥m} Bᵢ.
 
 use super::multibody::{Data, Model};
-use super::spatial::{
-    force_bar_cross_matrix, motion_cross_force_matrix, skew, Force, Inertia, Motion,
-};
+use super::spatial::{force_bar_cross_matrix, motion_cross_force_matrix, skew, Force, Inertia, Motion};
 use nalgebra::{Matrix6, SMatrix, SVector};
 
 impl<const N: usize> Model<N> {
     /// Coriolis matrix C(q, q̇) (N×N) with C q̇ = Coriolis/centrifugal torques and Ṁ − 2C skew.
-    pub fn coriolis_matrix(
-        &self,
-        data: &mut Data<N>,
-        q: &SVector<f64, N>,
-        qd: &SVector<f64, N>,
-    ) -> SMatrix<f64, N, N> {
+    pub fn coriolis_matrix(&self, data: &mut Data<N>, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> SMatrix<f64, N, N> {
         self.kinematics_and_inertias(data, q);
         self.body_velocities(data, qd);
         // Ṡ_j = v_j × S_j, kept in `accelerations` as scratch.

@@ -48,11 +48,7 @@ impl<const N: usize> Model<N> {
         // Gravity enters as a fictitious upward acceleration of the base (Featherstone §5.3).
         let mut a = Motion::new(
             Vector3::zeros(),
-            if with_gravity {
-                -self.gravity
-            } else {
-                Vector3::zeros()
-            },
+            if with_gravity { -self.gravity } else { Vector3::zeros() },
         );
         let mut v = Motion::ZERO;
         for i in 0..N {
@@ -120,23 +116,13 @@ impl<const N: usize> Model<N> {
     }
 
     /// Non-linear effects C(q, q̇) q̇ + g(q) (= RNEA with q̈ = 0; Pinocchio's `nonLinearEffects`).
-    pub fn nle(
-        &self,
-        data: &mut Data<N>,
-        q: &SVector<f64, N>,
-        qd: &SVector<f64, N>,
-    ) -> SVector<f64, N> {
+    pub fn nle(&self, data: &mut Data<N>, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> SVector<f64, N> {
         self.kinematics_and_inertias(data, q);
         self.rnea_pass(data, qd, None, true, &[])
     }
 
     /// Coriolis and centrifugal torques C(q, q̇) q̇ (RNEA without gravity and with q̈ = 0).
-    pub fn coriolis_torque(
-        &self,
-        data: &mut Data<N>,
-        q: &SVector<f64, N>,
-        qd: &SVector<f64, N>,
-    ) -> SVector<f64, N> {
+    pub fn coriolis_torque(&self, data: &mut Data<N>, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> SVector<f64, N> {
         self.kinematics_and_inertias(data, q);
         self.rnea_pass(data, qd, None, false, &[])
     }

@@ -32,7 +32,9 @@ pub enum ModelError {
         base: String,
         tip: String,
     },
-    #[error("joint '{joint}': type '{kind}' is not supported on a serial arm (revolute, continuous, prismatic, fixed)")]
+    #[error(
+        "joint '{joint}': type '{kind}' is not supported on a serial arm (revolute, continuous, prismatic, fixed)"
+    )]
     UnsupportedJoint { joint: String, kind: String },
     #[error("joint '{joint}': mimic joints are not supported")]
     MimicJoint { joint: String },
@@ -59,11 +61,7 @@ pub enum ModelError {
         found: usize,
     },
     #[error("input '{name}'[{index}] = {value} is not finite")]
-    InputNotFinite {
-        name: String,
-        index: usize,
-        value: f64,
-    },
+    InputNotFinite { name: String, index: usize, value: f64 },
     #[error("the mass matrix is not positive definite at this configuration")]
     SingularMassMatrix,
 }

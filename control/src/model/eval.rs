@@ -35,9 +35,7 @@ pub struct EvalReport {
 }
 
 fn rows<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> Vec<Vec<f64>> {
-    (0..R)
-        .map(|r| (0..C).map(|c| m[(r, c)]).collect())
-        .collect()
+    (0..R).map(|r| (0..C).map(|c| m[(r, c)]).collect()).collect()
 }
 
 fn check_input(name: &str, values: &[f64], n: usize) -> Result<(), ModelError> {
@@ -58,11 +56,7 @@ fn check_input(name: &str, values: &[f64], n: usize) -> Result<(), ModelError> {
     Ok(())
 }
 
-fn evaluate_fixed<const N: usize>(
-    chain: &Chain,
-    q: &[f64],
-    qd: &[f64],
-) -> Result<EvalReport, ModelError> {
+fn evaluate_fixed<const N: usize>(chain: &Chain, q: &[f64], qd: &[f64]) -> Result<EvalReport, ModelError> {
     let model: Model<N> = chain.to_model()?;
     let mut data = Data::<N>::new();
     let qv = SVector::<f64, N>::from_column_slice(q);

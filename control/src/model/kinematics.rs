@@ -77,12 +77,7 @@ impl<const N: usize> Model<N> {
 
     /// Geometric Jacobian (6×N, rows linear then angular, base frame) of the point `point` (base
     /// coordinates) rigidly attached to body `body` (`None`: the base, whose Jacobian is zero).
-    pub fn point_jacobian(
-        &self,
-        data: &Data<N>,
-        body: Option<usize>,
-        point: &Vector3<f64>,
-    ) -> SMatrix<f64, 6, N> {
+    pub fn point_jacobian(&self, data: &Data<N>, body: Option<usize>, point: &Vector3<f64>) -> SMatrix<f64, 6, N> {
         let mut jac = SMatrix::<f64, 6, N>::zeros();
         let Some(b) = body else { return jac };
         for k in 0..=b {

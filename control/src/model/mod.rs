@@ -55,12 +55,7 @@ pub const LWR4PLUS_WRIST: &str = "lwr_link_6";
 
 /// The shipped LWR4+ with its surgical tool, as a 7-DoF model.
 pub fn lwr4plus() -> Model<7> {
-    Chain::from_urdf_str(
-        LWR4PLUS_URDF,
-        LWR4PLUS_BASE,
-        LWR4PLUS_TIP,
-        &LoadOptions::default(),
-    )
-    .and_then(|c| c.to_model())
-    .expect("the shipped LWR4+ URDF is valid (tested)")
+    Chain::from_urdf_str(LWR4PLUS_URDF, LWR4PLUS_BASE, LWR4PLUS_TIP, &LoadOptions::default())
+        .and_then(|c| c.to_model())
+        .expect("the shipped LWR4+ URDF is valid (tested)")
 }

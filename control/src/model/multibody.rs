@@ -168,12 +168,7 @@ impl<const N: usize> Model<N> {
 
     /// A copy with each body's mass and inertia scaled by `scale[i]` and an extra point
     /// `payload` mass (kg) at `payload_point` of the tip frame — for plant/model mismatch.
-    pub fn with_inertial_error(
-        &self,
-        scale: &[f64; N],
-        payload: f64,
-        payload_point: &Vector3<f64>,
-    ) -> Model<N> {
+    pub fn with_inertial_error(&self, scale: &[f64; N], payload: f64, payload_point: &Vector3<f64>) -> Model<N> {
         let mut out = self.clone();
         for (j, s) in out.joints.iter_mut().zip(scale) {
             j.mass *= s;
@@ -183,8 +178,11 @@ impl<const N: usize> Model<N> {
             if let Some(b) = self.frames[self.tip.0].body {
                 let p = self.frames[self.tip.0].placement.apply(payload_point);
                 let j = &mut out.joints[b];
-                let body = Inertia::from_com(j.mass, &j.com, &j.inertia_com)
-                    .add(&Inertia::from_com(payload, &p, &nalgebra::Matrix3::zeros()));
+                let body = Inertia::from_com(j.mass, &j.com, &j.inertia_com).add(&Inertia::from_com(
+                    payload,
+                    &p,
+                    &nalgebra::Matrix3::zeros(),
+                ));
                 j.mass = body.m;
                 j.com = body.com();
                 j.inertia_com = body.inertia_about_com();

@@ -13,12 +13,16 @@
 //! the stacked Jacobian [J_T; J_W] for the second level, so the elbow torque disturbs neither
 //! higher-priority task (docs/controllers.md).
 
-use nalgebra::{Cholesky, Const, DimMin, SMatrix};
+use nalgebra::SMatrix;
+
+/// Task directions whose J M⁻¹ Jᵀ eigenvalue is below this fraction of the largest are treated
+/// as lost (the task Jacobian is rank-deficient there) and left to the null space.
+pub const RANK_TOLERANCE: f64 = 1e-9;
 
 /// Task-space quantities of one task at one configuration.
 #[derive(Clone, Copy, Debug)]
 pub struct TaskProjection<const M: usize, const N: usize> {
-    /// Λ = (J M⁻¹ Jᵀ)⁻¹.
+    /// Λ = (J M⁻¹ Jᵀ)⁻¹ (pseudo-inverse where the task is rank-deficient).
     pub task_inertia: SMatrix<f64, M, M>,
     /// J̄ = M⁻¹ Jᵀ Λ.
     pub jbar: SMatrix<f64, N, M>,
@@ -26,20 +30,22 @@ pub struct TaskProjection<const M: usize, const N: usize> {
     pub nullspace_transpose: SMatrix<f64, N, N>,
 }
 
-/// Λ, J̄ and Nᵀ for `jac` given M⁻¹. `None` when J M⁻¹ Jᵀ is singular (J loses rank).
+/// Λ, J̄ and Nᵀ for `jac` given M⁻¹. A rank-deficient task (a singular arm, or a stacked task
+/// whose rows are dependent, like tip + wrist of a straight tool: with the tip held, the wrist
+/// can only move on a sphere about it) gets the pseudo-inverse Λ = (J M⁻¹ Jᵀ)⁺, so that
+/// J M⁻¹ Nᵀ = 0 and Nᵀ Nᵀ = Nᵀ still hold exactly. `None` only for a zero or non-finite task.
 pub fn task_projection<const M: usize, const N: usize>(
     jac: &SMatrix<f64, M, N>,
     m_inv: &SMatrix<f64, N, N>,
-) -> Option<TaskProjection<M, N>>
-where
-    Const<M>: DimMin<Const<M>, Output = Const<M>>,
-{
+) -> Option<TaskProjection<M, N>> {
     let m_inv_jt = m_inv * jac.transpose();
     let lambda_inv = jac * m_inv_jt;
-    let chol = Cholesky::new(lambda_inv)?;
-    let task_inertia = chol.inverse();
+    let task_inertia = symmetric_pseudo_inverse(&lambda_inv)?;
     let jbar = m_inv_jt * task_inertia;
-    let nullspace_transpose = SMatrix::<f64, N, N>::identity() - jac.transpose() * jbar.transpose();
+    let mut nullspace_transpose = -(jac.transpose() * jbar.transpose());
+    for i in 0..N {
+        nullspace_transpose[(i, i)] += 1.0;
+    }
     Some(TaskProjection {
         task_inertia,
         jbar,
@@ -51,10 +57,7 @@ where
 pub fn inertia_weighted_pinv<const M: usize, const N: usize>(
     jac: &SMatrix<f64, M, N>,
     m_inv: &SMatrix<f64, N, N>,
-) -> Option<SMatrix<f64, N, M>>
-where
-    Const<M>: DimMin<Const<M>, Output = Const<M>>,
-{
+) -> Option<SMatrix<f64, N, M>> {
     task_projection(jac, m_inv).map(|p| p.jbar)
 }
 
@@ -78,4 +81,97 @@ pub fn hierarchical_projectors<const N: usize>(
     stacked.fixed_view_mut::<3, N>(3, 0).copy_from(j_wrist);
     let second = task_projection(&stacked, m_inv)?.nullspace_transpose;
     Some(HierarchicalProjectors { first, second })
+}
+
+/// Pseudo-inverse of a symmetric positive semi-definite matrix, by a cyclic Jacobi
+/// eigendecomposition (fixed size, no allocation; M ≤ 6 converges in a handful of sweeps).
+pub fn symmetric_pseudo_inverse<const M: usize>(a: &SMatrix<f64, M, M>) -> Option<SMatrix<f64, M, M>> {
+    if !a.iter().all(|x| x.is_finite()) {
+        return None;
+    }
+    let mut d = *a;
+    let mut v = SMatrix::<f64, M, M>::zeros();
+    for i in 0..M {
+        v[(i, i)] = 1.0;
+    }
+    let scale = d.abs().max();
+    if scale == 0.0 {
+        return None;
+    }
+    for _sweep in 0..50 {
+        let mut off = 0.0;
+        for p in 0..M {
+            for q in (p + 1)..M {
+                off += d[(p, q)] * d[(p, q)];
+            }
+        }
+        if off <= (1e-30 * scale) * scale {
+            break;
+        }
+        for p in 0..M {
+            for q in (p + 1)..M {
+                let apq = d[(p, q)];
+                if apq.abs() <= 1e-300 {
+                    continue;
+                }
+                // Rotation that zeroes d[p][q] (Golub & Van Loan, Algorithm 8.4.1).
+                let tau = (d[(q, q)] - d[(p, p)]) / (2.0 * apq);
+                let t = tau.signum() / (tau.abs() + (1.0 + tau * tau).sqrt());
+                let t = if tau == 0.0 { 1.0 } else { t };
+                let c = 1.0 / (1.0 + t * t).sqrt();
+                let s = t * c;
+                for k in 0..M {
+                    let (dkp, dkq) = (d[(k, p)], d[(k, q)]);
+                    d[(k, p)] = c * dkp - s * dkq;
+                    d[(k, q)] = s * dkp + c * dkq;
+                }
+                for k in 0..M {
+                    let (dpk, dqk) = (d[(p, k)], d[(q, k)]);
+                    d[(p, k)] = c * dpk - s * dqk;
+                    d[(q, k)] = s * dpk + c * dqk;
+                }
+                for k in 0..M {
+                    let (vkp, vkq) = (v[(k, p)], v[(k, q)]);
+                    v[(k, p)] = c * vkp - s * vkq;
+                    v[(k, q)] = s * vkp + c * vkq;
+                }
+            }
+        }
+    }
+    let largest = (0..M).map(|i| d[(i, i)]).fold(f64::NEG_INFINITY, f64::max);
+    if largest <= 0.0 {
+        return None;
+    }
+    let mut out = SMatrix::<f64, M, M>::zeros();
+    for k in 0..M {
+        let lambda = d[(k, k)];
+        if lambda > RANK_TOLERANCE * largest {
+            let col = v.column(k);
+            out += col * col.transpose() / lambda;
+        }
+    }
+    Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Matrix3;
+
+    #[test]
+    fn pseudo_inverse_of_full_rank_is_the_inverse() {
+        let a = Matrix3::new(4.0, 1.0, 0.5, 1.0, 3.0, 0.2, 0.5, 0.2, 2.0);
+        let p = symmetric_pseudo_inverse(&a).unwrap();
+        assert!((p * a - Matrix3::identity()).abs().max() < 1e-12);
+    }
+
+    #[test]
+    fn pseudo_inverse_of_rank_deficient_satisfies_penrose_identities() {
+        let u = nalgebra::Vector3::new(1.0, 2.0, -1.0);
+        let w = nalgebra::Vector3::new(0.5, -1.0, 3.0);
+        let a = u * u.transpose() * 2.0 + w * w.transpose(); // rank 2
+        let p = symmetric_pseudo_inverse(&a).unwrap();
+        assert!((a * p * a - a).abs().max() < 1e-10);
+        assert!((p * a * p - p).abs().max() < 1e-10);
+    }
 }

@@ -399,8 +399,7 @@ mod tests {
         };
         let a = m.cross_force(&f);
         let b = Force::from_vector(
-            &(motion_cross_force_matrix(&m)
-                * Vector6::new(f.n.x, f.n.y, f.n.z, f.f.x, f.f.y, f.f.z)),
+            &(motion_cross_force_matrix(&m) * Vector6::new(f.n.x, f.n.y, f.n.z, f.f.x, f.f.y, f.f.z)),
         );
         assert!((a.n - b.n).norm() < 1e-14 && (a.f - b.f).norm() < 1e-14);
         let c = x.cross_force(&f);
@@ -410,11 +409,7 @@ mod tests {
 
     #[test]
     fn transformed_inertia_keeps_mass_and_moves_com() {
-        let i = Inertia::from_com(
-            1.5,
-            &v3(0.0, 0.1, 0.0),
-            &Matrix3::from_diagonal(&v3(0.01, 0.02, 0.03)),
-        );
+        let i = Inertia::from_com(1.5, &v3(0.0, 0.1, 0.0), &Matrix3::from_diagonal(&v3(0.01, 0.02, 0.03)));
         let x = Transform::from_xyz_rpy([0.5, 0.0, 0.2], [0.0, 0.0, std::f64::consts::FRAC_PI_2]);
         let t = i.transformed(&x);
         assert!((t.m - 1.5).abs() < 1e-15);

@@ -30,12 +30,7 @@ pub struct Swivel<const N: usize> {
 }
 
 impl<const N: usize> Model<N> {
-    pub fn swivel_frames(
-        &self,
-        shoulder: &str,
-        elbow: &str,
-        wrist: &str,
-    ) -> Result<SwivelFrames, super::ModelError> {
+    pub fn swivel_frames(&self, shoulder: &str, elbow: &str, wrist: &str) -> Result<SwivelFrames, super::ModelError> {
         Ok(SwivelFrames {
             shoulder: self.frame_id(shoulder)?,
             elbow: self.frame_id(elbow)?,
@@ -60,8 +55,7 @@ impl<const N: usize> Model<N> {
         let x = n_ref.dot(&n_arm);
         let y = n_ref.cross(&n_arm).dot(&u);
         let angle = y.atan2(x);
-        let conditioning =
-            (n_ref.norm() / (bs.norm() * sw_norm)) * (n_arm.norm() / (se.norm() * ew.norm()));
+        let conditioning = (n_ref.norm() / (bs.norm() * sw_norm)) * (n_arm.norm() / (se.norm() * ew.norm()));
         // Differentiate along each joint's column of the point Jacobians.
         let denom = x * x + y * y;
         let mut gradient = SVector::<f64, N>::zeros();
@@ -74,13 +68,8 @@ impl<const N: usize> Model<N> {
             let dn_ref = dbs.cross(&sw) + bs.cross(&dsw);
             let dn_arm = dse.cross(&ew) + se.cross(&dew);
             let dx = dn_ref.dot(&n_arm) + n_ref.dot(&dn_arm);
-            let dy = (dn_ref.cross(&n_arm) + n_ref.cross(&dn_arm)).dot(&u)
-                + n_ref.cross(&n_arm).dot(&du);
-            gradient[k] = if denom > 0.0 {
-                (x * dy - y * dx) / denom
-            } else {
-                0.0
-            };
+            let dy = (dn_ref.cross(&n_arm) + n_ref.cross(&dn_arm)).dot(&u) + n_ref.cross(&n_arm).dot(&du);
+            gradient[k] = if denom > 0.0 { (x * dy - y * dx) / denom } else { 0.0 };
         }
         Swivel {
             angle,

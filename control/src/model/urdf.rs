@@ -51,12 +51,7 @@ impl Chain {
     }
 
     /// Load the chain `base → tip` from URDF text.
-    pub fn from_urdf_str(
-        xml: &str,
-        base: &str,
-        tip: &str,
-        options: &LoadOptions,
-    ) -> Result<Chain, ModelError> {
+    pub fn from_urdf_str(xml: &str, base: &str, tip: &str, options: &LoadOptions) -> Result<Chain, ModelError> {
         let robot = urdf_rs::read_from_string(xml).map_err(|e| ModelError::Parse(e.to_string()))?;
         build_chain(&robot, base, tip, options)
     }
@@ -93,9 +88,7 @@ fn pose_transform(element: &str, pose: &urdf_rs::Pose) -> Result<Transform, Mode
 /// Motion of a joint at position `q` (rotation about or translation along the unit axis).
 pub(crate) fn joint_motion(kind: JointKind, axis: &Vector3<f64>, q: f64) -> Transform {
     match kind {
-        JointKind::Revolute => {
-            Transform::new(axis_rotation(axis, q.sin(), q.cos()), Vector3::zeros())
-        }
+        JointKind::Revolute => Transform::new(axis_rotation(axis, q.sin(), q.cos()), Vector3::zeros()),
         JointKind::Prismatic => Transform::new(Matrix3::identity(), axis * q),
     }
 }
@@ -122,9 +115,7 @@ fn link_inertia(link: &urdf_rs::Link) -> Result<Inertia, ModelError> {
     if m < 0.0 {
         return Err(invalid(format!("mass {m} kg is negative")));
     }
-    let tensor = Matrix3::new(
-        i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
-    );
+    let tensor = Matrix3::new(i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz);
     let scale = tensor.abs().max();
     if m == 0.0 {
         if scale > 0.0 {
@@ -213,12 +204,7 @@ fn joint_limits(joint: &urdf_rs::Joint) -> Result<JointLimits, ModelError> {
     })
 }
 
-fn build_chain(
-    robot: &urdf_rs::Robot,
-    base: &str,
-    tip: &str,
-    options: &LoadOptions,
-) -> Result<Chain, ModelError> {
+fn build_chain(robot: &urdf_rs::Robot, base: &str, tip: &str, options: &LoadOptions) -> Result<Chain, ModelError> {
     let mut links: HashMap<&str, &urdf_rs::Link> = HashMap::new();
     for link in &robot.links {
         if links.insert(link.name.as_str(), link).is_some() {
@@ -256,10 +242,7 @@ fn build_chain(
                 second: joint.name.clone(),
             });
         }
-        children
-            .entry(joint.parent.link.as_str())
-            .or_default()
-            .push(joint);
+        children.entry(joint.parent.link.as_str()).or_default().push(joint);
     }
     for (what, link) in [("base link", base), ("tip frame", tip)] {
         if !links.contains_key(link) {
@@ -318,8 +301,7 @@ fn build_chain(
 
     // Depth-first walk of the subtree below the base. Each entry: link, body (None = base),
     // placement of the link frame in the body frame.
-    let mut stack: Vec<(&str, Option<usize>, Transform)> =
-        vec![(base, None, Transform::identity())];
+    let mut stack: Vec<(&str, Option<usize>, Transform)> = vec![(base, None, Transform::identity())];
     // Moving joints are discovered in path order because a path link's moving child joint can
     // only be reached after its parent's; we still index by the path order to be safe.
     let path_index: HashMap<&str, usize> = path_joints
@@ -367,10 +349,7 @@ fn build_chain(
                         .as_ref()
                         .map(|d| (d.damping, d.friction))
                         .unwrap_or((0.0, 0.0));
-                    finite3(
-                        format!("joint '{}' <dynamics>", joint.name),
-                        &[damping, friction, 0.0],
-                    )?;
+                    finite3(format!("joint '{}' <dynamics>", joint.name), &[damping, friction, 0.0])?;
                     pending[k] = Some(ChainJoint {
                         name: joint.name.clone(),
                         child_link: child.into(),
@@ -386,9 +365,7 @@ fn build_chain(
                     stack.push((child, Some(k), Transform::identity()));
                 }
                 (Some(kind), None) => {
-                    let Some(&(_, at)) =
-                        options.locked_joints.iter().find(|(n, _)| n == &joint.name)
-                    else {
+                    let Some(&(_, at)) = options.locked_joints.iter().find(|(n, _)| n == &joint.name) else {
                         return Err(ModelError::MovingSideJoint {
                             joint: joint.name.clone(),
                             kind: kind_name(&joint.joint_type).into(),
