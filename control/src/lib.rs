@@ -1,2 +1,3 @@
 //! trocar control: robot model, controllers, simulator, FRI and the control daemon.
+pub mod controller;
 pub mod model;

@@ -368,7 +368,7 @@ mod tests {
 
     #[test]
     fn rpy_matches_composition_of_elementary_rotations() {
-        let rpy = [0.3, -0.7, 1.1];
+        let rpy: [f64; 3] = [0.3, -0.7, 1.1];
         let rx = axis_rotation(&Vector3::x(), rpy[0].sin(), rpy[0].cos());
         let ry = axis_rotation(&Vector3::y(), rpy[1].sin(), rpy[1].cos());
         let rz = axis_rotation(&Vector3::z(), rpy[2].sin(), rpy[2].cos());
