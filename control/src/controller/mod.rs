@@ -12,12 +12,24 @@
 //! | `observer` | generalised-momentum external-torque observer |
 //!
 //! Null-space projection and the inertia-weighted pseudoinverse are in `crate::model::projector`.
+//!
+//! Composed controllers (names as in `registry::CONTROLLERS`): `gravity-comp`, `decoupled` and
+//! `neural-admittance` (000, `decoupled.rs`), `dcac` and `ihrcc` (001, `hierarchical.rs`), `ccc`
+//! and `secs` (002, `compliance.rs`). Each is a plain struct with explicit adaptive state and
+//! `reset()`, does no I/O and allocates nothing per step.
 
 pub mod admittance;
+pub mod arm;
+mod common;
+pub mod compliance;
+pub mod decoupled;
 pub mod fuzzy;
+pub mod gains;
+pub mod hierarchical;
 pub mod impedance;
 pub mod interpolator;
 pub mod observer;
 pub mod rbf;
 pub mod rcm;
+pub mod registry;
 pub mod swivel_force;
