@@ -49,7 +49,10 @@ fn states(chain: &Chain) -> Vec<State> {
                 let (lo, hi) = if joint.continuous {
                     (-std::f64::consts::PI, std::f64::consts::PI)
                 } else {
-                    (finite_or(l.lower, -std::f64::consts::PI), finite_or(l.upper, std::f64::consts::PI))
+                    (
+                        finite_or(l.lower, -std::f64::consts::PI),
+                        finite_or(l.upper, std::f64::consts::PI),
+                    )
                 };
                 let v = finite_or(l.velocity, 2.0);
                 let e = finite_or(l.effort, 100.0);
@@ -104,7 +107,13 @@ fn bench_model(c: &mut Criterion) {
         let c: SMatrix<f64, N, N> = model.coriolis_matrix(&mut data, &s.q, &s.qd);
         c
     });
-    cycled!("aba", |s| model.forward_dynamics(&mut data, &s.q, &s.qd, &s.tau, no_wrenches));
+    cycled!("aba", |s| model.forward_dynamics(
+        &mut data,
+        &s.q,
+        &s.qd,
+        &s.tau,
+        no_wrenches
+    ));
     cycled!("nle", |s| model.nle(&mut data, &s.q, &s.qd));
 }
 

@@ -5,7 +5,7 @@
 
 use super::chain::JointKind;
 use super::multibody::{Data, FrameId, Model};
-use super::spatial::{axis_rotation, Inertia, Motion, Transform};
+use super::spatial::{rotate_about_axis, rotate_symmetric, Inertia, Motion, Transform};
 use nalgebra::{SMatrix, SVector, Vector3, Vector6};
 
 impl<const N: usize> Model<N> {
@@ -15,13 +15,13 @@ impl<const N: usize> Model<N> {
         let mut parent = Transform::identity();
         for i in 0..N {
             let j = &self.joints[i];
-            let rot_po = parent.rot * j.origin.rot;
+            let rot_po = if j.origin_unrotated { parent.rot } else { parent.rot * j.origin.rot };
             let trans_o = parent.rot * j.origin.trans + parent.trans;
             let z = rot_po * j.axis;
             let (placement, subspace) = match j.kind {
                 JointKind::Revolute => {
                     let (s, c) = q[i].sin_cos();
-                    let x = Transform::new(rot_po * axis_rotation(&j.axis, s, c), trans_o);
+                    let x = Transform::new(rotate_about_axis(&rot_po, j.axis_kind, &j.axis, s, c), trans_o);
                     (x, Motion::new(z, trans_o.cross(&z)))
                 }
                 JointKind::Prismatic => (
@@ -42,7 +42,7 @@ impl<const N: usize> Model<N> {
             let j = &self.joints[i];
             let x = &data.placements[i];
             let c = x.apply(&j.com);
-            let i_c = x.rot * j.inertia_com * x.rot.transpose();
+            let i_c = rotate_symmetric(&x.rot, &j.inertia_com);
             data.inertias[i] = Inertia::from_com(j.mass, &c, &i_c);
         }
     }

@@ -3,7 +3,7 @@
 
 use super::chain::{Chain, JointKind, JointLimits};
 use super::error::ModelError;
-use super::spatial::{Force, Inertia, Motion, Transform};
+use super::spatial::{AxisKind, Force, Inertia, Motion, Transform};
 use nalgebra::{SVector, Vector3};
 
 /// Standard gravity along −z of the base frame.
@@ -21,6 +21,9 @@ pub(crate) struct JointModel {
     pub origin: Transform,
     /// Unit axis in the joint frame.
     pub axis: Vector3<f64>,
+    pub axis_kind: AxisKind,
+    /// The origin has no rotation (URDF rpy = 0): skip a 3×3 product in FK.
+    pub origin_unrotated: bool,
     /// Mass, centre of mass and rotational inertia about the centre of mass, in the joint frame.
     pub mass: f64,
     pub com: Vector3<f64>,
@@ -101,6 +104,8 @@ impl Chain {
                 kind: j.kind,
                 origin: j.origin,
                 axis: j.axis,
+                axis_kind: AxisKind::of(&j.axis),
+                origin_unrotated: j.origin.rot == nalgebra::Matrix3::identity(),
                 mass: j.inertia.m,
                 com: j.inertia.com(),
                 inertia_com: j.inertia.inertia_about_com(),

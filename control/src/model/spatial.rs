@@ -119,6 +119,54 @@ pub fn axis_rotation(axis: &Vector3<f64>, sin_q: f64, cos_q: f64) -> Matrix3<f64
     )
 }
 
+/// `r · s · rᵀ` for a symmetric `s`, computing only the upper triangle.
+#[inline(always)]
+pub fn rotate_symmetric(r: &Matrix3<f64>, s: &Matrix3<f64>) -> Matrix3<f64> {
+    let a = r * s;
+    let e = |i: usize, j: usize| a[(i, 0)] * r[(j, 0)] + a[(i, 1)] * r[(j, 1)] + a[(i, 2)] * r[(j, 2)];
+    let (m00, m01, m02, m11, m12, m22) = (e(0, 0), e(0, 1), e(0, 2), e(1, 1), e(1, 2), e(2, 2));
+    Matrix3::new(m00, m01, m02, m01, m11, m12, m02, m12, m22)
+}
+
+/// How a joint axis is aligned, so the rotation `R · Rot(axis, q)` can skip the zeros.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AxisKind {
+    /// ±x, ±y, ±z: index and sign.
+    Aligned(usize, bool),
+    General,
+}
+
+impl AxisKind {
+    pub fn of(axis: &Vector3<f64>) -> AxisKind {
+        for k in 0..3 {
+            let others_zero = (0..3).filter(|&j| j != k).all(|j| axis[j] == 0.0);
+            if others_zero && axis[k].abs() == 1.0 {
+                return AxisKind::Aligned(k, axis[k] > 0.0);
+            }
+        }
+        AxisKind::General
+    }
+}
+
+/// `rot · Rot(axis, q)` given `(sin q, cos q)`; for an aligned axis only two columns change.
+#[inline(always)]
+pub fn rotate_about_axis(rot: &Matrix3<f64>, kind: AxisKind, axis: &Vector3<f64>, sin_q: f64, cos_q: f64) -> Matrix3<f64> {
+    match kind {
+        AxisKind::Aligned(k, positive) => {
+            // Rot about +e_k maps e_a → c e_a + s e_b and e_b → −s e_a + c e_b, (k, a, b) cyclic.
+            let (a, b) = ((k + 1) % 3, (k + 2) % 3);
+            let s = if positive { sin_q } else { -sin_q };
+            let ca = rot.column(a).into_owned();
+            let cb = rot.column(b).into_owned();
+            let mut out = *rot;
+            out.set_column(a, &(ca * cos_q + cb * s));
+            out.set_column(b, &(cb * cos_q - ca * s));
+            out
+        }
+        AxisKind::General => rot * axis_rotation(axis, sin_q, cos_q),
+    }
+}
+
 /// Skew-symmetric matrix `[a]×` with `[a]× b = a × b`.
 #[inline(always)]
 pub fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
@@ -373,6 +421,21 @@ mod tests {
         let ry = axis_rotation(&Vector3::y(), rpy[1].sin(), rpy[1].cos());
         let rz = axis_rotation(&Vector3::z(), rpy[2].sin(), rpy[2].cos());
         assert!((rotation_from_rpy(rpy) - rz * ry * rx).norm() < 1e-14);
+    }
+
+    #[test]
+    fn fast_paths_match_the_general_formulas() {
+        let r = rotation_from_rpy([0.3, -0.7, 1.1]);
+        let s = Matrix3::new(0.1, 0.01, 0.02, 0.01, 0.2, 0.03, 0.02, 0.03, 0.15);
+        assert!((rotate_symmetric(&r, &s) - r * s * r.transpose()).norm() < 1e-15);
+        for axis in [Vector3::x(), -Vector3::y(), Vector3::z(), -Vector3::x(), Vector3::new(0.6, 0.0, 0.8)] {
+            let kind = AxisKind::of(&axis);
+            let (sq, cq) = 0.77f64.sin_cos();
+            assert!((rotate_about_axis(&r, kind, &axis, sq, cq) - r * axis_rotation(&axis, sq, cq)).norm() < 1e-15, "{axis:?}");
+        }
+        let c = Vector3::new(0.1, -0.2, 0.3);
+        let k = skew(&c);
+        assert!((Inertia::from_com(2.0, &c, &s).i_o - (s - k * k * 2.0)).norm() < 1e-15);
     }
 
     #[test]
