@@ -1,1 +1,34 @@
-//! trocar shared messages and transports (under construction).
+//! trocar shared crate: every message that crosses a process boundary, and the two ways it
+//! travels.
+//!
+//! * [`messages`] — fixed-size `#[repr(C)]` types, iceoryx2 `ZeroCopySend` and serde + bincode,
+//!   each with a `validate()` that rejects NaN/Inf and out-of-range values.
+//! * [`transport`] — one publisher/subscriber interface chosen by [`config::Config`]:
+//!   [`iox`] (iceoryx2 shared memory, one machine) or [`udp`] (authenticated datagrams, two
+//!   machines; frames by [`frame`], replay protection by [`replay`], drop accounting by
+//!   [`drops`]).
+//! * [`staleness`] — the age of the newest sample against a configured limit.
+//!
+//! The control daemon receives inside its 1 ms tick, so every receive path here is
+//! non-blocking and allocation-free after setup (proved by `tests/no_alloc_receive.rs`), and
+//! a sample reaches the caller only after it passed [`messages::Message::validate`].
+
+pub mod clock;
+pub mod config;
+pub mod drops;
+pub mod frame;
+pub mod iox;
+pub mod messages;
+pub mod replay;
+pub mod sample;
+pub mod staleness;
+pub mod transport;
+pub mod udp;
+
+pub use config::{Config, ConfigError, TransportKind};
+pub use messages::{
+    Command, CommandKind, ControlTelemetry, ControllerKind, EstimateStatus, Header, MasterState, Message, MessageKind,
+    Mode, PathKind, Reply, ReplyResult, SafetyState, TaskPath, TimingStats, TrocarEstimate, ValidationError,
+};
+pub use staleness::{AgeLimit, Freshness, Latest};
+pub use transport::{Publisher, Subscriber, Transport, TransportError};

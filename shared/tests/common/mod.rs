@@ -1,0 +1,155 @@
+//! Helpers for the cross-process tests: spawn the probe or bridge, read its stdout lines with
+//! a deadline (never a sleep), and isolate each test's iceoryx2 services and UDP ports.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc::{self, Receiver};
+use std::time::{Duration, Instant};
+
+use trocar_shared::messages::decode;
+use trocar_shared::Message;
+
+/// Generous: the machine is shared and may be busy compiling.
+pub const TIMEOUT: Duration = Duration::from_secs(30);
+
+pub const PROBE: &str = env!("CARGO_BIN_EXE_trocar-transport-probe");
+pub const BRIDGE: &str = env!("CARGO_BIN_EXE_trocar-bridge");
+
+/// A child process killed (SIGKILL) and reaped when dropped; its stdout arrives line by line.
+pub struct Peer {
+    pub child: Child,
+    lines: Receiver<String>,
+    _stdin: Option<ChildStdin>,
+}
+
+impl Peer {
+    pub fn spawn(program: &str, args: &[String]) -> Peer {
+        let mut child = Command::new(program)
+            .args(args)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap_or_else(|e| panic!("spawn {program}: {e}"));
+        let stdout = child.stdout.take().expect("piped stdout");
+        let stdin = child.stdin.take();
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Peer {
+            child,
+            lines: rx,
+            _stdin: stdin,
+        }
+    }
+
+    /// The next stdout line, or panic after [`TIMEOUT`].
+    pub fn line(&self) -> String {
+        self.lines
+            .recv_timeout(TIMEOUT)
+            .unwrap_or_else(|e| panic!("no line from child within {TIMEOUT:?}: {e}"))
+    }
+
+    /// The next stdout line if one is already there.
+    pub fn try_line(&self) -> Option<String> {
+        self.lines.try_recv().ok()
+    }
+
+    /// Wait for `ready`; returns what follows it (the UDP port of a subscriber).
+    pub fn ready(&self) -> String {
+        loop {
+            let line = self.line();
+            if let Some(rest) = line.strip_prefix("ready") {
+                return rest.trim().to_string();
+            }
+        }
+    }
+
+    /// The next `recv <hex>` line decoded as `T`.
+    pub fn recv<T: Message>(&self) -> T {
+        loop {
+            let line = self.line();
+            if let Some(hex) = line.strip_prefix("recv ") {
+                return decode::<T>(&unhex(hex)).expect("probe prints valid encodings");
+            }
+        }
+    }
+
+    /// SIGKILL and reap (reaping matters: a zombie keeps its iceoryx2 node "alive").
+    pub fn kill9(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// Wait for a normal exit and return whether it succeeded.
+    pub fn wait_success(&mut self) -> bool {
+        self.child.wait().map(|s| s.success()).unwrap_or(false)
+    }
+}
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        self.kill9();
+    }
+}
+
+pub fn unhex(hex: &str) -> Vec<u8> {
+    (0..hex.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&hex[i..i + 2], 16).unwrap())
+        .collect()
+}
+
+/// A per-test scratch directory.
+pub fn scratch(test: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("trocar-shared-{}-{test}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A service prefix no other test (or test run) uses.
+pub fn unique_prefix(test: &str) -> String {
+    format!("trocar_test_{}_{test}", std::process::id())
+}
+
+/// Write `toml` to `<scratch>/<name>` and return the path as an argument.
+pub fn write_config(test: &str, name: &str, toml: &str) -> String {
+    let path = scratch(test).join(name);
+    std::fs::write(&path, toml).unwrap();
+    path.to_string_lossy().into_owned()
+}
+
+/// A 32-byte key file in hex; returns its path.
+pub fn write_key(test: &str) -> String {
+    let path = scratch(test).join("psk.hex");
+    let hex: String = (0..32u8)
+        .map(|b| format!("{:02x}", b.wrapping_mul(37).wrapping_add(11)))
+        .collect();
+    std::fs::write(&path, hex).unwrap();
+    path.to_string_lossy().into_owned()
+}
+
+/// Poll `f` until it returns `Some` or [`TIMEOUT`] passes.
+pub fn poll_until<R>(what: &str, mut f: impl FnMut() -> Option<R>) -> R {
+    let deadline = Instant::now() + TIMEOUT;
+    loop {
+        if let Some(r) = f() {
+            return r;
+        }
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        // Back-off between polls of the condition (2 shared cores), not synchronisation.
+        std::thread::sleep(Duration::from_micros(200));
+    }
+}
+
+pub fn args(list: &[&str]) -> Vec<String> {
+    list.iter().map(|s| s.to_string()).collect()
+}
