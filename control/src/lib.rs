@@ -1,4 +1,7 @@
 //! trocar control: robot model, controllers, simulator, FRI and the control daemon.
 pub mod controller;
+pub mod daemon;
 pub mod fri;
 pub mod model;
+pub mod registration;
+pub mod sim;

@@ -20,6 +20,17 @@ enum Command {
         #[command(subcommand)]
         command: cli::model::ModelCommand,
     },
+    /// Run a simulator scenario headlessly: `sim scenarios/demo.toml --out runs/demo`.
+    Sim(cli::sim::SimArgs),
+    /// The control daemon: drive the LWR4+ over FRI (or the in-process simulator).
+    Daemon(cli::daemon::DaemonArgs),
+    /// The KRC side of FRI over UDP, serving the simulator plant (for tests without hardware).
+    SimRobot(cli::sim_robot::SimRobotArgs),
+    /// Send a command to a running daemon (hands-on, register-trocar, teleop, stop, status).
+    Ctl(cli::ctl::CtlArgs),
+    /// Test helper: publish a constant TrocarEstimate like a vision process.
+    #[command(hide = true)]
+    VisionStub(cli::sim_robot::VisionStubArgs),
     /// The demo: today it shows the shipped LWR4+ model; the simulated surgical run arrives with
     /// the simulator, controller and pipeline issues.
     Demo,
@@ -29,6 +40,11 @@ fn main() {
     let args = Args::parse();
     let result: Result<()> = match args.command {
         Command::Model { command } => cli::model::run(command),
+        Command::Sim(args) => cli::sim::run(args),
+        Command::Daemon(args) => cli::daemon::run(args),
+        Command::SimRobot(args) => cli::sim_robot::run(args),
+        Command::Ctl(args) => cli::ctl::run(args),
+        Command::VisionStub(args) => cli::sim_robot::run_vision_stub(args),
         Command::Demo => cli::model::demo(),
     };
     if let Err(e) = result {

@@ -16,7 +16,10 @@ const SAMPLES: usize = 200;
 const RELATIVE_TOLERANCE: f64 = 1e-9;
 
 fn workspace() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 fn python() -> PathBuf {
@@ -64,7 +67,12 @@ fn vec3(v: &Value) -> Vector3<f64> {
 }
 
 /// Max-norm difference relative to the reference's size.
-fn assert_close<const R: usize, const C: usize>(what: &str, sample: usize, ours: &SMatrix<f64, R, C>, reference: &SMatrix<f64, R, C>) {
+fn assert_close<const R: usize, const C: usize>(
+    what: &str,
+    sample: usize,
+    ours: &SMatrix<f64, R, C>,
+    reference: &SMatrix<f64, R, C>,
+) {
     let scale = reference.abs().max().max(1.0);
     let err = (ours - reference).abs().max();
     assert!(err <= RELATIVE_TOLERANCE * scale, "sample {sample}: {what} differs from Pinocchio by {err:.3e} (scale {scale:.3e})\nours {ours}\npinocchio {reference}");
@@ -74,7 +82,12 @@ fn compare_with_pinocchio(urdf: &str, base: &str, tip: &str, elbow_link: &str, s
     let reference = oracle(urdf, tip, elbow_link, seed);
     let chain = Chain::from_urdf_file(urdf, base, tip, &LoadOptions::default()).unwrap();
     let model: Model<7> = chain.to_model().unwrap();
-    let names: Vec<String> = reference["joint_names"].as_array().unwrap().iter().map(|v| v.as_str().unwrap().to_string()).collect();
+    let names: Vec<String> = reference["joint_names"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap().to_string())
+        .collect();
     assert_eq!(model.joint_names, names, "joint order base → tip");
     let mut data = Data::<7>::new();
     let samples = reference["samples"].as_array().unwrap();
@@ -100,15 +113,40 @@ fn compare_with_pinocchio(urdf: &str, base: &str, tip: &str, elbow_link: &str, s
             assert_close(&format!("FK of joint {i}"), k, &x.rot, &rot);
             assert_close(&format!("FK of joint {i}"), k, &x.trans, &trans);
         }
-        assert_close("tip Jacobian", k, &model.tip_jacobian(&data), &matrix::<6, 7>(&s["jacobian_tip"]));
+        assert_close(
+            "tip Jacobian",
+            k,
+            &model.tip_jacobian(&data),
+            &matrix::<6, 7>(&s["jacobian_tip"]),
+        );
         let bias = model.frame_jdot_qdot(&mut data, &q, &qd, model.tip_frame());
         assert_close("J̇q̇ of the tip", k, &bias, &vector::<6>(&s["jdot_qdot_tip"]));
-        assert_close("mass matrix", k, &model.crba(&mut data, &q), &matrix::<7, 7>(&s["mass"]));
-        assert_close("gravity", k, &model.gravity_torque(&mut data, &q), &vector::<7>(&s["gravity"]));
-        assert_close("nle = C q̇ + g", k, &model.nle(&mut data, &q, &qd), &vector::<7>(&s["nle"]));
+        assert_close(
+            "mass matrix",
+            k,
+            &model.crba(&mut data, &q),
+            &matrix::<7, 7>(&s["mass"]),
+        );
+        assert_close(
+            "gravity",
+            k,
+            &model.gravity_torque(&mut data, &q),
+            &vector::<7>(&s["gravity"]),
+        );
+        assert_close(
+            "nle = C q̇ + g",
+            k,
+            &model.nle(&mut data, &q, &qd),
+            &vector::<7>(&s["nle"]),
+        );
         let c = model.coriolis_matrix(&mut data, &q, &qd);
         assert_close("C q̇", k, &(c * qd), &vector::<7>(&s["coriolis_qd"]));
-        assert_close("RNEA", k, &model.rnea(&mut data, &q, &qd, &qdd), &vector::<7>(&s["rnea"]));
+        assert_close(
+            "RNEA",
+            k,
+            &model.rnea(&mut data, &q, &qd, &qdd),
+            &vector::<7>(&s["rnea"]),
+        );
         let zero = SVector::<f64, 7>::zeros();
         let aba0 = model.forward_dynamics(&mut data, &q, &qd, &zero, &[]).unwrap();
         assert_close("forward dynamics, τ = 0", k, &aba0, &vector::<7>(&s["aba_zero_torque"]));
@@ -127,7 +165,12 @@ fn compare_with_pinocchio(urdf: &str, base: &str, tip: &str, elbow_link: &str, s
             })
             .collect();
         let aba = model.forward_dynamics(&mut data, &q, &qd, &tau, &wrenches).unwrap();
-        assert_close("forward dynamics with external forces", k, &aba, &vector::<7>(&s["aba"]));
+        assert_close(
+            "forward dynamics with external forces",
+            k,
+            &aba,
+            &vector::<7>(&s["aba"]),
+        );
     }
 }
 

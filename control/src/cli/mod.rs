@@ -1,2 +1,6 @@
 //! Subcommands of `trocar-control`, one module each.
+pub mod ctl;
+pub mod daemon;
 pub mod model;
+pub mod sim;
+pub mod sim_robot;

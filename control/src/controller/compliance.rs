@@ -135,10 +135,18 @@ impl Controller for PoseCompliance {
             let rot_err = orientation_error(&arm.tip_rotation, &r_des);
             let e = Vector6::new(pos_err.x, pos_err.y, pos_err.z, rot_err.x, rot_err.y, rot_err.z) * MM;
             let vel_err = inputs.tip_velocity - arm.tip_velocity();
-            let e_rate = Vector6::new(vel_err.x, vel_err.y, vel_err.z, -t[3], -t[4], -t[5]) * MM;
+            // The RCM orientation task has two DoF: the roll about the tool axis is free (R_d
+            // follows it), so it must not drive the adaptation nor receive compensation.
+            let u = arm.tool_axis;
+            let w = Vector3::new(t[3], t[4], t[5]);
+            let w_perp = w - u * u.dot(&w);
+            let e_rate = Vector6::new(vel_err.x, vel_err.y, vel_err.z, -w_perp.x, -w_perp.y, -w_perp.z) * MM;
             let gains = self.fuzzy_gains();
             self.fuzzy.update(&gains, &xi, &e, &e_rate, dt);
-            wrench += self.fuzzy.output(&xi);
+            let f = self.fuzzy.output(&xi);
+            let m = Vector3::new(f[3], f[4], f[5]);
+            let m_perp = m - u * u.dot(&m);
+            wrench += Vector6::new(f[0], f[1], f[2], m_perp.x, m_perp.y, m_perp.z);
         }
 
         arm.j_tip.transpose() * wrench

@@ -2,6 +2,8 @@
 //! protocol.
 
 pub mod codec;
+pub mod emulator;
 pub mod remote;
+pub mod server;
 
 pub use codec::{CmdPacket, FriDecodeError, FriQuality, FriState, MsrPacket, CMD_SIZE, MSR_SIZE};

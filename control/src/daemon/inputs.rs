@@ -1,0 +1,194 @@
+//! The loop's inputs besides the robot: the trocar (vision over the transport, the simulator's
+//! stand-in, a registration or a fixed point), the operator (scripted path or haptic master) and
+//! the transport ports. Everything here is read without blocking: `receive()` drains what
+//! arrived and keeps the newest valid sample.
+
+use crate::sim::teleoperator::{TaskPath, Teleoperator};
+use anyhow::{Context, Result};
+use nalgebra::{Matrix3, Vector3};
+use trocar_shared::{Command, ControlTelemetry, MasterState, Publisher, Reply, Subscriber, Transport, TrocarEstimate};
+
+/// The transport ports of the loop (created in the loop thread: iceoryx2 ports are not `Send`).
+pub struct TransportIo {
+    pub trocar: Subscriber<TrocarEstimate>,
+    pub master: Subscriber<MasterState>,
+    pub command: Subscriber<Command>,
+    pub reply: Publisher<Reply>,
+    pub telemetry: Publisher<ControlTelemetry>,
+    _transport: Transport,
+}
+
+impl TransportIo {
+    pub fn new(config: &trocar_shared::Config) -> Result<Self> {
+        let transport = Transport::new(config).context("transport")?;
+        Ok(Self {
+            trocar: transport.subscriber().context("trocar_estimate subscriber")?,
+            master: transport.subscriber().context("master_state subscriber")?,
+            command: transport.subscriber().context("command subscriber")?,
+            reply: transport.publisher().context("reply publisher")?,
+            telemetry: transport.publisher().context("control_telemetry publisher")?,
+            _transport: transport,
+        })
+    }
+}
+
+/// How usable the trocar is this tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TrocarStatus {
+    Fresh,
+    /// Older than `max_age` (or lost): the last good value is used.
+    Frozen { age_s: f64 },
+    /// Older than `stop_age`.
+    Timeout { age_s: f64 },
+    /// A candidate with NaN/Inf (never used).
+    NonFinite,
+    /// Nothing good received yet.
+    Missing,
+}
+
+/// A trocar candidate: position, velocity, and the `CLOCK_MONOTONIC` stamp its age counts from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrocarCandidate {
+    pub position: Vector3<f64>,
+    pub velocity: Vector3<f64>,
+    pub stamp_ns: u64,
+    /// Vision says the track is lost (its position must not be followed).
+    pub lost: bool,
+}
+
+/// Keeps the last good trocar and freezes at it when the input goes stale.
+#[derive(Clone, Debug)]
+pub struct TrocarTracker {
+    good: Option<(Vector3<f64>, Vector3<f64>, u64)>,
+    max_age_ns: u64,
+    stop_age_ns: u64,
+}
+
+impl TrocarTracker {
+    pub fn new(max_age_ms: f64, stop_age_ms: f64) -> Self {
+        Self {
+            good: None,
+            max_age_ns: (max_age_ms * 1e6) as u64,
+            stop_age_ns: (stop_age_ms * 1e6) as u64,
+        }
+    }
+
+    /// Seed with a known-good value (fixed or registered trocar, or the start of a run).
+    pub fn seed(&mut self, position: Vector3<f64>, now_ns: u64) {
+        self.good = Some((position, Vector3::zeros(), now_ns));
+    }
+
+    /// The trocar to use this tick (position, velocity) and its status.
+    pub fn update(&mut self, candidate: Option<TrocarCandidate>, now_ns: u64) -> (Vector3<f64>, Vector3<f64>, TrocarStatus) {
+        let mut non_finite = false;
+        if let Some(c) = candidate {
+            let finite = c.position.iter().chain(c.velocity.iter()).all(|x| x.is_finite());
+            non_finite = !finite;
+            let newer = self.good.is_none_or(|(_, _, s)| c.stamp_ns > s);
+            if finite && !c.lost && newer {
+                self.good = Some((c.position, c.velocity, c.stamp_ns));
+            }
+        }
+        let Some((p, v, stamp)) = self.good else {
+            return (Vector3::zeros(), Vector3::zeros(), if non_finite { TrocarStatus::NonFinite } else { TrocarStatus::Missing });
+        };
+        let age = now_ns.saturating_sub(stamp);
+        let age_s = age as f64 * 1e-9;
+        let status = if non_finite {
+            TrocarStatus::NonFinite
+        } else if age > self.stop_age_ns {
+            TrocarStatus::Timeout { age_s }
+        } else if age > self.max_age_ns {
+            TrocarStatus::Frozen { age_s }
+        } else {
+            TrocarStatus::Fresh
+        };
+        // A frozen trocar does not move: its last velocity would extrapolate it away.
+        let v = if status == TrocarStatus::Fresh { v } else { Vector3::zeros() };
+        (p, v, status)
+    }
+}
+
+/// The scripted operator's path, from the scenario's `[reference]` (001 eq. 15 mapping).
+#[derive(Clone, Copy, Debug)]
+pub struct ScriptedPath {
+    pub path: TaskPath,
+    pub scale: f64,
+    pub rotation: Matrix3<f64>,
+    pub anchor_offset: Vector3<f64>,
+    pub k0: f64,
+    pub hold_after_s: f64,
+}
+
+/// Where X_d comes from during teleop.
+#[derive(Clone, Copy, Debug)]
+pub enum Operator {
+    Scripted {
+        path: ScriptedPath,
+        teleop: Option<Teleoperator>,
+        started_s: f64,
+    },
+    Master {
+        scale: f64,
+        /// (tip X_d, master position) when the clutch engaged.
+        reference: Option<(Vector3<f64>, Vector3<f64>)>,
+        desired: Vector3<f64>,
+    },
+}
+
+impl Operator {
+    /// Teleop starts at the current tip.
+    pub fn start(&mut self, tip: &Vector3<f64>, now_s: f64) {
+        match self {
+            Operator::Scripted { path, teleop, started_s } => {
+                *teleop = Some(Teleoperator::new(
+                    path.path,
+                    path.scale,
+                    path.rotation,
+                    tip + path.anchor_offset,
+                    path.k0,
+                    path.hold_after_s,
+                    *tip,
+                ));
+                *started_s = now_s;
+            }
+            Operator::Master { reference, desired, .. } => {
+                *reference = None;
+                *desired = *tip;
+            }
+        }
+    }
+
+    /// X_d, Ẋ_d this tick. `master`: the fresh master sample, or None when stale (→ hold).
+    pub fn desired(&mut self, now_s: f64, dt: f64, master: Option<&MasterState>, hold: bool) -> (Vector3<f64>, Vector3<f64>) {
+        match self {
+            Operator::Scripted { teleop, started_s, .. } => match teleop.as_mut() {
+                Some(t) => {
+                    let out = (t.desired, t.desired_velocity);
+                    if !hold {
+                        t.advance(now_s - *started_s, dt);
+                    }
+                    out
+                }
+                None => (Vector3::zeros(), Vector3::zeros()),
+            },
+            Operator::Master {
+                scale,
+                reference,
+                desired,
+            } => match master.filter(|m| m.clutch_engaged() && !hold) {
+                Some(m) => {
+                    let p = Vector3::from(m.position_m);
+                    let (tip_ref, p_ref) = *reference.get_or_insert((*desired, p));
+                    *desired = tip_ref + (p - p_ref) * *scale;
+                    (*desired, Vector3::from(m.velocity_mps) * *scale)
+                }
+                None => {
+                    // Clutch open or master stale: X_d stays, and re-engaging re-anchors.
+                    *reference = None;
+                    (*desired, Vector3::zeros())
+                }
+            },
+        }
+    }
+}

@@ -1,0 +1,76 @@
+//! RT → non-RT logging: `Copy` records through a bounded lock-free SPSC ring (`rtrb`). The loop
+//! only ever `push`es; a full ring drops the record and counts it — logging never blocks or
+//! allocates in the tick. The writer thread (`writer.rs`) drains it.
+
+use super::supervisor::{CycleRecord, SafetyEvent};
+
+/// Loop statistics snapshot, logged every `run.stats_every_s` and at exit.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct StatsRecord {
+    pub time_s: f64,
+    pub ticks: u64,
+    pub compute_p50_us: f64,
+    pub compute_p99_us: f64,
+    pub compute_max_us: f64,
+    pub wakeup_p50_us: f64,
+    pub wakeup_p99_us: f64,
+    pub wakeup_max_us: f64,
+    pub missed_deadlines: u64,
+    pub packets_lost: u64,
+    pub packets_duplicate: u64,
+    pub datagrams_rejected: u64,
+    pub recv_timeouts: u64,
+    pub log_dropped: u64,
+    pub krc_latency_ms: f64,
+    pub krc_jitter_ms: f64,
+    pub krc_miss_rate: f64,
+}
+
+/// Outcome of a trocar registration.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct RegistrationRecord {
+    pub time_s: f64,
+    pub accepted: bool,
+    pub lines: usize,
+    pub trocar_m: [f64; 3],
+    pub residual_rms_mm: f64,
+    pub inliers: usize,
+    pub spread_deg: f64,
+}
+
+/// Everything the loop hands to the writer.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LogRecord {
+    Cycle(CycleRecord),
+    Event { event: SafetyEvent, mode: u32 },
+    BlackBox { dump: u32, record: CycleRecord, last: bool },
+    Stats(StatsRecord),
+    Registration(RegistrationRecord),
+    ModeChange { time_s: f64, from: u32, to: u32 },
+}
+
+/// The loop's end of the ring.
+pub struct LogProducer {
+    tx: rtrb::Producer<LogRecord>,
+    pub dropped: u64,
+}
+
+impl LogProducer {
+    /// Never blocks: a full ring drops `record` and counts it.
+    pub fn push(&mut self, record: LogRecord) {
+        if self.tx.push(record).is_err() {
+            self.dropped += 1;
+        }
+    }
+
+    /// Free slots now.
+    pub fn free(&self) -> usize {
+        self.tx.slots()
+    }
+}
+
+/// A ring of `capacity` records (allocated here, once).
+pub fn log_ring(capacity: usize) -> (LogProducer, rtrb::Consumer<LogRecord>) {
+    let (tx, rx) = rtrb::RingBuffer::new(capacity);
+    (LogProducer { tx, dropped: 0 }, rx)
+}

@@ -1,0 +1,165 @@
+//! Self-measured loop statistics: fixed-bucket histograms (no allocation after construction,
+//! O(1) record), missed deadlines, and percentiles read from the buckets.
+
+/// Log-linear histogram of nanosecond durations: 1 µs buckets up to 2 ms, then 100 µs buckets up
+/// to 100 ms, then one overflow bucket. Exact max and sum are kept beside the buckets.
+#[derive(Clone, Debug)]
+pub struct Histogram {
+    fine: [u64; FINE],
+    coarse: [u64; COARSE],
+    overflow: u64,
+    count: u64,
+    sum_ns: u128,
+    max_ns: u64,
+}
+
+const FINE: usize = 2000; // 1 µs each: 0..2 ms
+const COARSE: usize = 980; // 100 µs each: 2..100 ms
+const FINE_NS: u64 = 1_000;
+const COARSE_NS: u64 = 100_000;
+const FINE_END_NS: u64 = FINE as u64 * FINE_NS;
+
+impl Default for Histogram {
+    fn default() -> Self {
+        Self {
+            fine: [0; FINE],
+            coarse: [0; COARSE],
+            overflow: 0,
+            count: 0,
+            sum_ns: 0,
+            max_ns: 0,
+        }
+    }
+}
+
+impl Histogram {
+    pub fn record(&mut self, ns: u64) {
+        if ns < FINE_END_NS {
+            self.fine[(ns / FINE_NS) as usize] += 1;
+        } else {
+            let i = ((ns - FINE_END_NS) / COARSE_NS) as usize;
+            match self.coarse.get_mut(i) {
+                Some(b) => *b += 1,
+                None => self.overflow += 1,
+            }
+        }
+        self.count += 1;
+        self.sum_ns += u128::from(ns);
+        self.max_ns = self.max_ns.max(ns);
+    }
+
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
+    pub fn max_ns(&self) -> u64 {
+        self.max_ns
+    }
+
+    pub fn mean_ns(&self) -> f64 {
+        if self.count == 0 {
+            0.0
+        } else {
+            self.sum_ns as f64 / self.count as f64
+        }
+    }
+
+    /// Upper edge of the bucket holding the `p`-quantile (0..=1), ns; the exact max for p = 1.
+    pub fn percentile_ns(&self, p: f64) -> u64 {
+        if self.count == 0 {
+            return 0;
+        }
+        let rank = ((p.clamp(0.0, 1.0) * self.count as f64).ceil() as u64).max(1);
+        let mut seen = 0;
+        for (i, n) in self.fine.iter().enumerate() {
+            seen += n;
+            if seen >= rank {
+                return ((i as u64 + 1) * FINE_NS).min(self.max_ns);
+            }
+        }
+        for (i, n) in self.coarse.iter().enumerate() {
+            seen += n;
+            if seen >= rank {
+                return (FINE_END_NS + (i as u64 + 1) * COARSE_NS).min(self.max_ns);
+            }
+        }
+        self.max_ns
+    }
+
+    pub fn summary(&self) -> HistogramSummary {
+        HistogramSummary {
+            count: self.count,
+            mean_us: self.mean_ns() / 1e3,
+            p50_us: self.percentile_ns(0.5) as f64 / 1e3,
+            p99_us: self.percentile_ns(0.99) as f64 / 1e3,
+            p999_us: self.percentile_ns(0.999) as f64 / 1e3,
+            max_us: self.max_ns as f64 / 1e3,
+        }
+    }
+}
+
+/// Percentiles in µs, for reports and metrics.json.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct HistogramSummary {
+    pub count: u64,
+    pub mean_us: f64,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub p999_us: f64,
+    pub max_us: f64,
+}
+
+/// Everything the loop measures about itself.
+#[derive(Clone, Debug, Default)]
+pub struct LoopStats {
+    /// Compute time of the tick body (robot sample in hand → torque written), ns.
+    pub compute: Histogram,
+    /// Wake-up lateness against the absolute deadline (sim) or the inter-packet period error
+    /// (FRI), ns.
+    pub wakeup: Histogram,
+    /// Ticks whose compute ended after their deadline.
+    pub missed_deadlines: u64,
+    pub ticks: u64,
+    pub last_compute_ns: u64,
+}
+
+impl LoopStats {
+    pub fn record(&mut self, compute_ns: u64, wakeup_late_ns: u64, deadline_missed: bool) {
+        self.compute.record(compute_ns);
+        self.wakeup.record(wakeup_late_ns);
+        self.missed_deadlines += u64::from(deadline_missed);
+        self.ticks += 1;
+        self.last_compute_ns = compute_ns;
+    }
+
+    /// The telemetry view.
+    pub fn timing(&self) -> trocar_shared::TimingStats {
+        trocar_shared::TimingStats {
+            ticks: self.ticks,
+            last_tick_ns: self.last_compute_ns,
+            max_tick_ns: self.compute.max_ns().max(self.last_compute_ns),
+            max_wakeup_jitter_ns: self.wakeup.max_ns(),
+            missed_deadlines: self.missed_deadlines,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_come_from_the_buckets_and_max_is_exact() {
+        let mut h = Histogram::default();
+        for us in 1..=100 {
+            h.record(us * 1000 + 500);
+        }
+        h.record(50_000_000);
+        assert_eq!(h.count(), 101);
+        assert_eq!(h.percentile_ns(0.5), 51_000);
+        assert_eq!(h.max_ns(), 50_000_000);
+        assert_eq!(h.percentile_ns(1.0), 50_000_000);
+        h.record(10_000_000_000);
+        assert_eq!(h.percentile_ns(1.0), 10_000_000_000);
+    }
+}

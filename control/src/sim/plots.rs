@@ -1,0 +1,175 @@
+//! PNG plots of a run (plotters, bitmap backend). Plotters draws text only through system fonts
+//! (`ttf`) or an embedded font (`ab_glyph`); CI machines have none, so the plots carry **no
+//! text**: each panel is a framed chart whose axis ranges are written to `plots.txt` beside the
+//! images (docs/simulator.md §Outputs explains the colours).
+//!
+//! - `errors.png`: three stacked panels over time: tip error ‖E_X‖ (mm, red), RCM error d (mm,
+//!   blue), wall force ‖F_e‖ (N, black) with the hand force (N, orange).
+//! - `path.png`: top view x–y (left) and side view x–z (right): desired X_d (blue), actual tip
+//!   (red), true trocar (green).
+//! - `swivel.png`: ψ (rad, black) over time with the safe band shaded (green).
+
+use super::metrics::Row;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::fmt::Write as _;
+use std::path::Path;
+
+type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+type PlotResult<T> = Result<T, Box<dyn std::error::Error>>;
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-9);
+    (lo - pad, hi + pad)
+}
+
+fn panel(
+    area: &Area,
+    x: (f64, f64),
+    y: (f64, f64),
+    series: &[(&[(f64, f64)], RGBColor)],
+    band: Option<(f64, f64)>,
+) -> PlotResult<()> {
+    let mut chart = ChartBuilder::on(area)
+        .margin(12)
+        .build_cartesian_2d(x.0..x.1, y.0..y.1)?;
+    if let Some((lo, hi)) = band {
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(x.0, lo.max(y.0)), (x.1, hi.min(y.1))],
+            RGBColor(200, 240, 200).filled(),
+        )))?;
+    }
+    if y.0 < 0.0 && y.1 > 0.0 {
+        chart.draw_series(LineSeries::new([(x.0, 0.0), (x.1, 0.0)], RGBColor(190, 190, 190)))?;
+    }
+    for (points, color) in series {
+        chart.draw_series(LineSeries::new(points.iter().copied(), color.stroke_width(2)))?;
+    }
+    chart
+        .plotting_area()
+        .draw(&Rectangle::new([(x.0, y.0), (x.1, y.1)], BLACK.stroke_width(1)))?;
+    Ok(())
+}
+
+/// Write errors.png, path.png, swivel.png and plots.txt into `dir`.
+pub fn write_plots(rows: &[Row], band: (f64, f64), dir: &Path) -> PlotResult<()> {
+    let mut legend = String::new();
+    let time: Vec<f64> = rows.iter().map(|r| r.truth.time).collect();
+    let t_range = range(time.iter().copied());
+    let pair = |f: &dyn Fn(&Row) -> f64| -> Vec<(f64, f64)> { rows.iter().map(|r| (r.truth.time, f(r))).collect() };
+
+    // errors.png
+    let tip = pair(&|r| r.truth.tip_error * 1e3);
+    let rcm = pair(&|r| r.truth.rcm_error * 1e3);
+    let wall = pair(&|r| r.truth.wall_force.norm());
+    let hand = pair(&|r| r.truth.hand_force.norm());
+    {
+        let path = dir.join("errors.png");
+        let root = BitMapBackend::new(&path, (1200, 900)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let panels = root.split_evenly((3, 1));
+        let y_tip = range(tip.iter().map(|p| p.1).chain([0.0]));
+        let y_rcm = range(rcm.iter().map(|p| p.1).chain([0.0]));
+        let y_f = range(wall.iter().chain(hand.iter()).map(|p| p.1).chain([0.0]));
+        panel(&panels[0], t_range, y_tip, &[(&tip, RED)], None)?;
+        panel(&panels[1], t_range, y_rcm, &[(&rcm, BLUE)], None)?;
+        panel(
+            &panels[2],
+            t_range,
+            y_f,
+            &[(&wall, BLACK), (&hand, RGBColor(255, 140, 0))],
+            None,
+        )?;
+        root.present()?;
+        let _ = writeln!(
+            legend,
+            "errors.png: x = time [{:.3}, {:.3}] s in all three panels",
+            t_range.0, t_range.1
+        );
+        let _ = writeln!(
+            legend,
+            "  top: tip error |E_X| (red) y = [{:.4}, {:.4}] mm",
+            y_tip.0, y_tip.1
+        );
+        let _ = writeln!(
+            legend,
+            "  middle: RCM error d (blue) y = [{:.4}, {:.4}] mm",
+            y_rcm.0, y_rcm.1
+        );
+        let _ = writeln!(
+            legend,
+            "  bottom: wall force |F_e| (black), hand force (orange) y = [{:.4}, {:.4}] N",
+            y_f.0, y_f.1
+        );
+    }
+
+    // path.png
+    {
+        let path = dir.join("path.png");
+        let root = BitMapBackend::new(&path, (1400, 700)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let panels = root.split_evenly((1, 2));
+        for (k, (a, b, name)) in [(0usize, 1usize, "top x-y"), (0, 2, "side x-z")]
+            .into_iter()
+            .enumerate()
+        {
+            let desired: Vec<(f64, f64)> = rows
+                .iter()
+                .map(|r| (r.truth.desired_tip[a], r.truth.desired_tip[b]))
+                .collect();
+            let actual: Vec<(f64, f64)> = rows.iter().map(|r| (r.truth.tip[a], r.truth.tip[b])).collect();
+            let trocar: Vec<(f64, f64)> = rows.iter().map(|r| (r.truth.trocar[a], r.truth.trocar[b])).collect();
+            let all = || desired.iter().chain(actual.iter()).chain(trocar.iter());
+            let (x0, x1) = range(all().map(|p| p.0));
+            let (y0, y1) = range(all().map(|p| p.1));
+            // Equal scales on both axes.
+            let half = 0.5 * (x1 - x0).max(y1 - y0);
+            let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+            let xr = (cx - half, cx + half);
+            let yr = (cy - half, cy + half);
+            panel(
+                &panels[k],
+                xr,
+                yr,
+                &[(&desired, BLUE), (&actual, RED), (&trocar, GREEN)],
+                None,
+            )?;
+            let _ = writeln!(
+                legend,
+                "path.png {}: {name} view, horizontal [{:.4}, {:.4}] m, vertical [{:.4}, {:.4}] m; desired blue, actual red, trocar green",
+                if k == 0 { "left" } else { "right" },
+                xr.0,
+                xr.1,
+                yr.0,
+                yr.1
+            );
+        }
+        root.present()?;
+    }
+
+    // swivel.png
+    {
+        let path = dir.join("swivel.png");
+        let root = BitMapBackend::new(&path, (1200, 500)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let psi = pair(&|r| r.truth.swivel);
+        let y = range(psi.iter().map(|p| p.1).chain([band.0, band.1]));
+        panel(&root, t_range, y, &[(&psi, BLACK)], Some(band))?;
+        root.present()?;
+        let _ = writeln!(
+            legend,
+            "swivel.png: x = time [{:.3}, {:.3}] s, y = psi [{:.4}, {:.4}] rad (black); safe band [{:.4}, {:.4}] rad shaded green",
+            t_range.0, t_range.1, y.0, y.1, band.0, band.1
+        );
+    }
+    std::fs::write(dir.join("plots.txt"), legend)?;
+    Ok(())
+}

@@ -1,0 +1,50 @@
+//! Each paper's claim on the simulator: the compensated controller beats its baseline on the
+//! paper's own metric, with the papers' gains and the shipped scenarios.
+
+use std::path::PathBuf;
+use trocar_control::controller::registry;
+use trocar_control::sim::metrics::Metrics;
+use trocar_control::sim::runner::run_with_controller;
+use trocar_control::sim::{RunOptions, Scenario};
+
+fn run(scenario: &str, controller: &str) -> Metrics {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../scenarios").join(scenario);
+    let scenario = Scenario::from_file(&path).unwrap();
+    let mut c = registry::build(controller, None, scenario.nominal.clone()).unwrap();
+    run_with_controller(&scenario, c.as_mut(), &RunOptions { duration_s: None, seed: None, progress: false }).unwrap().metrics
+}
+
+#[test]
+fn neural_admittance_tracks_the_trajectory_better_than_decoupled_under_breathing() {
+    // 000 Table I metric: trajectory RMSE. (000's second metric, RCM RMSE, is *not* improved
+    // by the RBF on our simulator — see docs/results.md; we do not assert it.)
+    for scenario in ["000_line_breathing.toml", "000_sine_breathing.toml"] {
+        let base = run(scenario, "decoupled");
+        let neural = run(scenario, "neural-admittance");
+        assert!(
+            neural.tip_error_m.rmse < base.tip_error_m.rmse,
+            "{scenario}: neural {:.3} mm vs decoupled {:.3} mm",
+            neural.tip_error_m.rmse * 1e3,
+            base.tip_error_m.rmse * 1e3
+        );
+    }
+}
+
+#[test]
+fn ihrcc_beats_dcac_on_tip_error_rcm_error_and_wall_force_under_nurse_push() {
+    let dcac = run("001_nurse_push.toml", "dcac");
+    let ihrcc = run("001_nurse_push.toml", "ihrcc");
+    assert!(ihrcc.tip_error_m.rmse < dcac.tip_error_m.rmse, "‖E_X‖: {} vs {}", ihrcc.tip_error_m.rmse, dcac.tip_error_m.rmse);
+    assert!(ihrcc.rcm_error_m.rmse < dcac.rcm_error_m.rmse, "d: {} vs {}", ihrcc.rcm_error_m.rmse, dcac.rcm_error_m.rmse);
+    assert!(ihrcc.wall_force_n.rmse < dcac.wall_force_n.rmse, "‖F_e‖: {} vs {}", ihrcc.wall_force_n.rmse, dcac.wall_force_n.rmse);
+    assert_eq!(ihrcc.swivel_rad.time_outside_band_s, 0.0, "IHRCC keeps ψ in the safe band");
+}
+
+#[test]
+fn secs_beats_ccc_on_tip_and_rcm_error_and_keeps_the_swivel_in_band() {
+    let ccc = run("002_fixed_pose_hand.toml", "ccc");
+    let secs = run("002_fixed_pose_hand.toml", "secs");
+    assert!(secs.tip_error_m.rmse < ccc.tip_error_m.rmse, "‖E_X‖: {} vs {}", secs.tip_error_m.rmse, ccc.tip_error_m.rmse);
+    assert!(secs.rcm_error_m.rmse < ccc.rcm_error_m.rmse, "RCM: {} vs {}", secs.rcm_error_m.rmse, ccc.rcm_error_m.rmse);
+    assert_eq!(secs.swivel_rad.time_outside_band_s, 0.0, "SECS keeps ψ in the safe band");
+}

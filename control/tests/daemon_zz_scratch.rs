@@ -1,0 +1,117 @@
+//! The full loop body allocates nothing: 10 000 cycles of robot read (in-process simulator) →
+//! inputs (iceoryx2 subscribers) → controller (`ihrcc`, teleop) → supervisor → torque shaping →
+//! FRI measurement decode and command encode (pre-filled packet) → telemetry publish → log push,
+//! under a counting global allocator (per thread). Its own test binary, so the allocator applies
+//! only here.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::path::Path;
+use trocar_control::daemon::config::{Backend, StartMode, TrocarSource};
+use trocar_control::daemon::inputs::TransportIo;
+use trocar_control::daemon::log::log_ring;
+use trocar_control::daemon::{DaemonConfig, Robot, SimRobot, Tick, Wait};
+use trocar_control::fri::codec::{FriState, MsrPacket, CMD_SIZE, MSR_ID, MSR_SIZE};
+use trocar_control::fri::remote::FriRemote;
+use trocar_control::sim::{Scenario, World};
+
+struct Counting;
+
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(|c| c.get())
+}
+
+fn count() {
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn ten_thousand_cycles_of_the_full_loop_body_allocate_nothing() {
+    let scenario =
+        Scenario::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/001_teleop.toml")).unwrap();
+    let mut config = DaemonConfig::default();
+    config.robot.backend = Backend::Sim;
+    config.trocar.source = TrocarSource::Sim;
+    config.start.mode = StartMode::Teleop; config.run.telemetry_every = 1_000_000;
+    config.transport.iceoryx2.service_prefix = format!("dtnoalloc{}", std::process::id());
+    let io = TransportIo::new(&config.transport).unwrap();
+    let (producer, mut consumer) = log_ring(1 << 15);
+    let mut robot = SimRobot::new(World::new(&scenario).unwrap(), false);
+    let mut tick = Tick::new(&config, &scenario, Some(io), producer, robot.period_s()).unwrap();
+
+    // A pre-filled FRI measurement: command mode, drives on.
+    let mut msr = MsrPacket::default();
+    msr.head.packet_size = MSR_SIZE as u16;
+    msr.head.datagram_id = MSR_ID;
+    msr.intf.state = FriState::Command.to_wire();
+    msr.intf.quality = 3;
+    msr.robot.power = 0x7F;
+    let mut msr_bytes = [0u8; MSR_SIZE];
+    msr.encode(&mut msr_bytes);
+    let mut remote = FriRemote::new();
+    let mut cmd_bytes = [0u8; CMD_SIZE];
+
+    // Allocations per stage, so a failure names the stage.
+    let mut stages = [0usize; 4];
+    let mut body = |tick: &mut Tick, robot: &mut SimRobot, stages: &mut [usize; 4]| {
+        let a0 = allocations();
+        let Wait::Sample(sample) = robot.wait_state().unwrap() else { unreachable!() };
+        let a1 = allocations();
+        let decoded = MsrPacket::decode(&msr_bytes).unwrap();
+        remote.observe(&decoded);
+        let tau = tick.tick(&sample);
+        let a2 = allocations();
+        let cmd = remote.answer(&decoded, &tau.into());
+        cmd.encode(&mut cmd_bytes);
+        let a3 = allocations();
+        robot.write_torque(&tau).unwrap();
+        tick.stats.record(1000, 0, false);
+        let a4 = allocations();
+        for (s, d) in stages.iter_mut().zip([a1 - a0, a2 - a1, a3 - a2, a4 - a3]) {
+            *s += d;
+        }
+    };
+    // Warm-up: iceoryx2 and the controllers settle their one-time set-up.
+    for _ in 0..500 {
+        body(&mut tick, &mut robot, &mut [0; 4]);
+    }
+    while consumer.pop().is_ok() {}
+    let before = allocations();
+    for k in 0..10_000 {
+        body(&mut tick, &mut robot, &mut stages);
+        if k % 1000 == 0 {
+            // The writer's side drains on another thread in the daemon; here, between cycles.
+            let during = allocations();
+            while consumer.pop().is_ok() {}
+            assert_eq!(allocations(), during);
+        }
+    }
+    let allocated = allocations() - before;
+    assert_eq!(tick.mode, trocar_shared::Mode::Teleop, "the controller must have been running");
+    assert!(tick.stats.ticks >= 10_000);
+    assert_eq!(
+        allocated, 0,
+        "{allocated} allocations in 10 000 cycles (robot read, tick, FRI encode, torque write: {stages:?})"
+    );
+}

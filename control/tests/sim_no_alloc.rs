@@ -1,0 +1,76 @@
+//! The simulator's hot path — plant + KRC + wall + breathing + tissue + nurse + teleoperator +
+//! the default controller — allocates nothing per control cycle (counting global allocator,
+//! per-thread counter; its own test binary).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::path::Path;
+use trocar_control::sim::{Controller, JointPdGravity, Scenario, World};
+
+struct Counting;
+
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(|c| c.get())
+}
+
+fn count() {
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn a_control_cycle_allocates_nothing() {
+    // 001_nurse_push with breathing and a tissue plane added: every per-step module is active.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/001_nurse_push.toml");
+    let text = std::fs::read_to_string(path).unwrap().replace(
+        "[reference]",
+        "[breathing]\nprofile = \"lujan\"\namplitude_m = 0.01\nperiod_s = 4.0\n\n[tissue]\ndepth_below_tip_m = -0.001\n\n[reference]",
+    );
+    let text = text.replace("start_s = 2.0", "start_s = 0.2");
+    let s = Scenario::from_toml_str(&text, Path::new(".")).unwrap();
+    let mut world = World::new(&s).unwrap();
+    let mut controller = JointPdGravity::new(
+        s.nominal.clone(),
+        JointPdGravity::DEFAULT_KP.into(),
+        JointPdGravity::DEFAULT_KD.into(),
+        false,
+    );
+    controller.reset();
+    let before = allocations();
+    for _ in 0..1500 {
+        let (state, inputs) = world.observe();
+        let tau = controller.step(&state, &inputs);
+        world.advance(&tau);
+    }
+    let after = allocations();
+    assert_eq!(
+        after - before,
+        0,
+        "{} allocations in 1500 control cycles",
+        after - before
+    );
+    // Every module really ran.
+    assert!(world.truth.hand_force.norm() > 1.0);
+    assert!(world.truth.wall_force.norm() > 0.0);
+    assert!(world.truth.tissue_force.norm() > 0.0);
+}

@@ -1,0 +1,99 @@
+//! ms per frame for detect + pose + filter + overlay, single thread, ArUco3 on/off, at
+//! 1280 × 720 and 1920 × 1080. `cargo bench -p trocar-vision --bench pipeline`.
+
+use std::time::Instant;
+
+use nalgebra::Isometry3;
+use trocar_vision::board::{Board, BoardSpec};
+use trocar_vision::dataset::{camera_1080p, camera_720p, default_trocar_in_board, percentile, View};
+use trocar_vision::detect::{Detector, DetectorConfig};
+use trocar_vision::filter::{FilterConfig, TrocarFilter};
+use trocar_vision::overlay::{DrawPath, Hud, Overlay};
+use trocar_vision::paths::paper_paths;
+use trocar_vision::phantom::Breathing;
+use trocar_vision::pose::PoseConfig;
+use trocar_vision::render::{Effects, Renderer};
+use trocar_vision::service::Pipeline;
+use trocar_vision::trocar::FrameChain;
+
+fn main() {
+    opencv::core::set_num_threads(1).unwrap();
+    let board = Board::new(&BoardSpec::default_grid()).unwrap();
+    let reps: usize = std::env::var("TROCAR_BENCH_FRAMES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(300);
+    println!("| image | ArUco3 | frames | p50 ms | p99 ms | fps at p50 |");
+    println!("|---|---|---|---|---|---|");
+    for (name, intr) in [("1280x720", camera_720p()), ("1920x1080", camera_1080p())] {
+        let renderer = Renderer::new(intr.clone(), board.texture(None).unwrap(), 2);
+        let rest = View::new(0.45, 25.0, 30.0).pose(&board);
+        let b = Breathing::default();
+        // One full breathing period (4 s at 30 fps), so the replayed loop stays continuous.
+        let frames: Vec<_> = (0..120)
+            .map(|i| {
+                let bgr_src = renderer
+                    .render(
+                        &b.pose_at(&rest, i as f64 / 30.0),
+                        &Effects {
+                            noise_sigma: 2.0,
+                            blur_sigma_px: 0.6,
+                            seed: i,
+                            ..Effects::default()
+                        },
+                    )
+                    .unwrap();
+                bgr_src
+            })
+            .collect();
+        let paths: Vec<DrawPath> = paper_paths([0.0, 0.1, 0.0])
+            .iter()
+            .map(|p| DrawPath::from_spec(p).unwrap())
+            .collect();
+        for aruco3 in [false, true] {
+            let det = Detector::new(
+                board.clone(),
+                DetectorConfig {
+                    aruco3,
+                    ..DetectorConfig::default()
+                },
+            )
+            .unwrap();
+            let chain = FrameChain::new(Isometry3::identity(), default_trocar_in_board(&board));
+            let mut pipe = Pipeline::new(
+                det,
+                intr.clone(),
+                PoseConfig::default(),
+                chain,
+                TrocarFilter::new(FilterConfig::default()),
+            );
+            let overlay = Overlay::new(intr.clone(), paths.clone(), 300);
+            let mut ms = Vec::with_capacity(reps);
+            let mut lost = 0;
+            for k in 0..reps {
+                let img = &frames[k % frames.len()];
+                let t0 = Instant::now();
+                let r = pipe.process(img, 1_000_000_000 + k as u64 * 33_333_333, k as u64 + 1);
+                let mut out = img.clone();
+                overlay
+                    .draw(
+                        &mut out,
+                        pipe.last_pose.as_ref(),
+                        &pipe.chain,
+                        r.detection.as_ref(),
+                        &Hud::default(),
+                    )
+                    .unwrap();
+                ms.push(t0.elapsed().as_secs_f64() * 1e3);
+                lost += (r.estimate.status != 1) as usize;
+            }
+            let p50 = percentile(&ms, 50.0);
+            println!(
+                "| {name} | {} | {reps} (not tracking: {lost}) | {p50:.2} | {:.2} | {:.0} |",
+                if aruco3 { "on" } else { "off" },
+                percentile(&ms, 99.0),
+                1e3 / p50
+            );
+        }
+    }
+}

@@ -1,0 +1,349 @@
+//! `trocar-vision run` configuration (TOML), validated on load; every error names the field.
+//! Relative file paths are resolved against the config file's folder.
+//!
+//! ```toml
+//! intrinsics = "camera.yaml"          # ROS camera_info or OpenCV FileStorage YAML
+//! transport = "transport.toml"        # trocar-shared transport config (optional)
+//! [source]                            # kind = camera | video | folder | synthetic
+//! kind = "synthetic"
+//! fps = 30.0
+//! [board]                             # see BoardSpec
+//! kind = "grid"
+//! dictionary = "DICT_5X5_100"
+//! markers_x = 5
+//! markers_y = 7
+//! marker_length_m = 0.03
+//! separation_m = 0.006
+//! [trocar]
+//! offset_board_m = [0.087, 0.286, 0.0]
+//! [camera_pose]                       # T_base_cam from the hand-eye calibration
+//! translation_m = [0.6, 0.0, 1.0]
+//! rotation_xyzw = [1.0, 0.0, 0.0, 0.0]
+//! [[paths]]
+//! name = "half_ellipse"
+//! shape = "half_ellipse"
+//! width_m = 0.15
+//! height_m = 0.08
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
+use serde::{Deserialize, Serialize};
+
+use crate::board::BoardSpec;
+use crate::dataset::View;
+use crate::detect::DetectorConfig;
+use crate::filter::FilterConfig;
+use crate::paths::{PathShape, TaskPathSpec};
+use crate::phantom::Breathing;
+use crate::pose::PoseConfig;
+use crate::render::Effects;
+
+#[derive(Debug, thiserror::Error)]
+#[error("config {path}: {reason}")]
+pub struct ConfigError {
+    pub path: String,
+    pub reason: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum SourceConfig {
+    /// V4L2 device `/dev/video<device>`.
+    Camera {
+        #[serde(default)]
+        device: i32,
+        width: Option<u32>,
+        height: Option<u32>,
+    },
+    Video {
+        path: PathBuf,
+    },
+    /// Images (png, jpg, bmp, tif) in name order.
+    Folder {
+        path: PathBuf,
+        #[serde(default = "default_fps")]
+        fps: f64,
+    },
+    Synthetic {
+        #[serde(default = "default_fps")]
+        fps: f64,
+        /// 0 = endless.
+        #[serde(default)]
+        frames: u64,
+        #[serde(default = "default_rest")]
+        rest: View,
+        #[serde(default)]
+        breathing: Breathing,
+        #[serde(default)]
+        effects: Effects,
+        #[serde(default = "default_supersample")]
+        supersample: usize,
+        /// Pace frames at `fps` in real time (false: as fast as possible).
+        #[serde(default = "default_true")]
+        realtime: bool,
+    },
+}
+
+fn default_fps() -> f64 {
+    30.0
+}
+fn default_rest() -> View {
+    View::new(0.4, 20.0, 30.0)
+}
+fn default_supersample() -> usize {
+    4
+}
+fn default_true() -> bool {
+    true
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrocarConfig {
+    /// Trocar in the board frame (4.6 convention), m. None: the default 4 cm below the board.
+    pub offset_board_m: Option<[f64; 3]>,
+}
+
+/// T_base_cam as translation + unit quaternion (x, y, z, w), or a row-major 4 × 4 matrix.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraPoseConfig {
+    #[serde(default)]
+    pub translation_m: [f64; 3],
+    #[serde(default = "identity_xyzw")]
+    pub rotation_xyzw: [f64; 4],
+    pub matrix: Option<[[f64; 4]; 4]>,
+}
+
+fn identity_xyzw() -> [f64; 4] {
+    [0.0, 0.0, 0.0, 1.0]
+}
+
+impl Default for CameraPoseConfig {
+    fn default() -> Self {
+        CameraPoseConfig {
+            translation_m: [0.0; 3],
+            rotation_xyzw: identity_xyzw(),
+            matrix: None,
+        }
+    }
+}
+
+impl CameraPoseConfig {
+    pub fn isometry(&self) -> Result<Isometry3<f64>, String> {
+        if let Some(m) = &self.matrix {
+            let r = nalgebra::Matrix3::from_fn(|i, j| m[i][j]);
+            if (r.transpose() * r - nalgebra::Matrix3::identity()).norm() > 1e-6 || (r.determinant() - 1.0).abs() > 1e-6
+            {
+                return Err("camera_pose.matrix: the 3 × 3 block must be a rotation (orthonormal, det 1)".into());
+            }
+            if m[3] != [0.0, 0.0, 0.0, 1.0] {
+                return Err("camera_pose.matrix: last row must be [0, 0, 0, 1]".into());
+            }
+            return Ok(crate::dataset::isometry_from_rows(m));
+        }
+        let [x, y, z, w] = self.rotation_xyzw;
+        let q = Quaternion::new(w, x, y, z);
+        if !((q.norm() - 1.0).abs() < 1e-6) {
+            return Err(format!(
+                "camera_pose.rotation_xyzw: must be a unit quaternion (norm {})",
+                q.norm()
+            ));
+        }
+        if !self.translation_m.iter().all(|v| v.is_finite()) {
+            return Err("camera_pose.translation_m: must be finite".into());
+        }
+        Ok(Isometry3::from_parts(
+            Translation3::from(self.translation_m),
+            UnitQuaternion::from_quaternion(q),
+        ))
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OverlayConfig {
+    /// Write the overlay video here (MJPG AVI).
+    pub video: Option<PathBuf>,
+    /// Write every overlay frame as PNG into this folder.
+    pub png_dir: Option<PathBuf>,
+    /// Show a window: "auto" (when $DISPLAY or $WAYLAND_DISPLAY is set), "on", "off".
+    pub window: String,
+    /// Tip-path points kept for drawing.
+    pub tip_history: usize,
+}
+
+impl Default for OverlayConfig {
+    fn default() -> Self {
+        OverlayConfig {
+            video: None,
+            png_dir: None,
+            window: "auto".into(),
+            tip_history: 600,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VisionConfig {
+    pub intrinsics: PathBuf,
+    pub transport: Option<PathBuf>,
+    pub source: SourceConfig,
+    pub board: BoardSpec,
+    #[serde(default)]
+    pub trocar: TrocarConfig,
+    #[serde(default)]
+    pub camera_pose: CameraPoseConfig,
+    #[serde(default)]
+    pub detector: DetectorConfig,
+    #[serde(default)]
+    pub pose: PoseConfig,
+    #[serde(default)]
+    pub filter: FilterConfig,
+    #[serde(default)]
+    pub paths: Vec<TaskPathSpec>,
+    #[serde(default)]
+    pub overlay: OverlayConfig,
+}
+
+impl VisionConfig {
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let p = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            path: p.clone(),
+            reason: e.to_string(),
+        })?;
+        let mut cfg = Self::from_toml(&text).map_err(|reason| ConfigError {
+            path: p.clone(),
+            reason,
+        })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        cfg.resolve_paths(base);
+        Ok(cfg)
+    }
+
+    /// Parses and validates; the error names the field.
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        let cfg: VisionConfig = toml::from_str(text).map_err(|e| e.to_string())?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    fn resolve_paths(&mut self, base: &Path) {
+        let fix = |p: &mut PathBuf| {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        };
+        fix(&mut self.intrinsics);
+        if let Some(t) = &mut self.transport {
+            fix(t);
+        }
+        match &mut self.source {
+            SourceConfig::Video { path } | SourceConfig::Folder { path, .. } => fix(path),
+            _ => {}
+        }
+        for p in &mut self.paths {
+            if let PathShape::Polyline { file } = &mut p.shape {
+                fix(file);
+            }
+        }
+        for p in [&mut self.overlay.video, &mut self.overlay.png_dir]
+            .into_iter()
+            .flatten()
+        {
+            fix(p);
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        self.board.validate().map_err(|e| e.to_string())?;
+        self.detector.validate()?;
+        self.pose.validate()?;
+        self.filter.validate()?;
+        self.camera_pose.isometry()?;
+        if let Some(o) = self.trocar.offset_board_m {
+            if !o.iter().all(|v| v.is_finite() && v.abs() < 2.0) {
+                return Err("trocar.offset_board_m: must be finite and within ±2 m".into());
+            }
+        }
+        match &self.source {
+            SourceConfig::Folder { fps, .. } | SourceConfig::Synthetic { fps, .. }
+                if !(*fps > 0.0 && *fps <= 1000.0) =>
+            {
+                return Err(format!("source.fps: must be in (0, 1000] (got {fps})"));
+            }
+            SourceConfig::Synthetic { supersample, .. } if !(1..=16).contains(supersample) => {
+                return Err("source.supersample: must be in 1..=16".into());
+            }
+            SourceConfig::Camera { device, .. } if *device < 0 => return Err("source.device: must be >= 0".into()),
+            _ => {}
+        }
+        if !matches!(self.overlay.window.as_str(), "auto" | "on" | "off") {
+            return Err(format!(
+                "overlay.window: must be auto, on or off (got `{}`)",
+                self.overlay.window
+            ));
+        }
+        let mut names = std::collections::HashSet::new();
+        for p in &self.paths {
+            if !names.insert(&p.name) {
+                return Err(format!("paths: duplicate name `{}`", p.name));
+            }
+            if !matches!(p.shape, PathShape::Polyline { .. }) {
+                p.points_board().map_err(|e| format!("paths: {e}"))?;
+            }
+        }
+        Ok(())
+    }
+
+    pub fn trocar_in_board(&self, board: &crate::board::Board) -> Point3<f64> {
+        self.trocar
+            .offset_board_m
+            .map(Point3::from)
+            .unwrap_or_else(|| crate::dataset::default_trocar_in_board(board))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const BASE: &str = r#"
+intrinsics = "cam.yaml"
+[source]
+kind = "synthetic"
+[board]
+kind = "grid"
+dictionary = "DICT_5X5_100"
+markers_x = 5
+markers_y = 7
+marker_length_m = 0.03
+separation_m = 0.006
+"#;
+
+    #[test]
+    fn minimal_config_parses_with_defaults() {
+        let c = VisionConfig::from_toml(BASE).unwrap();
+        assert_eq!(c.filter, FilterConfig::default());
+        assert!(c.camera_pose.isometry().unwrap().translation.vector.norm() == 0.0);
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        let e = VisionConfig::from_toml(&format!("{BASE}[filter]\nprocess_noise = -1.0\n")).unwrap_err();
+        assert!(e.contains("filter.process_noise"), "{e}");
+        let e = VisionConfig::from_toml(&format!("{BASE}[camera_pose]\nrotation_xyzw = [1.0, 1.0, 0.0, 0.0]\n"))
+            .unwrap_err();
+        assert!(e.contains("camera_pose.rotation_xyzw"), "{e}");
+        let e = VisionConfig::from_toml(&BASE.replace("DICT_5X5_100", "DICT_FOO")).unwrap_err();
+        assert!(e.contains("dictionary"), "{e}");
+        let e = VisionConfig::from_toml(&format!("{BASE}[detector]\nbogus = 1\n")).unwrap_err();
+        assert!(e.contains("bogus"), "{e}");
+        let e = VisionConfig::from_toml(&BASE.replace("intrinsics = \"cam.yaml\"\n", "")).unwrap_err();
+        assert!(e.contains("intrinsics"), "{e}");
+    }
+}

@@ -1,0 +1,35 @@
+//! trocar vision: finds the marker board on the patient, turns it into the trocar position in
+//! the robot base frame (moving with breathing), and draws the AR task paths and the actual
+//! tool path over the camera image. Runs on the camera PC; links OpenCV 4.6 (contrib `aruco`).
+//!
+//! One concept per module, in pipeline order:
+//! [`source`] (camera, video, folder, synthetic) → [`detect`] (markers) → [`pose`] (T_cam_board)
+//! → [`trocar`] (base ← cam ← board ← trocar) → [`filter`] (CV Kalman, gating) → [`overlay`]
+//! (AR drawing) and [`service`] (publishing). Around them: [`board`] (board definitions and the
+//! 4.6 frame convention), [`intrinsics`] (camera model, camera_info / FileStorage YAML),
+//! [`paths`] (task paths in the board frame), [`render`] (exact supersampled synthetic camera),
+//! [`phantom`] (breathing motion), [`dataset`] (rendered image sets with ground truth),
+//! [`config`] (TOML), [`cli`].
+
+pub mod board;
+pub mod cli;
+pub mod config;
+pub mod dataset;
+pub mod detect;
+pub mod filter;
+pub mod intrinsics;
+pub mod overlay;
+pub mod paths;
+pub mod phantom;
+pub mod pose;
+pub mod render;
+pub mod service;
+pub mod source;
+pub mod trocar;
+
+pub use board::{Board, BoardSpec};
+pub use detect::{Detection, Detector, DetectorConfig};
+pub use filter::{FilterConfig, TrocarFilter};
+pub use intrinsics::Intrinsics;
+pub use pose::{estimate_pose, BoardPose, PoseConfig, PoseError};
+pub use render::{Effects, Renderer};

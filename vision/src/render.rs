@@ -1,0 +1,345 @@
+//! Synthetic camera: renders a marker board at a known pose through the distorted pinhole model.
+//!
+//! Exactness first (the accuracy sweep must measure the detector, not this renderer):
+//! * the board is a [`BoardTexture`] — an exact rectilinear colouring of the board plane built
+//!   from the OpenCV board's own object points and the dictionary's bits, so there is no
+//!   canonical image to resample;
+//! * every pixel corner (u ± ½, v ± ½) is undistorted exactly ([`Intrinsics::undistort`],
+//!   Newton to 1e-13) and intersected with the board plane (the plane ↔ normalised image map is
+//!   the homography H = [r₁ r₂ t], so the ray-plane intersection is H⁻¹·(x, y, 1));
+//! * a pixel whose four corners fall in the same texture cell lies wholly inside it (cells are
+//!   rectangles, hence convex) and takes its colour; any other pixel is supersampled S × S,
+//!   interpolating the undistorted coordinates bilinearly between its corners (error ~1e-4 px)
+//!   — this is where the sub-pixel-true edges come from.
+//!
+//! Effects, applied after the exact image (in this order): lighting (gain, offset, linear
+//! gradient), occluders (filled polygons), Gaussian blur, Gaussian noise, 8-bit quantisation.
+
+use nalgebra::{Isometry3, Matrix3, Point2};
+use opencv::core::{Mat, Scalar, CV_32F, CV_8U};
+use opencv::prelude::*;
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+use crate::intrinsics::Intrinsics;
+
+/// Grey value (0–255) of the plane outside the printed paper.
+pub const DEFAULT_BACKGROUND: u8 = 110;
+
+/// A piecewise-constant colouring of the board plane on the rectangles of a grid whose lines are
+/// at `xs` (board x, sorted) and `ys` (board y, sorted); cell (i, j) covers
+/// [xs[i−1], xs[i]) × [ys[j−1], ys[j]) with xs[−1] = −∞, xs[len] = +∞.
+#[derive(Debug, Clone)]
+pub struct BoardTexture {
+    xs: Vec<f64>,
+    ys: Vec<f64>,
+    cells: Vec<u8>,
+}
+
+/// An axis-aligned filled rectangle on the board plane (x0 < x1, y0 < y1), board frame, m.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rect {
+    pub x0: f64,
+    pub y0: f64,
+    pub x1: f64,
+    pub y1: f64,
+    pub value: u8,
+}
+
+impl BoardTexture {
+    /// Paints `rects` in order over `background` (later rectangles win).
+    pub fn from_rects(background: u8, rects: &[Rect]) -> Self {
+        let mut xs: Vec<f64> = rects.iter().flat_map(|r| [r.x0, r.x1]).collect();
+        let mut ys: Vec<f64> = rects.iter().flat_map(|r| [r.y0, r.y1]).collect();
+        for v in [&mut xs, &mut ys] {
+            v.sort_by(f64::total_cmp);
+            v.dedup_by(|a, b| (*a - *b).abs() < 1e-12);
+        }
+        let (nx, ny) = (xs.len() + 1, ys.len() + 1);
+        let mut cells = vec![background; nx * ny];
+        for r in rects {
+            let (i0, i1) = (
+                xs.partition_point(|&x| x < r.x0 - 1e-12),
+                xs.partition_point(|&x| x < r.x1 - 1e-12),
+            );
+            let (j0, j1) = (
+                ys.partition_point(|&y| y < r.y0 - 1e-12),
+                ys.partition_point(|&y| y < r.y1 - 1e-12),
+            );
+            // Cell index = breakpoints ≤ coordinate; the rectangle spans cells i0+1 ..= i1.
+            for j in j0 + 1..=j1 {
+                for i in i0 + 1..=i1 {
+                    cells[j * nx + i] = r.value;
+                }
+            }
+        }
+        BoardTexture { xs, ys, cells }
+    }
+
+    /// The cell index of a board point.
+    #[inline]
+    pub fn cell(&self, x: f64, y: f64) -> u32 {
+        let i = self.xs.partition_point(|&v| v <= x);
+        let j = self.ys.partition_point(|&v| v <= y);
+        (j * (self.xs.len() + 1) + i) as u32
+    }
+
+    #[inline]
+    pub fn value_of_cell(&self, cell: u32) -> u8 {
+        self.cells[cell as usize]
+    }
+
+    #[inline]
+    pub fn value(&self, x: f64, y: f64) -> u8 {
+        self.value_of_cell(self.cell(x, y))
+    }
+}
+
+/// A filled polygon in pixel coordinates drawn over the board (a tool, a hand, a drape).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Occluder {
+    pub polygon_px: Vec<[f64; 2]>,
+    pub value: u8,
+}
+
+/// Image degradations; the default is a perfect image.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Effects {
+    /// Multiplicative gain on the exact image.
+    pub gain: f64,
+    /// Additive offset, grey levels.
+    pub offset: f64,
+    /// Relative brightness change per image width along u and per image height along v.
+    pub gradient: [f64; 2],
+    pub occluders: Vec<Occluder>,
+    /// Gaussian blur σ, px (0 = none).
+    pub blur_sigma_px: f64,
+    /// Gaussian noise σ, grey levels.
+    pub noise_sigma: f64,
+    pub seed: u64,
+}
+
+impl Default for Effects {
+    fn default() -> Self {
+        Effects {
+            gain: 1.0,
+            offset: 0.0,
+            gradient: [0.0, 0.0],
+            occluders: Vec::new(),
+            blur_sigma_px: 0.0,
+            noise_sigma: 0.0,
+            seed: 1,
+        }
+    }
+}
+
+/// The renderer for one camera and one board; holds the undistorted pixel-corner grid.
+pub struct Renderer {
+    intrinsics: Intrinsics,
+    texture: BoardTexture,
+    supersample: usize,
+    /// Undistorted normalised coordinates of pixel corners, (W+1)×(H+1), row-major.
+    corners: Vec<[f64; 2]>,
+}
+
+impl Renderer {
+    /// `supersample` S: edge pixels are averaged over S×S samples (8 gives 1/64 grey levels).
+    pub fn new(intrinsics: Intrinsics, texture: BoardTexture, supersample: usize) -> Self {
+        let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
+        let mut corners = Vec::with_capacity((w + 1) * (h + 1));
+        for j in 0..=h {
+            for i in 0..=w {
+                let (x, y) = intrinsics.pixel_to_normalized(i as f64 - 0.5, j as f64 - 0.5);
+                corners.push([x, y]);
+            }
+        }
+        Renderer {
+            intrinsics,
+            texture,
+            supersample: supersample.max(1),
+            corners,
+        }
+    }
+
+    pub fn intrinsics(&self) -> &Intrinsics {
+        &self.intrinsics
+    }
+
+    pub fn texture(&self) -> &BoardTexture {
+        &self.texture
+    }
+
+    /// The exact (noise-free) image as f32 grey levels.
+    pub fn render_exact(&self, t_cam_board: &Isometry3<f64>) -> opencv::Result<Mat> {
+        let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
+        let r = t_cam_board.rotation.to_rotation_matrix();
+        let t = t_cam_board.translation.vector;
+        let hom = Matrix3::from_columns(&[r.matrix().column(0).into_owned(), r.matrix().column(1).into_owned(), t]);
+        let hinv = hom.try_inverse().unwrap_or_else(Matrix3::zeros);
+        let tex = &self.texture;
+        // u32::MAX marks a corner whose ray misses the board plane (behind the camera).
+        const MISS: u32 = u32::MAX;
+        let board_point = |x: f64, y: f64| -> Option<(f64, f64)> {
+            let a = hinv[(0, 0)] * x + hinv[(0, 1)] * y + hinv[(0, 2)];
+            let b = hinv[(1, 0)] * x + hinv[(1, 1)] * y + hinv[(1, 2)];
+            let c = hinv[(2, 0)] * x + hinv[(2, 1)] * y + hinv[(2, 2)];
+            (c > 1e-12).then(|| (a / c, b / c))
+        };
+        let background = tex.value(f64::INFINITY, f64::INFINITY);
+        let sample = |x: f64, y: f64| -> u8 { board_point(x, y).map_or(background, |(bx, by)| tex.value(bx, by)) };
+        let corner_cells: Vec<u32> = self
+            .corners
+            .iter()
+            .map(|&[x, y]| board_point(x, y).map_or(MISS, |(bx, by)| tex.cell(bx, by)))
+            .collect();
+        let mut out = Mat::new_rows_cols_with_default(h as i32, w as i32, CV_32F, Scalar::all(0.0))?;
+        let data = out.data_typed_mut::<f32>()?;
+        let s = self.supersample;
+        let inv = 1.0 / (s * s) as f64;
+        let stride = w + 1;
+        for j in 0..h {
+            for i in 0..w {
+                let k = [
+                    j * stride + i,
+                    j * stride + i + 1,
+                    (j + 1) * stride + i,
+                    (j + 1) * stride + i + 1,
+                ];
+                let c0 = corner_cells[k[0]];
+                let uniform = c0 != MISS && k[1..].iter().all(|&q| corner_cells[q] == c0);
+                data[j * w + i] = if uniform {
+                    tex.value_of_cell(c0) as f32
+                } else {
+                    let [p00, p10, p01, p11] = k.map(|q| self.corners[q]);
+                    let mut acc = 0.0;
+                    for sj in 0..s {
+                        let b = (sj as f64 + 0.5) / s as f64;
+                        for si in 0..s {
+                            let a = (si as f64 + 0.5) / s as f64;
+                            let x =
+                                (1.0 - b) * ((1.0 - a) * p00[0] + a * p10[0]) + b * ((1.0 - a) * p01[0] + a * p11[0]);
+                            let y =
+                                (1.0 - b) * ((1.0 - a) * p00[1] + a * p10[1]) + b * ((1.0 - a) * p01[1] + a * p11[1]);
+                            acc += sample(x, y) as f64;
+                        }
+                    }
+                    (acc * inv) as f32
+                };
+            }
+        }
+        Ok(out)
+    }
+
+    /// The rendered 8-bit grey image with `effects`.
+    pub fn render(&self, t_cam_board: &Isometry3<f64>, effects: &Effects) -> opencv::Result<Mat> {
+        let mut img = self.render_exact(t_cam_board)?;
+        apply_effects(&mut img, &self.intrinsics, effects)?;
+        let mut out = Mat::default();
+        img.convert_to(&mut out, CV_8U, 1.0, 0.0)?; // saturating, rounds to nearest
+        Ok(out)
+    }
+
+    /// Where the renderer puts a board point (px), for tests and ground truth.
+    pub fn project_board_point(&self, t_cam_board: &Isometry3<f64>, x: f64, y: f64) -> Option<Point2<f64>> {
+        self.intrinsics
+            .project(&(t_cam_board * nalgebra::Point3::new(x, y, 0.0)).coords)
+    }
+}
+
+fn apply_effects(img: &mut Mat, intr: &Intrinsics, e: &Effects) -> opencv::Result<()> {
+    let (w, h) = (intr.width as usize, intr.height as usize);
+    if e.gain != 1.0 || e.offset != 0.0 || e.gradient != [0.0, 0.0] {
+        let data = img.data_typed_mut::<f32>()?;
+        for j in 0..h {
+            for i in 0..w {
+                let g = 1.0
+                    + e.gradient[0] * (i as f64 - w as f64 / 2.0) / w as f64
+                    + e.gradient[1] * (j as f64 - h as f64 / 2.0) / h as f64;
+                let v = &mut data[j * w + i];
+                *v = (*v as f64 * e.gain * g + e.offset) as f32;
+            }
+        }
+    }
+    for occ in &e.occluders {
+        let pts: opencv::core::Vector<opencv::core::Point> = occ
+            .polygon_px
+            .iter()
+            .map(|p| opencv::core::Point::new(p[0].round() as i32, p[1].round() as i32))
+            .collect();
+        let polys = opencv::core::Vector::<opencv::core::Vector<opencv::core::Point>>::from_iter([pts]);
+        opencv::imgproc::fill_poly_def(img, &polys, Scalar::all(occ.value as f64))?;
+    }
+    if e.blur_sigma_px > 0.0 {
+        let mut blurred = Mat::default();
+        opencv::imgproc::gaussian_blur_def(img, &mut blurred, opencv::core::Size::new(0, 0), e.blur_sigma_px)?;
+        *img = blurred;
+    }
+    if e.noise_sigma > 0.0 {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(e.seed);
+        for v in img.data_typed_mut::<f32>()? {
+            let u1: f64 = rng.random_range(1e-12..1.0);
+            let u2: f64 = rng.random_range(0.0..1.0);
+            *v += (e.noise_sigma * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn texture_paints_rectangles_in_order() {
+        let t = BoardTexture::from_rects(
+            7,
+            &[
+                Rect {
+                    x0: 0.0,
+                    y0: 0.0,
+                    x1: 1.0,
+                    y1: 1.0,
+                    value: 255,
+                },
+                Rect {
+                    x0: 0.25,
+                    y0: 0.25,
+                    x1: 0.5,
+                    y1: 0.5,
+                    value: 0,
+                },
+            ],
+        );
+        assert_eq!(t.value(-0.1, 0.5), 7);
+        assert_eq!(t.value(0.1, 0.1), 255);
+        assert_eq!(t.value(0.3, 0.3), 0);
+        assert_eq!(t.value(0.6, 0.3), 255);
+        assert_eq!(t.value(1.01, 0.3), 7);
+    }
+
+    #[test]
+    fn a_half_covered_pixel_gets_the_average() {
+        // A black half-plane x < 0 seen fronto-parallel: with f = 100 px at 1 m, x = 0 maps to
+        // u = cx; put cx on a pixel centre so that pixel is exactly half black.
+        let mut intr = Intrinsics::pinhole(8, 4, 100.0);
+        intr.cx = 3.0;
+        intr.cy = 1.5;
+        let tex = BoardTexture::from_rects(
+            255,
+            &[Rect {
+                x0: -1.0,
+                y0: -1.0,
+                x1: 0.0,
+                y1: 1.0,
+                value: 0,
+            }],
+        );
+        let r = Renderer::new(intr, tex, 8);
+        let img = r.render_exact(&Isometry3::translation(0.0, 0.0, 1.0)).unwrap();
+        let row: Vec<f32> = (0..8).map(|i| *img.at_2d::<f32>(1, i).unwrap()).collect();
+        assert_eq!(row[2], 0.0);
+        assert!((row[3] - 127.5).abs() < 1e-3, "{row:?}");
+        assert_eq!(row[4], 255.0);
+    }
+}

@@ -1,0 +1,175 @@
+//! The `trocar-vision` binary: `detect --json` on rendered images, bad inputs, and the
+//! cross-check against opencv-contrib-python on the same images.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use trocar_vision::board::BoardSpec;
+use trocar_vision::dataset::{self, Sequence, View};
+use trocar_vision::render::Effects;
+
+const BIN: &str = env!("CARGO_BIN_EXE_trocar-vision");
+
+fn render_set(dir: &Path, views: &[View]) -> dataset::GroundTruth {
+    let fx = |i: usize| Effects {
+        noise_sigma: 2.0,
+        blur_sigma_px: 0.6,
+        seed: i as u64,
+        ..Effects::default()
+    };
+    dataset::write_dataset(
+        dir,
+        &dataset::camera_720p(),
+        &BoardSpec::default_grid(),
+        None,
+        Sequence::Views(views),
+        4,
+        &fx,
+    )
+    .unwrap()
+}
+
+fn detect_json(dir: &Path, images: &[PathBuf]) -> (i32, serde_json::Value, String) {
+    let out = Command::new(BIN)
+        .args(["detect", "--json", "--board"])
+        .arg(dir.join("board.toml"))
+        .arg("--intrinsics")
+        .arg(dir.join("intrinsics.yaml"))
+        .args(images)
+        .output()
+        .unwrap();
+    let v = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
+    (
+        out.status.code().unwrap_or(-1),
+        v,
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+#[test]
+fn detect_json_prints_ids_pose_reprojection_and_trocar_matching_ground_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let gt = render_set(dir.path(), &[View::new(0.4, 30.0, 45.0)]);
+    let (code, v, err) = detect_json(dir.path(), &[dir.path().join("frame_00000.png")]);
+    assert_eq!(code, 0, "{err}");
+    let r = &v[0];
+    assert_eq!(r["ids"].as_array().unwrap().len(), 35);
+    assert!(r["reprojection_error_px"].as_f64().unwrap() < 0.5);
+    let t: Vec<Vec<f64>> = serde_json::from_value(r["t_cam_board"].clone()).unwrap();
+    for i in 0..3 {
+        assert!(
+            (t[i][3] - gt.frames[0].t_cam_board[i][3]).abs() < 1e-3,
+            "translation row {i}"
+        );
+    }
+    let p: Vec<f64> = serde_json::from_value(r["trocar_cam_m"].clone()).unwrap();
+    let e = (0..3)
+        .map(|i| (p[i] - gt.frames[0].trocar_cam_m[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(e < 1e-3, "trocar error {e} m");
+}
+
+#[test]
+fn bad_inputs_give_named_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    render_set(dir.path(), &[View::new(0.4, 0.0, 0.0)]);
+    // Empty file, unreadable file, missing board (blank image).
+    let empty = dir.path().join("empty.png");
+    std::fs::write(&empty, b"").unwrap();
+    let junk = dir.path().join("junk.png");
+    std::fs::write(&junk, b"garbage").unwrap();
+    let blank = dir.path().join("blank.png");
+    let img = opencv::core::Mat::new_rows_cols_with_default(720, 1280, opencv::core::CV_8UC1, 200.into()).unwrap();
+    opencv::imgcodecs::imwrite_def(&blank, &img).unwrap();
+    let (code, v, _) = detect_json(
+        dir.path(),
+        &[
+            empty.clone(),
+            junk.clone(),
+            blank.clone(),
+            dir.path().join("frame_00000.png"),
+        ],
+    );
+    assert_eq!(code, 3, "some images failed");
+    let errs: Vec<String> = (0..3)
+        .map(|i| v[i]["error"].as_str().unwrap_or("").to_string())
+        .collect();
+    assert!(
+        errs[0].contains("empty.png") && errs[0].contains("unreadable or empty"),
+        "{}",
+        errs[0]
+    );
+    assert!(errs[1].contains("junk.png"), "{}", errs[1]);
+    assert!(errs[2].contains("board not found"), "{}", errs[2]);
+    assert_eq!(v[3]["ok"], true);
+    // Wrong intrinsics file: exit 1 with the file and field named.
+    let bad = dir.path().join("bad.yaml");
+    std::fs::write(
+        &bad,
+        "image_width: 1280\nimage_height: 720\ncamera_matrix:\n  data: [1, 2, 3]\n",
+    )
+    .unwrap();
+    let out = Command::new(BIN)
+        .args(["detect", "--board"])
+        .arg(dir.path().join("board.toml"))
+        .arg("--intrinsics")
+        .arg(&bad)
+        .arg(&blank)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr.contains("bad.yaml") && stderr.contains("camera_matrix"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn crosscheck_against_opencv_contrib_python_same_ids_and_poses() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let python = root.join(".venv/bin/python");
+    assert!(
+        python.is_file(),
+        "{} missing: create the project venv and `.venv/bin/pip install 'opencv-contrib-python-headless==4.10.0.84'`",
+        python.display()
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let views = [
+        View::new(0.3, 0.0, 0.0),
+        View::new(0.4, 40.0, 30.0),
+        View::new(0.6, 55.0, 120.0),
+        View::new(0.8, 20.0, 200.0),
+    ];
+    let gt = render_set(dir.path(), &views);
+    let images: Vec<PathBuf> = gt.frames.iter().map(|f| dir.path().join(&f.file)).collect();
+    let (code, v, err) = detect_json(dir.path(), &images);
+    assert_eq!(code, 0, "{err}");
+    let json = dir.path().join("rust.json");
+    std::fs::write(&json, serde_json::to_string(&v).unwrap()).unwrap();
+    let out = Command::new(&python)
+        .arg(root.join("scripts/vision/crosscheck.py"))
+        .arg("--dataset")
+        .arg(dir.path())
+        .arg("--rust-json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    eprintln!("{stdout}");
+    assert_ne!(
+        out.status.code(),
+        Some(2),
+        "cross-check setup problem (install opencv-contrib-python-headless into .venv): {stderr}"
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "Rust and OpenCV-Python disagree:\n{stdout}\n{stderr}"
+    );
+    assert!(stdout.contains("\"same_ids\": true"));
+}
