@@ -1,5 +1,5 @@
-//! `trocar-control`: the control-side command line (robot model tools today; simulator,
-//! daemon and reproductions as their issues land).
+//! `trocar-control`: the control-side command line — robot model tools, the simulator, the
+//! papers' reproductions, the FRI daemon and its robot emulator.
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -31,9 +31,10 @@ enum Command {
     /// Test helper: publish a constant TrocarEstimate like a vision process.
     #[command(hide = true)]
     VisionStub(cli::sim_robot::VisionStubArgs),
-    /// The demo: today it shows the shipped LWR4+ model; the simulated surgical run arrives with
-    /// the simulator, controller and pipeline issues.
-    Demo,
+    /// Run every paper's experiment and write a Markdown report with figures.
+    Reproduce(cli::reproduce::ReproduceArgs),
+    /// The demo on the built-in simulator: breathing trocar, nurse push, `secs`; writes a run folder.
+    Demo(cli::demo::DemoArgs),
 }
 
 fn main() {
@@ -45,7 +46,8 @@ fn main() {
         Command::SimRobot(args) => cli::sim_robot::run(args),
         Command::Ctl(args) => cli::ctl::run(args),
         Command::VisionStub(args) => cli::sim_robot::run_vision_stub(args),
-        Command::Demo => cli::model::demo(),
+        Command::Reproduce(args) => cli::reproduce::run(args),
+        Command::Demo(args) => cli::demo::run(args),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -116,7 +116,12 @@ fn accumulate(lines: &[ShaftLine], keep: impl Fn(&ShaftLine) -> bool) -> (Matrix
 }
 
 /// Solve with the conditioning check; `(p, spread_rad)`.
-fn intersect(a: &Matrix3<f64>, b: &Vector3<f64>, n: usize, cfg: &RegistrationConfig) -> Result<(Vector3<f64>, f64), RegistrationError> {
+fn intersect(
+    a: &Matrix3<f64>,
+    b: &Vector3<f64>,
+    n: usize,
+    cfg: &RegistrationConfig,
+) -> Result<(Vector3<f64>, f64), RegistrationError> {
     if n < cfg.min_lines.max(2) {
         return Err(RegistrationError::TooFewLines {
             found: n,
@@ -132,10 +137,13 @@ fn intersect(a: &Matrix3<f64>, b: &Vector3<f64>, n: usize, cfg: &RegistrationCon
             required_deg: cfg.min_spread_rad.to_degrees(),
         });
     }
-    let p = m.try_inverse().map(|inv| inv * (b / n as f64)).ok_or(RegistrationError::IllConditioned {
-        spread_deg: 0.0,
-        required_deg: cfg.min_spread_rad.to_degrees(),
-    })?;
+    let p = m
+        .try_inverse()
+        .map(|inv| inv * (b / n as f64))
+        .ok_or(RegistrationError::IllConditioned {
+            spread_deg: 0.0,
+            required_deg: cfg.min_spread_rad.to_degrees(),
+        })?;
     Ok((p, spread))
 }
 

@@ -18,9 +18,21 @@ pub struct Experiment {
     pub paper: &'static str,
     pub title: &'static str,
     pub scenario: &'static str,
-    pub controllers: &'static [&'static str],
+    pub controllers: &'static [Variant],
     /// 000 Table I numbers for (baseline, compensated), as printed (units as in the paper).
     pub paper_numbers: Option<PaperRow>,
+}
+
+/// A controller with its gains: `gains` is TOML for `[controller.gains]` ("" = the paper's).
+#[derive(Clone, Copy)]
+pub struct Variant {
+    pub label: &'static str,
+    pub name: &'static str,
+    pub gains: &'static str,
+}
+
+const fn paper(name: &'static str) -> Variant {
+    Variant { label: name, name, gains: "" }
 }
 
 #[derive(Clone, Copy)]
@@ -35,9 +47,30 @@ const TABLE_I_LINE: PaperRow = PaperRow { trajectory_rmse: (0.058, 0.009), traje
 const TABLE_I_SINE: PaperRow = PaperRow { trajectory_rmse: (0.073, 0.030), trajectory_max: (4.719, 1.787), rcm_rmse: (0.329, 0.302), rcm_max: (19.759, 17.709) };
 const TABLE_I_HELIX: PaperRow = PaperRow { trajectory_rmse: (0.095, 0.059), trajectory_max: (5.159, 2.616), rcm_rmse: (0.422, 0.398), rcm_max: (19.199, 18.55) };
 
-const NEURAL: &[&str] = &["decoupled", "neural-admittance"];
-const HUMAN_ROBOT: &[&str] = &["dcac", "ihrcc"];
-const SAFETY: &[&str] = &["ccc", "secs"];
+const NEURAL: &[Variant] = &[paper("decoupled"), paper("neural-admittance")];
+const HUMAN_ROBOT: &[Variant] = &[paper("dcac"), paper("ihrcc")];
+const SAFETY: &[Variant] = &[paper("ccc"), paper("secs")];
+const SECS: &[Variant] = &[paper("secs")];
+/// Every controller with the papers' gains, and the two best with gains tuned on this scenario
+/// (a stiffer swivel spring, a larger fuzzy bound; docs/results.md says which goals they meet).
+const GOALS: &[Variant] = &[
+    paper("decoupled"),
+    paper("neural-admittance"),
+    paper("dcac"),
+    paper("ihrcc"),
+    paper("ccc"),
+    paper("secs"),
+    Variant {
+        label: "ihrcc (tuned)",
+        name: "ihrcc",
+        gains: "rcm_stiffness = [3000.0, 3000.0, 3000.0]\nrcm_damping = [30.0, 30.0, 30.0]\nfuzzy.bound = [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n",
+    },
+    Variant {
+        label: "secs (tuned)",
+        name: "secs",
+        gains: "swivel.k_psi = 600.0\nswivel.d_psi = 20.0\nfuzzy.bound = [5.0, 5.0, 5.0, 0.5, 0.5, 0.5]\n",
+    },
+];
 
 /// The experiments, in report order.
 pub const EXPERIMENTS: &[Experiment] = &[
@@ -50,10 +83,10 @@ pub const EXPERIMENTS: &[Experiment] = &[
     Experiment { id: "001_nurse_push", paper: "001", title: "Fig. 10, fixed pose, nurse pushes the elbow", scenario: "001_nurse_push.toml", controllers: HUMAN_ROBOT, paper_numbers: None },
     Experiment { id: "001_teleop", paper: "001", title: "Fig. 11, teleoperated tasks", scenario: "001_teleop.toml", controllers: HUMAN_ROBOT, paper_numbers: None },
     Experiment { id: "002_fixed_pose_hand", paper: "002", title: "Fig. 7, fixed pose with hand interaction", scenario: "002_fixed_pose_hand.toml", controllers: SAFETY, paper_numbers: None },
-    Experiment { id: "002_half_ellipse", paper: "002", title: "Fig. 8 (I), half-ellipse task", scenario: "002_half_ellipse.toml", controllers: &["secs"], paper_numbers: None },
-    Experiment { id: "002_sine", paper: "002", title: "Fig. 8 (II), sine task", scenario: "002_sine.toml", controllers: &["secs"], paper_numbers: None },
-    Experiment { id: "002_triangle", paper: "002", title: "Fig. 8 (III), triangle task", scenario: "002_triangle.toml", controllers: &["secs"], paper_numbers: None },
-    Experiment { id: "goals", paper: "goals", title: "realistic breathing (10 mm, 0.25 Hz), nurse push and model error", scenario: "goals.toml", controllers: &["dcac", "ihrcc", "ccc", "secs", "decoupled", "neural-admittance"], paper_numbers: None },
+    Experiment { id: "002_half_ellipse", paper: "002", title: "Fig. 8 (I), half-ellipse task", scenario: "002_half_ellipse.toml", controllers: SECS, paper_numbers: None },
+    Experiment { id: "002_sine", paper: "002", title: "Fig. 8 (II), sine task", scenario: "002_sine.toml", controllers: SECS, paper_numbers: None },
+    Experiment { id: "002_triangle", paper: "002", title: "Fig. 8 (III), triangle task", scenario: "002_triangle.toml", controllers: SECS, paper_numbers: None },
+    Experiment { id: "goals", paper: "goals", title: "realistic breathing (10 mm, 0.25 Hz), nurse push and model error", scenario: "goals.toml", controllers: GOALS, paper_numbers: None },
 ];
 
 /// Result of one controller on one experiment.
@@ -69,12 +102,13 @@ pub fn run_experiment(exp: &Experiment, scenarios: &Path, out: &Path, options: &
     let scenario = Scenario::from_file(&path).with_context(|| format!("scenario {}", path.display()))?;
     exp.controllers
         .iter()
-        .map(|name| {
-            let mut controller = registry::build(name, None, scenario.nominal.clone())?;
+        .map(|v| {
+            let gains: Option<toml::Table> = if v.gains.is_empty() { None } else { Some(v.gains.parse()?) };
+            let mut controller = registry::build(v.name, gains.as_ref(), scenario.nominal.clone())?;
             let run = run_with_controller(&scenario, controller.as_mut(), options)?;
-            let folder = out.join(exp.id).join(name);
+            let folder = out.join(exp.id).join(v.label.replace(' ', "_").replace(['(', ')'], ""));
             write_run(&run, &scenario, &folder)?;
-            Ok(RunResult { controller: name.to_string(), metrics: run.metrics, folder })
+            Ok(RunResult { controller: v.label.to_string(), metrics: run.metrics, folder })
         })
         .collect()
 }
@@ -111,6 +145,22 @@ pub fn render(results: &[(&Experiment, Vec<RunResult>)], report_dir: &Path, comm
                 m.swivel_rad.max,
                 m.swivel_rad.time_outside_band_s
             );
+        }
+        if exp.id == "goals" {
+            let _ = writeln!(s, "\nGoals (controllers issue): RCM RMSE ≤ 1 mm and max ≤ 3 mm, tip RMSE ≤ 1 mm, ‖F_e‖ RMS ≤ 1 N.\n");
+            for r in runs {
+                let m = &r.metrics;
+                let ok = |b: bool| if b { "met" } else { "**not met**" };
+                let _ = writeln!(
+                    s,
+                    "- `{}`: RCM RMSE {}, RCM max {}, tip RMSE {}, force RMS {}",
+                    r.controller,
+                    ok(m.rcm_error_m.rmse <= 1e-3),
+                    ok(m.rcm_error_m.max <= 3e-3),
+                    ok(m.tip_error_m.rmse <= 1e-3),
+                    ok(m.wall_force_n.rmse <= 1.0)
+                );
+            }
         }
         if let Some(p) = exp.paper_numbers {
             let _ = writeln!(s, "\nPaper (000 Table I, units as printed; the table mixes scales: RMSE and max differ by ~50×): trajectory RMSE {} → {}, max {} → {}; RCM RMSE {} → {}, max {} → {} (Null → Neural).", p.trajectory_rmse.0, p.trajectory_rmse.1, p.trajectory_max.0, p.trajectory_max.1, p.rcm_rmse.0, p.rcm_rmse.1, p.rcm_max.0, p.rcm_max.1);

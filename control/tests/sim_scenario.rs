@@ -8,8 +8,11 @@ fn scenarios_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios")
 }
 
+/// The demo scenario with the plain joint hold, whose gains the bad-field cases below edit.
 fn demo() -> String {
-    std::fs::read_to_string(scenarios_dir().join("demo.toml")).unwrap()
+    let text = std::fs::read_to_string(scenarios_dir().join("demo.toml")).unwrap();
+    let i = text.find("[controller]").expect("demo has a [controller] table");
+    format!("{}[controller]\nname = \"joint-pd-gravity\"\n", &text[..i])
 }
 
 /// Load `text`, expecting an error naming `field`.

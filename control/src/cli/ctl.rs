@@ -52,7 +52,11 @@ pub fn run(args: CtlArgs) -> Result<()> {
                 }
                 std::thread::sleep(Duration::from_millis(5));
             }
-            bail!("no telemetry within {} s (is the daemon running with prefix '{}'?)", args.timeout_s, args.iox_prefix);
+            bail!(
+                "no telemetry within {} s (is the daemon running with prefix '{}'?)",
+                args.timeout_s,
+                args.iox_prefix
+            );
         }
     };
     let mut replies = transport.subscriber::<Reply>()?;
@@ -76,5 +80,9 @@ pub fn run(args: CtlArgs) -> Result<()> {
         }
         std::thread::sleep(Duration::from_millis(2));
     }
-    bail!("no reply within {} s (is the daemon running with prefix '{}'?)", args.timeout_s, args.iox_prefix)
+    bail!(
+        "no reply within {} s (is the daemon running with prefix '{}'?)",
+        args.timeout_s,
+        args.iox_prefix
+    )
 }

@@ -147,12 +147,3 @@ fn print_chain(chain: &Chain) {
             .join(", ")
     );
 }
-
-/// Placeholder demo until the simulator issue lands.
-pub fn demo() -> Result<()> {
-    let chain = load(&None, LWR4PLUS_BASE, LWR4PLUS_TIP, &[])?;
-    print_chain(&chain);
-    println!();
-    println!("not yet: the simulated surgical demo needs the simulator, controllers and pipeline issues; this build only has the robot model.");
-    Ok(())
-}

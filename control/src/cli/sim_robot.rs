@@ -78,11 +78,17 @@ fn estimate(position: [f64; 3], velocity: [f64; 3]) -> TrocarEstimate {
 pub fn run(args: SimRobotArgs) -> Result<()> {
     let scenario = Scenario::from_file(&args.scenario).map_err(|e| anyhow!("{}: {e}", args.scenario.display()))?;
     let every = if args.publish_trocar_hz > 0.0 {
-        (scenario.spec.rates.control_hz / args.publish_trocar_hz).round().max(1.0) as u32
+        (scenario.spec.rates.control_hz / args.publish_trocar_hz)
+            .round()
+            .max(1.0) as u32
     } else {
         0
     };
-    let transport = if every > 0 { Some(Transport::new(&iox_config(&args.iox_prefix))?) } else { None };
+    let transport = if every > 0 {
+        Some(Transport::new(&iox_config(&args.iox_prefix))?)
+    } else {
+        None
+    };
     let mut publisher: Option<Publisher<TrocarEstimate>> = match &transport {
         Some(t) => Some(t.publisher().context("trocar_estimate publisher")?),
         None => None,

@@ -341,14 +341,21 @@ impl DaemonConfig {
         positive("robot.recv_timeout_ms", r.recv_timeout_ms)?;
         positive("robot.comm_timeout_ms", r.comm_timeout_ms)?;
         if r.model_source == ModelSource::Krc && r.backend == Backend::Sim {
-            return fail("robot.model_source", "\"krc\" needs the fri backend (the packet carries M and g)");
+            return fail(
+                "robot.model_source",
+                "\"krc\" needs the fri backend (the packet carries M and g)",
+            );
         }
         let known = crate::controller::registry::CONTROLLERS.iter().map(|(n, _)| *n);
         if !known.clone().any(|n| n == self.controller.name) {
             let names: Vec<&str> = known.collect();
             return fail(
                 "controller.name",
-                format!("unknown controller '{}' (one of {})", self.controller.name, names.join(", ")),
+                format!(
+                    "unknown controller '{}' (one of {})",
+                    self.controller.name,
+                    names.join(", ")
+                ),
             );
         }
         positive("operator.scale", self.operator.scale)?;
@@ -368,7 +375,10 @@ impl DaemonConfig {
         }
         let needs_transport = t.source == TrocarSource::Transport || self.operator.source == OperatorSource::Master;
         if needs_transport && !self.run.transport {
-            return fail("run.transport", "is false but trocar.source or operator.source needs the transport");
+            return fail(
+                "run.transport",
+                "is false but trocar.source or operator.source needs the transport",
+            );
         }
         let s = &self.safety;
         if !(s.torque_fraction > 0.0 && s.torque_fraction <= 1.0) {
@@ -393,7 +403,10 @@ impl DaemonConfig {
         if g.duration_s * g.sample_hz > super::state_machine::MAX_SHAFT_LINES as f64 {
             return fail(
                 "registration.sample_hz",
-                format!("duration_s × sample_hz must be ≤ {}", super::state_machine::MAX_SHAFT_LINES),
+                format!(
+                    "duration_s × sample_hz must be ≤ {}",
+                    super::state_machine::MAX_SHAFT_LINES
+                ),
             );
         }
         positive("registration.min_spread_deg", g.min_spread_deg)?;
@@ -409,7 +422,10 @@ impl DaemonConfig {
             positive("run.duration_s", d)?;
         }
         if u.telemetry_every == 0 || u.log_every == 0 {
-            return fail("run.telemetry_every", "run.telemetry_every and run.log_every must be ≥ 1");
+            return fail(
+                "run.telemetry_every",
+                "run.telemetry_every and run.log_every must be ≥ 1",
+            );
         }
         if !(64..=1 << 22).contains(&u.log_ring_capacity) {
             return fail("run.log_ring_capacity", "must be in 64..=4194304");

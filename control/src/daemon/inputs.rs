@@ -8,27 +8,95 @@ use anyhow::{Context, Result};
 use nalgebra::{Matrix3, Vector3};
 use trocar_shared::{Command, ControlTelemetry, MasterState, Publisher, Reply, Subscriber, Transport, TrocarEstimate};
 
-/// The transport ports of the loop (created in the loop thread: iceoryx2 ports are not `Send`).
+/// A message the loop hands to the publisher thread.
+#[derive(Clone, Copy, Debug)]
+pub enum Outgoing {
+    Telemetry(ControlTelemetry),
+    Reply(Reply),
+}
+
+/// The loop's inputs from the transport (subscribers: `receive()` is non-blocking and
+/// allocation-free) and its outbox. Publishing goes through a bounded SPSC ring to a publisher
+/// thread because an iceoryx2 `publish()` allocates once per call (measured by
+/// `tests/daemon_no_alloc.rs`); the ring drops and counts instead of blocking.
+/// Created in the loop thread (iceoryx2 ports are not `Send`).
 pub struct TransportIo {
     pub trocar: Subscriber<TrocarEstimate>,
     pub master: Subscriber<MasterState>,
     pub command: Subscriber<Command>,
-    pub reply: Publisher<Reply>,
-    pub telemetry: Publisher<ControlTelemetry>,
+    outbox: rtrb::Producer<Outgoing>,
+    /// Messages dropped because the outbox was full.
+    pub outbox_dropped: u64,
     _transport: Transport,
 }
 
 impl TransportIo {
     pub fn new(config: &trocar_shared::Config) -> Result<Self> {
         let transport = Transport::new(config).context("transport")?;
+        let (outbox, rx) = rtrb::RingBuffer::new(256);
+        let publisher_config = config.clone();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        std::thread::Builder::new()
+            .name("trocar-publisher".into())
+            .spawn(move || publisher_thread(publisher_config, rx, ready_tx))?;
+        ready_rx.recv().context("publisher thread")??;
         Ok(Self {
             trocar: transport.subscriber().context("trocar_estimate subscriber")?,
             master: transport.subscriber().context("master_state subscriber")?,
             command: transport.subscriber().context("command subscriber")?,
-            reply: transport.publisher().context("reply publisher")?,
-            telemetry: transport.publisher().context("control_telemetry publisher")?,
+            outbox,
+            outbox_dropped: 0,
             _transport: transport,
         })
+    }
+
+    /// Hand a message to the publisher thread; never blocks (full: dropped and counted).
+    pub fn send(&mut self, message: Outgoing) {
+        if self.outbox.push(message).is_err() {
+            self.outbox_dropped += 1;
+        }
+    }
+}
+
+/// Publishes what the loop hands over: every reply, and the newest telemetry of each batch
+/// (latest-value semantics, like the transport itself). Ends when the loop drops its outbox.
+fn publisher_thread(
+    config: trocar_shared::Config,
+    mut rx: rtrb::Consumer<Outgoing>,
+    ready: std::sync::mpsc::Sender<Result<()>>,
+) {
+    let ports = Transport::new(&config).map_err(anyhow::Error::from).and_then(|t| {
+        let telemetry: Publisher<ControlTelemetry> = t.publisher()?;
+        let reply: Publisher<Reply> = t.publisher()?;
+        Ok((t, telemetry, reply))
+    });
+    let (_transport, mut telemetry, mut reply) = match ports {
+        Ok(p) => {
+            let _ = ready.send(Ok(()));
+            p
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return;
+        }
+    };
+    loop {
+        let mut newest = None;
+        while let Ok(m) = rx.pop() {
+            match m {
+                Outgoing::Telemetry(t) => newest = Some(t),
+                Outgoing::Reply(r) => {
+                    let _ = reply.publish(&r);
+                }
+            }
+        }
+        if let Some(t) = newest {
+            let _ = telemetry.publish(&t);
+        }
+        if rx.is_abandoned() && rx.is_empty() {
+            return;
+        }
+        std::thread::sleep(std::time::Duration::from_micros(500));
     }
 }
 
@@ -37,9 +105,13 @@ impl TransportIo {
 pub enum TrocarStatus {
     Fresh,
     /// Older than `max_age` (or lost): the last good value is used.
-    Frozen { age_s: f64 },
+    Frozen {
+        age_s: f64,
+    },
     /// Older than `stop_age`.
-    Timeout { age_s: f64 },
+    Timeout {
+        age_s: f64,
+    },
     /// A candidate with NaN/Inf (never used).
     NonFinite,
     /// Nothing good received yet.
@@ -79,7 +151,11 @@ impl TrocarTracker {
     }
 
     /// The trocar to use this tick (position, velocity) and its status.
-    pub fn update(&mut self, candidate: Option<TrocarCandidate>, now_ns: u64) -> (Vector3<f64>, Vector3<f64>, TrocarStatus) {
+    pub fn update(
+        &mut self,
+        candidate: Option<TrocarCandidate>,
+        now_ns: u64,
+    ) -> (Vector3<f64>, Vector3<f64>, TrocarStatus) {
         let mut non_finite = false;
         if let Some(c) = candidate {
             let finite = c.position.iter().chain(c.velocity.iter()).all(|x| x.is_finite());
@@ -90,7 +166,15 @@ impl TrocarTracker {
             }
         }
         let Some((p, v, stamp)) = self.good else {
-            return (Vector3::zeros(), Vector3::zeros(), if non_finite { TrocarStatus::NonFinite } else { TrocarStatus::Missing });
+            return (
+                Vector3::zeros(),
+                Vector3::zeros(),
+                if non_finite {
+                    TrocarStatus::NonFinite
+                } else {
+                    TrocarStatus::Missing
+                },
+            );
         };
         let age = now_ns.saturating_sub(stamp);
         let age_s = age as f64 * 1e-9;
@@ -104,7 +188,11 @@ impl TrocarTracker {
             TrocarStatus::Fresh
         };
         // A frozen trocar does not move: its last velocity would extrapolate it away.
-        let v = if status == TrocarStatus::Fresh { v } else { Vector3::zeros() };
+        let v = if status == TrocarStatus::Fresh {
+            v
+        } else {
+            Vector3::zeros()
+        };
         (p, v, status)
     }
 }
@@ -140,7 +228,11 @@ impl Operator {
     /// Teleop starts at the current tip.
     pub fn start(&mut self, tip: &Vector3<f64>, now_s: f64) {
         match self {
-            Operator::Scripted { path, teleop, started_s } => {
+            Operator::Scripted {
+                path,
+                teleop,
+                started_s,
+            } => {
                 *teleop = Some(Teleoperator::new(
                     path.path,
                     path.scale,
@@ -160,7 +252,13 @@ impl Operator {
     }
 
     /// X_d, Ẋ_d this tick. `master`: the fresh master sample, or None when stale (→ hold).
-    pub fn desired(&mut self, now_s: f64, dt: f64, master: Option<&MasterState>, hold: bool) -> (Vector3<f64>, Vector3<f64>) {
+    pub fn desired(
+        &mut self,
+        now_s: f64,
+        dt: f64,
+        master: Option<&MasterState>,
+        hold: bool,
+    ) -> (Vector3<f64>, Vector3<f64>) {
         match self {
             Operator::Scripted { teleop, started_s, .. } => match teleop.as_mut() {
                 Some(t) => {

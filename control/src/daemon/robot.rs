@@ -69,7 +69,10 @@ pub struct Sample {
 pub enum Wait {
     Sample(Sample),
     /// Nothing within the receive timeout; `silence_ns` since the last sample.
-    Silence { silence_ns: u64, rejected: u64 },
+    Silence {
+        silence_ns: u64,
+        rejected: u64,
+    },
 }
 
 pub trait Robot {

@@ -109,7 +109,8 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
                 let tau = tick.tick(&sample);
                 let write = robot.write_torque(&tau);
                 let t1 = monotonic_ns();
-                tick.stats.record(t1 - t0, sample.wakeup_late_ns, t1 > sample.deadline_ns);
+                tick.stats
+                    .record(t1 - t0, sample.wakeup_late_ns, t1 > sample.deadline_ns);
                 if let Err(e) = write {
                     eprintln!("warning: torque write failed: {e}");
                 }
@@ -138,7 +139,17 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
     drop(tick); // closes the ring: the writer drains and finishes
     let out = writer.join().map_err(|_| anyhow!("log writer panicked"))??;
 
-    let metrics = metrics_json(config, &out, wall_s, loop_json, torque_json, &counters, final_mode, log_dropped, &rt);
+    let metrics = metrics_json(
+        config,
+        &out,
+        wall_s,
+        loop_json,
+        torque_json,
+        &counters,
+        final_mode,
+        log_dropped,
+        &rt,
+    );
     std::fs::write(dir.join("metrics.json"), serde_json::to_string_pretty(&metrics)?)?;
     if config.run.plots && !out.cycles.is_empty() {
         if let Err(e) = write_plots(&out, &dir) {

@@ -118,8 +118,14 @@ mod tests {
         use CommandKind::*;
         assert_eq!(decide(Mode::Monitor, Teleop, true).enter, Some(Mode::Teleop));
         assert_eq!(decide(Mode::Monitor, Teleop, false).result, ReplyResult::Rejected);
-        assert_eq!(decide(Mode::Monitor, RegisterTrocar, true).result, ReplyResult::Rejected);
-        assert_eq!(decide(Mode::HandsOn, RegisterTrocar, true).enter, Some(Mode::RegisterTrocar));
+        assert_eq!(
+            decide(Mode::Monitor, RegisterTrocar, true).result,
+            ReplyResult::Rejected
+        );
+        assert_eq!(
+            decide(Mode::HandsOn, RegisterTrocar, true).enter,
+            Some(Mode::RegisterTrocar)
+        );
         assert_eq!(decide(Mode::SafeStop, Teleop, true).result, ReplyResult::Rejected);
         assert_eq!(decide(Mode::SafeStop, HandsOn, true).enter, Some(Mode::HandsOn));
         assert_eq!(decide(Mode::Teleop, Stop, false).enter, Some(Mode::SafeStop));

@@ -3,7 +3,7 @@
 //! non-blocking after [`Tick::new`] (proved by `tests/daemon_no_alloc.rs`).
 
 use super::config::{DaemonConfig, OperatorSource, StartMode, TrocarSource};
-use super::inputs::{Operator, ScriptedPath, TransportIo, TrocarCandidate, TrocarStatus, TrocarTracker};
+use super::inputs::{Operator, Outgoing, ScriptedPath, TransportIo, TrocarCandidate, TrocarStatus, TrocarTracker};
 use super::log::{LogProducer, LogRecord, RegistrationRecord, StatsRecord};
 use super::robot::Sample;
 use super::state_machine::{decide, Recorder};
@@ -105,10 +105,20 @@ fn reason_index(r: Reason) -> usize {
 
 impl Tick {
     /// Build everything the loop needs (allocates; call before the loop, in the loop thread).
-    pub fn new(config: &DaemonConfig, scenario: &Scenario, io: Option<TransportIo>, log: LogProducer, dt: f64) -> Result<Self> {
+    pub fn new(
+        config: &DaemonConfig,
+        scenario: &Scenario,
+        io: Option<TransportIo>,
+        log: LogProducer,
+        dt: f64,
+    ) -> Result<Self> {
         let model = scenario.nominal.clone();
-        let controller = crate::controller::registry::build(&config.controller.name, config.controller.gains.as_ref(), model.clone())
-            .with_context(|| format!("controller.{}", config.controller.name))?;
+        let controller = crate::controller::registry::build(
+            &config.controller.name,
+            config.controller.gains.as_ref(),
+            model.clone(),
+        )
+        .with_context(|| format!("controller.{}", config.controller.name))?;
         let controller_kind = match config.controller.name.as_str() {
             "ccc" => ControllerKind::Ccc,
             "secs" => ControllerKind::Secs,
@@ -160,7 +170,11 @@ impl Tick {
             _ => None,
         };
         let mut trocar = TrocarTracker::new(config.trocar.max_age_ms, config.trocar.stop_age_ms);
-        let fixed_trocar = config.trocar.fixed_m.map(Vector3::from).unwrap_or_else(|| scenario.trocar_position());
+        let fixed_trocar = config
+            .trocar
+            .fixed_m
+            .map(Vector3::from)
+            .unwrap_or_else(|| scenario.trocar_position());
         if matches!(config.trocar.source, TrocarSource::Fixed | TrocarSource::Registered) {
             trocar.seed(fixed_trocar, monotonic_ns());
         }
@@ -236,9 +250,17 @@ impl Tick {
             joint,
         });
         if reaction.stops() {
-            let style = if reaction == Reaction::SafeStop { StopStyle::HoldPose } else { StopStyle::Gravity };
+            let style = if reaction == Reaction::SafeStop {
+                StopStyle::HoldPose
+            } else {
+                StopStyle::Gravity
+            };
             // A stop never softens an earlier, stricter one (gravity hold after a NaN stays).
-            let style = if self.mode == Mode::SafeStop && self.stop_style == StopStyle::Gravity { StopStyle::Gravity } else { style };
+            let style = if self.mode == Mode::SafeStop && self.stop_style == StopStyle::Gravity {
+                StopStyle::Gravity
+            } else {
+                style
+            };
             if self.mode != Mode::SafeStop || style != self.stop_style {
                 self.stop_style = style;
                 self.enter(Mode::SafeStop);
@@ -296,7 +318,9 @@ impl Tick {
     fn handle_commands(&mut self, now_ns: u64, commanding: bool) {
         let Some(io) = self.io.as_mut() else { return };
         let _ = io.command.receive();
-        let Some(cmd) = io.command.latest().fresh(now_ns).copied() else { return };
+        let Some(cmd) = io.command.latest().fresh(now_ns).copied() else {
+            return;
+        };
         if cmd.request_id == self.last_command_id {
             return;
         }
@@ -314,16 +338,20 @@ impl Tick {
         }
         let reply = Reply::to(&cmd, decision.result, self.mode);
         if let Some(io) = self.io.as_mut() {
-            let _ = io.reply.publish(&reply);
+            io.send(Outgoing::Reply(reply));
         }
     }
 
     fn reply_completed(&mut self, result: ReplyResult) {
         let mode = self.mode;
         if let Some(io) = self.io.as_mut() {
-            let mut cmd = trocar_shared::Command::new(self.last_command_id.max(1), trocar_shared::CommandKind::RegisterTrocar, ControllerKind::None);
+            let mut cmd = trocar_shared::Command::new(
+                self.last_command_id.max(1),
+                trocar_shared::CommandKind::RegisterTrocar,
+                ControllerKind::None,
+            );
             cmd.header = Default::default();
-            let _ = io.reply.publish(&Reply::to(&cmd, result, mode));
+            io.send(Outgoing::Reply(Reply::to(&cmd, result, mode)));
         }
     }
 
@@ -373,16 +401,28 @@ impl Tick {
             self.warn(Reason::DatagramRejected, rejected as f64);
         }
         if self.commanding_prev && silence_ns > comm_timeout_ns {
-            self.raise_edge(true, Reason::CommunicationTimeout, Reaction::SafeStop, silence_ns as f64 * 1e-6, comm_timeout_ns as f64 * 1e-6, -1);
+            self.raise_edge(
+                true,
+                Reason::CommunicationTimeout,
+                Reaction::SafeStop,
+                silence_ns as f64 * 1e-6,
+                comm_timeout_ns as f64 * 1e-6,
+                -1,
+            );
         }
         self.flush_events();
     }
 
     fn flush_events(&mut self) {
         for i in 0..16 {
-            let Some(e) = self.events.iter().nth(i).copied() else { break };
+            let Some(e) = self.events.iter().nth(i).copied() else {
+                break;
+            };
             self.counters.events += 1;
-            self.log.push(LogRecord::Event { event: e, mode: self.mode.code() });
+            self.log.push(LogRecord::Event {
+                event: e,
+                mode: self.mode.code(),
+            });
         }
         self.events.clear();
     }
@@ -414,7 +454,14 @@ impl Tick {
         }
         let active = !matches!(self.mode, Mode::Monitor | Mode::SafeStop);
         if self.commanding_prev && !link.drives_on {
-            self.raise_edge(active || self.mode == Mode::SafeStop, Reason::DrivesOff, Reaction::GravityCompHold, 0.0, 0.0, -1);
+            self.raise_edge(
+                active || self.mode == Mode::SafeStop,
+                Reason::DrivesOff,
+                Reaction::GravityCompHold,
+                0.0,
+                0.0,
+                -1,
+            );
         }
         self.raise_edge(
             link.commanding && link.quality < crate::fri::FriQuality::Ok,
@@ -434,7 +481,14 @@ impl Tick {
             .chain(state.tau_measured.iter())
             .chain(state.gravity_krc.iter())
             .all(|x| x.is_finite());
-        self.raise_edge(!finite, Reason::NonFiniteState, Reaction::GravityCompHold, f64::NAN, 0.0, -1);
+        self.raise_edge(
+            !finite,
+            Reason::NonFiniteState,
+            Reaction::GravityCompHold,
+            f64::NAN,
+            0.0,
+            -1,
+        );
         let mut near_limit = None;
         let mut too_fast = None;
         for i in 0..7 {
@@ -447,15 +501,31 @@ impl Tick {
             }
         }
         if let Some(i) = near_limit {
-            let reason = if self.first_tick { Reason::StartupJointLimit } else { Reason::JointPositionLimit };
-            let limit = if state.q[i] > 0.0 { self.upper[i] - self.margin } else { self.lower[i] + self.margin };
+            let reason = if self.first_tick {
+                Reason::StartupJointLimit
+            } else {
+                Reason::JointPositionLimit
+            };
+            let limit = if state.q[i] > 0.0 {
+                self.upper[i] - self.margin
+            } else {
+                self.lower[i] + self.margin
+            };
             self.raise_edge(true, reason, Reaction::SafeStop, state.q[i], limit, i as i32);
-        } else {
+        } else if self.mode != Mode::SafeStop {
+            // Re-armed only outside a stop, so a stopped arm hovering at the margin logs once.
             self.latches[reason_index(Reason::JointPositionLimit)].rising(false);
         }
         if let Some(i) = too_fast {
-            self.raise_edge(true, Reason::JointVelocityLimit, Reaction::SafeStop, state.qd[i], self.velocity_limit[i], i as i32);
-        } else {
+            self.raise_edge(
+                true,
+                Reason::JointVelocityLimit,
+                Reaction::SafeStop,
+                state.qd[i],
+                self.velocity_limit[i],
+                i as i32,
+            );
+        } else if self.mode != Mode::SafeStop {
             self.latches[reason_index(Reason::JointVelocityLimit)].rising(false);
         }
         self.first_tick = false;
@@ -472,10 +542,13 @@ impl Tick {
         self.handle_commands(now_ns, link.commanding);
         if !self.started && link.commanding && finite {
             self.started = true;
-            match self.start_mode {
-                StartMode::Monitor => {}
-                StartMode::HandsOn => self.enter(Mode::HandsOn),
-                StartMode::Teleop => self.enter(Mode::Teleop),
+            // A start-up fault (joint limits) already stopped: no automatic start then.
+            if self.mode == Mode::Monitor {
+                match self.start_mode {
+                    StartMode::Monitor => {}
+                    StartMode::HandsOn => self.enter(Mode::HandsOn),
+                    StartMode::Teleop => self.enter(Mode::Teleop),
+                }
             }
         }
 
@@ -483,15 +556,36 @@ impl Tick {
         let candidate = self.trocar_candidate(sample, now_ns);
         let (trocar, trocar_velocity, trocar_status) = self.trocar.update(candidate, now_ns);
         let teleop = self.mode == Mode::Teleop;
-        self.raise_edge(teleop && trocar_status == TrocarStatus::NonFinite, Reason::NonFiniteInput, Reaction::SafeStop, f64::NAN, 0.0, -1);
+        self.raise_edge(
+            teleop && trocar_status == TrocarStatus::NonFinite,
+            Reason::NonFiniteInput,
+            Reaction::SafeStop,
+            f64::NAN,
+            0.0,
+            -1,
+        );
         let frozen_age = match trocar_status {
             TrocarStatus::Frozen { age_s } => Some(age_s),
             _ => None,
         };
-        self.raise_edge(self.mode == Mode::Teleop && frozen_age.is_some(), Reason::TrocarStale, Reaction::FreezeTrocar, frozen_age.unwrap_or(0.0), 0.0, -1);
+        self.raise_edge(
+            self.mode == Mode::Teleop && frozen_age.is_some(),
+            Reason::TrocarStale,
+            Reaction::FreezeTrocar,
+            frozen_age.unwrap_or(0.0),
+            0.0,
+            -1,
+        );
         if let TrocarStatus::Timeout { age_s } | TrocarStatus::Frozen { age_s } = trocar_status {
             let timeout = matches!(trocar_status, TrocarStatus::Timeout { .. });
-            self.raise_edge(self.mode == Mode::Teleop && timeout, Reason::TrocarTimeout, Reaction::SafeStop, age_s, 0.0, -1);
+            self.raise_edge(
+                self.mode == Mode::Teleop && timeout,
+                Reason::TrocarTimeout,
+                Reaction::SafeStop,
+                age_s,
+                0.0,
+                -1,
+            );
         }
         if self.mode == Mode::Teleop && trocar_status == TrocarStatus::Missing {
             self.raise(Reason::TrocarTimeout, Reaction::SafeStop, f64::INFINITY, 0.0, -1);
@@ -512,11 +606,19 @@ impl Tick {
         if is_master && self.mode == Mode::Teleop {
             let limit_ms = self.master_max_age_ns as f64 * 1e-6;
             let age_ms = master_age.map_or(f64::INFINITY, |a| a as f64 * 1e-6);
-            self.raise_edge(master.is_none(), Reason::MasterStale, Reaction::HoldPose, age_ms, limit_ms, -1);
+            self.raise_edge(
+                master.is_none(),
+                Reason::MasterStale,
+                Reaction::HoldPose,
+                age_ms,
+                limit_ms,
+                -1,
+            );
         }
         let master_stale = matches!(self.operator, Operator::Master { .. }) && master.is_none();
         let (tip_d, tip_d_velocity) = if self.mode == Mode::Teleop {
-            self.operator.desired(self.time_s, self.dt, master.as_ref(), master_stale)
+            self.operator
+                .desired(self.time_s, self.dt, master.as_ref(), master_stale)
         } else {
             (tip, Vector3::zeros())
         };
@@ -567,7 +669,13 @@ impl Tick {
         let rcm = rcm_error(&trocar, &tip, &axis);
         let settled = self.mode == Mode::Teleop && self.time_s - self.mode_since_s > self.settle_s;
         if settled && tip_error > self.tracking_limit {
-            self.raise(Reason::TrackingError, Reaction::SafeStop, tip_error, self.tracking_limit, -1);
+            self.raise(
+                Reason::TrackingError,
+                Reaction::SafeStop,
+                tip_error,
+                self.tracking_limit,
+                -1,
+            );
         }
         if settled && rcm > self.rcm_limit {
             self.raise(Reason::RcmError, Reaction::SafeStop, rcm, self.rcm_limit, -1);
@@ -647,7 +755,11 @@ impl Tick {
             if let Some((dump, records, last)) = self.blackbox.drain(16) {
                 let n = records.len();
                 for (k, r) in records.iter().enumerate() {
-                    self.log.push(LogRecord::BlackBox { dump, record: *r, last: last && k + 1 == n });
+                    self.log.push(LogRecord::BlackBox {
+                        dump,
+                        record: *r,
+                        last: last && k + 1 == n,
+                    });
                 }
             }
         }
@@ -657,20 +769,26 @@ impl Tick {
         if self.cycle % u64::from(self.telemetry_every) == 0 {
             let timing = self.stats.timing();
             if let Some(io) = self.io.as_mut() {
-                let clamp3 = |v: Vector3<f64>| -> [f64; 3] { v.map(|x| if x.is_finite() { x.clamp(-3.0, 3.0) } else { 0.0 }).into() };
+                let clamp3 = |v: Vector3<f64>| -> [f64; 3] {
+                    v.map(|x| if x.is_finite() { x.clamp(-3.0, 3.0) } else { 0.0 }).into()
+                };
                 let msg = ControlTelemetry {
                     tip_actual_m: clamp3(tip),
                     tip_desired_m: clamp3(tip_d),
                     trocar_used_m: clamp3(trocar),
                     rcm_error_m: if rcm.is_finite() { rcm.clamp(0.0, 3.0) } else { 0.0 },
                     swivel_angle_rad: if swivel.is_finite() { swivel } else { 0.0 },
-                    controller: if teleop { self.controller_kind.code() } else { ControllerKind::None.code() },
+                    controller: if teleop {
+                        self.controller_kind.code()
+                    } else {
+                        ControllerKind::None.code()
+                    },
                     safety: self.safety.code(),
                     mode: self.mode.code(),
                     timing,
                     ..ControlTelemetry::default()
                 };
-                let _ = io.telemetry.publish(&msg);
+                io.send(Outgoing::Telemetry(msg));
             }
         }
         if self.time_s >= self.next_stats_s {

@@ -108,7 +108,8 @@ impl Mcap {
             log_time: t,
             publish_time: t,
         };
-        self.writer.write_to_known_channel(&header, value.to_string().as_bytes())?;
+        self.writer
+            .write_to_known_channel(&header, value.to_string().as_bytes())?;
         Ok(())
     }
 }
@@ -164,7 +165,9 @@ pub fn run_writer(mut rx: rtrb::Consumer<LogRecord>, dir: PathBuf, mcap_enabled:
                 LogRecord::BlackBox { dump, record, last } => {
                     let file = match blackbox.as_mut() {
                         Some(f) => f,
-                        None => blackbox.insert(BufWriter::new(File::create(dir.join(format!("blackbox-{dump}.jsonl")))?)),
+                        None => blackbox.insert(BufWriter::new(File::create(
+                            dir.join(format!("blackbox-{dump}.jsonl")),
+                        )?)),
                     };
                     writeln!(file, "{}", serde_json::to_string(&record)?)?;
                     if let Some(m) = mcap.as_mut() {

@@ -16,11 +16,13 @@
 //! - it checks every command: a non-finite or over-limit `addJntTrq` is counted as a bad command
 //!   and replaced by zero (the real KRC would fault).
 
-use super::codec::{control_mode, flags, CmdPacket, FriQuality, FriState, Header, MsrPacket, CMD_SIZE, MSR_ID, MSR_SIZE};
+use super::codec::{
+    control_mode, flags, CmdPacket, FriQuality, FriState, Header, MsrPacket, CMD_SIZE, MSR_ID, MSR_SIZE,
+};
+use crate::daemon::timing::DeadlineClock;
 use crate::model::Data;
 use crate::sim::interface::{ControlInputs, Controller, JointPdGravity, Joints, SwivelBand, TrocarEstimate};
 use crate::sim::{Scenario, World};
-use crate::daemon::timing::DeadlineClock;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::io::{self, ErrorKind};
@@ -126,7 +128,11 @@ pub fn run_emulator(
     let start = monotonic_ns();
     let mut garbage_sent = false;
     loop {
-        if stop() || config.duration_s.is_some_and(|d| (monotonic_ns() - start) as f64 * 1e-9 >= d) {
+        if stop()
+            || config
+                .duration_s
+                .is_some_and(|d| (monotonic_ns() - start) as f64 * 1e-9 >= d)
+        {
             break;
         }
         clock.wait();
@@ -232,7 +238,14 @@ pub fn run_emulator(
                         }
                         _ => report.stale_answers += 1,
                     },
-                    Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted) => break,
+                    Err(e)
+                        if matches!(
+                            e.kind(),
+                            ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
+                        ) =>
+                    {
+                        break
+                    }
                     Err(e) => return Err(e),
                 }
             }
@@ -275,7 +288,10 @@ pub fn run_emulator(
                 if c.cmd_flags & flags::JNTTRQ == 0 {
                     add = Joints::zeros();
                 }
-                let bad = add.iter().zip(effort.iter()).any(|(t, e)| !t.is_finite() || t.abs() > *e);
+                let bad = add
+                    .iter()
+                    .zip(effort.iter())
+                    .any(|(t, e)| !t.is_finite() || t.abs() > *e);
                 if bad {
                     report.bad_commands += 1;
                     add = Joints::zeros();
@@ -289,7 +305,11 @@ pub fn run_emulator(
                 for i in 0..7 {
                     let k = if stiff { f64::from(c.jnt_stiffness[i]) } else { 1000.0 };
                     let dn = if damp { f64::from(c.jnt_damping[i]) } else { 0.7 };
-                    let q_cmd = if c.cmd_flags & flags::JNTPOS != 0 { f64::from(c.jnt_pos[i]) } else { robot.q[i] };
+                    let q_cmd = if c.cmd_flags & flags::JNTPOS != 0 {
+                        f64::from(c.jnt_pos[i])
+                    } else {
+                        robot.q[i]
+                    };
                     tau[i] += k * (q_cmd - robot.q[i]) - 2.0 * dn * (k.max(0.0) * mass[(i, i)]).sqrt() * robot.qd[i];
                 }
                 rcm_sq += truth.rcm_error * truth.rcm_error;

@@ -79,7 +79,12 @@ impl FriServer {
                     Ok(Received::Rejected(e))
                 }
             },
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted) => {
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
+                ) =>
+            {
                 self.counters.timeouts += 1;
                 Ok(Received::Timeout)
             }
