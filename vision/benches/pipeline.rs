@@ -32,7 +32,7 @@ fn main() {
         // One full breathing period (4 s at 30 fps), so the replayed loop stays continuous.
         let frames: Vec<_> = (0..120)
             .map(|i| {
-                let bgr_src = renderer
+                renderer
                     .render(
                         &b.pose_at(&rest, i as f64 / 30.0),
                         &Effects {
@@ -42,8 +42,7 @@ fn main() {
                             ..Effects::default()
                         },
                     )
-                    .unwrap();
-                bgr_src
+                    .unwrap()
             })
             .collect();
         let paths: Vec<DrawPath> = paper_paths([0.0, 0.1, 0.0])

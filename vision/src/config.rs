@@ -146,7 +146,7 @@ impl CameraPoseConfig {
         }
         let [x, y, z, w] = self.rotation_xyzw;
         let q = Quaternion::new(w, x, y, z);
-        if !((q.norm() - 1.0).abs() < 1e-6) {
+        if q.norm().is_nan() || (q.norm() - 1.0).abs() >= 1e-6 {
             return Err(format!(
                 "camera_pose.rotation_xyzw: must be a unit quaternion (norm {})",
                 q.norm()

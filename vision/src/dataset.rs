@@ -133,7 +133,8 @@ pub fn write_dataset(
     let board = Board::new(spec)?;
     let trocar = trocar_in_board.unwrap_or_else(|| default_trocar_in_board(&board));
     let renderer = Renderer::new(intr.clone(), board.texture(None)?, supersample);
-    let poses: Vec<(f64, Isometry3<f64>, Vector3<f64>, Option<View>)> = match seq {
+    type Posed = (f64, Isometry3<f64>, Vector3<f64>, Option<View>);
+    let poses: Vec<Posed> = match seq {
         Sequence::Views(v) => v
             .iter()
             .map(|v| (0.0, v.pose(&board), Vector3::zeros(), Some(*v)))

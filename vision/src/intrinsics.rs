@@ -67,7 +67,7 @@ impl Intrinsics {
 
     /// Distortion as a 1×8 CV_64F Mat (OpenCV accepts 4, 5, 8, 12 or 14 coefficients).
     pub fn dist_coeffs(&self) -> opencv::Result<Mat> {
-        Ok(Mat::from_slice(&self.dist)?.try_clone()?)
+        Mat::from_slice(&self.dist)?.try_clone()
     }
 
     /// x_d(x) of the module doc: distorts a normalised image point.

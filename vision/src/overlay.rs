@@ -224,14 +224,15 @@ mod tests {
             .iter()
             .map(|p| DrawPath::from_spec(p).unwrap())
             .collect();
-        let ov = Overlay::new(intr.clone(), paths.clone(), 10);
         let chain = FrameChain::new(Isometry3::identity(), Point3::new(0.075, 0.12, 0.0));
         for dz in [0.0, 0.01] {
             let pose = Isometry3::translation(-0.07, -0.05, 0.45 - dz);
-            let mut img =
-                Mat::new_rows_cols_with_default(720, 1280, opencv::core::CV_8UC1, Scalar::all(128.0)).unwrap();
-            ov.draw(&mut img, Some(&pose), &chain, None, &Hud::default()).unwrap();
             for path in &paths {
+                // One path per image: the three shapes share their start and end points.
+                let ov = Overlay::new(intr.clone(), vec![path.clone()], 10);
+                let mut img =
+                    Mat::new_rows_cols_with_default(720, 1280, opencv::core::CV_8UC1, Scalar::all(128.0)).unwrap();
+                ov.draw(&mut img, Some(&pose), &chain, None, &Hud::default()).unwrap();
                 for p in &path.points_board {
                     let q = intr.project(&(pose * p).coords).unwrap();
                     let v = img
@@ -242,6 +243,10 @@ mod tests {
                     assert!(close, "{} at {q:?}: {v:?} vs {c:?}", path.name);
                 }
             }
+            let ov = Overlay::new(intr.clone(), paths.clone(), 10);
+            let mut img =
+                Mat::new_rows_cols_with_default(720, 1280, opencv::core::CV_8UC1, Scalar::all(128.0)).unwrap();
+            ov.draw(&mut img, Some(&pose), &chain, None, &Hud::default()).unwrap();
             let t = intr.project(&chain.trocar_in_cam(&pose).coords).unwrap();
             // The trocar circle (radius 9 px) passes 9 px right of the centre.
             let v = img

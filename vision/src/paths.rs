@@ -169,27 +169,24 @@ impl TaskPathSpec {
     }
 }
 
-/// Evenly spaced (by arc length) `n` samples along a 2-D polyline.
+/// About `n` samples along a 2-D polyline, spaced by arc length, always including every corner
+/// (so a triangle keeps its exact extent).
 fn resample(corners: &[(f64, f64)], n: usize) -> Vec<(f64, f64)> {
     let seg: Vec<f64> = corners
         .windows(2)
         .map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1))
         .collect();
-    let total: f64 = seg.iter().sum();
-    (0..n)
-        .map(|i| {
-            let mut s = total * i as f64 / (n - 1) as f64;
-            for (k, &l) in seg.iter().enumerate() {
-                if s <= l || k == seg.len() - 1 {
-                    let a = if l > 0.0 { (s / l).min(1.0) } else { 0.0 };
-                    let (p, q) = (corners[k], corners[k + 1]);
-                    return (p.0 + a * (q.0 - p.0), p.1 + a * (q.1 - p.1));
-                }
-                s -= l;
-            }
-            *corners.last().unwrap_or(&(0.0, 0.0))
-        })
-        .collect()
+    let total: f64 = seg.iter().sum::<f64>().max(f64::MIN_POSITIVE);
+    let mut out = Vec::with_capacity(n + corners.len());
+    for (w, l) in corners.windows(2).zip(&seg) {
+        let k = (((n - 1) as f64 * l / total).round() as usize).max(1);
+        for i in 0..k {
+            let a = i as f64 / k as f64;
+            out.push((w[0].0 + a * (w[1].0 - w[0].0), w[0].1 + a * (w[1].1 - w[0].1)));
+        }
+    }
+    out.push(*corners.last().unwrap_or(&(0.0, 0.0)));
+    out
 }
 
 /// The three task paths of 002 (8 cm tall, 15 cm long), placed on the board's plane starting at

@@ -117,6 +117,7 @@ pub fn isometry_from_rvec_tvec(rvec: &Vector3<f64>, tvec: &Vector3<f64>) -> Isom
 }
 
 /// Object/image point pairs used for the pose, and how many markers they came from.
+#[allow(clippy::needless_range_loop)]
 pub fn correspondences(det: &Detection, board: &Board, cfg: &PoseConfig) -> (Vec<Point3<f64>>, Vec<[f64; 2]>, u32) {
     let mut obj = Vec::new();
     let mut img = Vec::new();
@@ -197,7 +198,7 @@ pub fn estimate_pose(
     }
     let n = img.len();
     let rms = (sq / n as f64).sqrt();
-    if !(rms <= cfg.max_reprojection_error_px) {
+    if rms.is_nan() || rms > cfg.max_reprojection_error_px {
         return Err(PoseError::HighReprojectionError {
             rms_px: rms,
             limit_px: cfg.max_reprojection_error_px,
@@ -211,10 +212,7 @@ pub fn estimate_pose(
     }
     let dof = (2 * n).saturating_sub(6).max(1) as f64;
     let sigma2 = (sq / dof).max(cfg.min_pixel_std_px.powi(2));
-    let covariance = jtj
-        .try_inverse()
-        .map(|i| i * sigma2)
-        .unwrap_or_else(|| Matrix6::identity());
+    let covariance = jtj.try_inverse().map(|i| i * sigma2).unwrap_or_else(Matrix6::identity);
     Ok(BoardPose {
         t_cam_board,
         rvec: rv,

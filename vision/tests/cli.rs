@@ -1,3 +1,4 @@
+#![allow(clippy::needless_range_loop)]
 //! The `trocar-vision` binary: `detect --json` on rendered images, bad inputs, and the
 //! cross-check against opencv-contrib-python on the same images.
 

@@ -1,3 +1,4 @@
+#![allow(clippy::needless_range_loop)]
 //! Detection and pose on exact renders: ids, the 4.6 board-frame convention, pose accuracy.
 
 use nalgebra::Point3;

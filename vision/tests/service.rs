@@ -164,11 +164,11 @@ fn service_over_a_folder_with_broken_images_keeps_running_and_reports_lost() {
     let blank = renderer
         .render(&Isometry3::translation(5.0, 0.0, 0.5), &Effects::default())
         .unwrap();
-    opencv::imgcodecs::imwrite_def(&dir.path().join("a_0.png"), &img).unwrap();
+    opencv::imgcodecs::imwrite_def(dir.path().join("a_0.png"), &img).unwrap();
     std::fs::write(dir.path().join("a_1.png"), b"").unwrap(); // empty file
     std::fs::write(dir.path().join("a_2.png"), b"not a png at all").unwrap();
-    opencv::imgcodecs::imwrite_def(&dir.path().join("a_3.png"), &blank).unwrap();
-    opencv::imgcodecs::imwrite_def(&dir.path().join("a_4.png"), &img).unwrap();
+    opencv::imgcodecs::imwrite_def(dir.path().join("a_3.png"), &blank).unwrap();
+    opencv::imgcodecs::imwrite_def(dir.path().join("a_4.png"), &img).unwrap();
     std::fs::write(dir.path().join("cam.yaml"), intr.to_ros_yaml("cam")).unwrap();
     let cfg_text = format!(
         "intrinsics = \"cam.yaml\"\n[source]\nkind = \"folder\"\npath = \"{}\"\n[board]\n{}\n[overlay]\nwindow = \"off\"\npng_dir = \"overlay\"\n\

@@ -44,11 +44,24 @@ pub fn swivel_band(band: &SafeBand, gains: &super::gains::SwivelGains) -> Swivel
     }
 }
 
-/// Stack a 3-row tip Jacobian and a 3-row wrist Jacobian.
-pub fn stack(top: &SMatrix<f64, 3, 7>, bottom: &SMatrix<f64, 3, 7>) -> SMatrix<f64, 6, 7> {
-    let mut s = SMatrix::<f64, 6, 7>::zeros();
+/// The two rows of the wrist Jacobian perpendicular to the tool axis `u`: the RCM task only
+/// constrains the shaft's lateral position (the wrist may slide along the shaft), so the stacked
+/// tip + RCM task is 5 × 7 and full rank, where the 6-row stack is rank 5 for a straight tool.
+pub fn lateral_rows(j_wrist: &SMatrix<f64, 3, 7>, u: &nalgebra::Vector3<f64>) -> SMatrix<f64, 2, 7> {
+    let helper = if u.x.abs() < 0.9 { nalgebra::Vector3::x() } else { nalgebra::Vector3::y() };
+    let b1 = u.cross(&helper).normalize();
+    let b2 = u.cross(&b1);
+    let mut out = SMatrix::<f64, 2, 7>::zeros();
+    out.set_row(0, &(b1.transpose() * j_wrist));
+    out.set_row(1, &(b2.transpose() * j_wrist));
+    out
+}
+
+/// Stack the tip Jacobian (3 rows) and the lateral wrist rows (2 rows).
+pub fn stack_lateral(top: &SMatrix<f64, 3, 7>, lateral: &SMatrix<f64, 2, 7>) -> SMatrix<f64, 5, 7> {
+    let mut s = SMatrix::<f64, 5, 7>::zeros();
     s.fixed_view_mut::<3, 7>(0, 0).copy_from(top);
-    s.fixed_view_mut::<3, 7>(3, 0).copy_from(bottom);
+    s.fixed_view_mut::<2, 7>(3, 0).copy_from(lateral);
     s
 }
 

@@ -14,7 +14,7 @@
 
 use super::admittance::{AdmittanceGains, AdmittanceModel};
 use super::arm::{mass_and_inverse, ArmFrames, ArmState, Differentiator, Joints};
-use super::common::{null_space_damping, nullspace_or_identity, stack};
+use super::common::{null_space_damping, nullspace_or_identity, stack_lateral, lateral_rows};
 use super::gains::DecoupledGains;
 use super::observer::MomentumObserver;
 use super::rbf::{rbf_basis, RbfNetwork, RbfSettings};
@@ -154,7 +154,7 @@ impl Controller for DecoupledAdmittance {
         let n1 = nullspace_or_identity(&j1, &m_inv);
         let tau_n = n1 * (arm.j_wrist.transpose() * f_wrist);
 
-        let n2 = nullspace_or_identity(&stack(&j1, &arm.j_wrist), &m_inv);
+        let n2 = nullspace_or_identity(&stack_lateral(&j1, &lateral_rows(&arm.j_wrist, &arm.tool_axis)), &m_inv);
         let coriolis_ff = if g.coriolis_compensation {
             coriolis * qd
         } else {

@@ -13,7 +13,7 @@
 //! plus Ĉ q̇ and joint damping in the deepest null space (docs/controllers.md).
 
 use super::arm::{mass_and_inverse, ArmFrames, ArmState, Differentiator, Joints};
-use super::common::{coriolis_feedforward, null_space_damping, nullspace_or_identity, stack, swivel_band, MM};
+use super::common::{coriolis_feedforward, null_space_damping, nullspace_or_identity, stack_lateral, lateral_rows, swivel_band, MM};
 use super::fuzzy::{fuzzy_basis, AdaptiveFuzzy, FuzzyGains};
 use super::gains::HierarchicalGains;
 use super::rcm::wrist_error_lambda;
@@ -109,7 +109,7 @@ impl Controller for HierarchicalRcm {
             -Vector3::from(g.rcm_stiffness).component_mul(&e_n) - Vector3::from(g.rcm_damping).component_mul(&e_n_rate);
         let mut f_task = f_t;
         let n_t = nullspace_or_identity(&jt, &m_inv);
-        let n_tw = nullspace_or_identity(&stack(&jt, &arm.j_wrist), &m_inv);
+        let n_tw = nullspace_or_identity(&stack_lateral(&jt, &lateral_rows(&arm.j_wrist, &arm.tool_axis)), &m_inv);
         let mut tau_swivel = Joints::zeros();
 
         if self.compensated {

@@ -307,6 +307,17 @@ pub struct DaemonConfig {
 }
 
 impl DaemonConfig {
+    /// The in-process simulator with its own vision stand-in, entering teleop at once and
+    /// without the transport: what benchmarks and in-process tests run.
+    pub fn in_process_teleop() -> Self {
+        let mut c = Self::default();
+        c.robot.backend = Backend::Sim;
+        c.trocar.source = TrocarSource::Sim;
+        c.start.mode = StartMode::Teleop;
+        c.run.transport = false;
+        c
+    }
+
     /// Parse and validate; relative paths are resolved against `base_dir`.
     pub fn from_toml_str(text: &str, base_dir: &Path) -> Result<Self, ConfigError> {
         let mut config: DaemonConfig = toml::from_str(text).map_err(|e| {

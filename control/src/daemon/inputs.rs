@@ -209,6 +209,8 @@ pub struct ScriptedPath {
 }
 
 /// Where X_d comes from during teleop.
+// Inline on purpose: boxing the large variant would put a heap allocation on the hot path.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug)]
 pub enum Operator {
     Scripted {

@@ -65,6 +65,8 @@ pub struct Sample {
 }
 
 /// What [`Robot::wait_state`] produced.
+// Inline on purpose: boxing the large variant would put a heap allocation on the hot path.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Wait {
     Sample(Sample),

@@ -156,7 +156,8 @@ mod tests {
         }
         h.record(50_000_000);
         assert_eq!(h.count(), 101);
-        assert_eq!(h.percentile_ns(0.5), 51_000);
+        // The 51st of 101 values is 51.5 µs; its bucket is 51..52 µs, reported by its upper edge.
+        assert_eq!(h.percentile_ns(0.5), 52_000);
         assert_eq!(h.max_ns(), 50_000_000);
         assert_eq!(h.percentile_ns(1.0), 50_000_000);
         h.record(10_000_000_000);

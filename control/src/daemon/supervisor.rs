@@ -90,22 +90,12 @@ pub struct SafetyEvent {
 }
 
 /// Fixed-capacity list of this tick's events (no allocation).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct Events {
     items: [Option<SafetyEvent>; 16],
     len: usize,
     /// Events beyond the capacity in this tick.
     pub overflow: u32,
-}
-
-impl Default for Events {
-    fn default() -> Self {
-        Self {
-            items: [None; 16],
-            len: 0,
-            overflow: 0,
-        }
-    }
 }
 
 impl Events {

@@ -169,12 +169,14 @@ pub fn run_emulator(
         model.forward_kinematics(&mut data, &robot.q);
         let mass = model.crba(&mut data, &robot.q);
         let tip = model.tip_placement(&data).to_rows();
-        let mut msr = MsrPacket::default();
-        msr.head = Header {
-            send_seq: seq,
-            refl_seq: refl,
-            packet_size: MSR_SIZE as u16,
-            datagram_id: MSR_ID,
+        let mut msr = MsrPacket {
+            head: Header {
+                send_seq: seq,
+                refl_seq: refl,
+                packet_size: MSR_SIZE as u16,
+                datagram_id: MSR_ID,
+            },
+            ..MsrPacket::default()
         };
         msr.intf.timestamp = world.time() as f32;
         msr.intf.state = state.to_wire();
@@ -195,10 +197,9 @@ pub fn run_emulator(
         d.msr_jnt_trq = f32s(&robot.tau_measured);
         d.est_ext_jnt_trq = f32s(&robot.tau_ext_estimate);
         d.gravity = f32s(&robot.gravity_krc);
-        for r in 0..3 {
-            for c in 0..4 {
-                d.msr_cart_pos[r * 4 + c] = tip[r][c] as f32;
-            }
+        // 3×4 row-major [R | p], the top three rows of the homogeneous transform.
+        for (out, x) in d.msr_cart_pos.iter_mut().zip(tip.iter().take(3).flatten()) {
+            *out = *x as f32;
         }
         for (i, m) in d.mass_matrix.iter_mut().enumerate() {
             *m = mass[(i / 7, i % 7)] as f32;

@@ -12,6 +12,8 @@ use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 
 /// What one [`FriServer::recv`] produced.
+// Inline on purpose: boxing the large variant would put a heap allocation on the hot path.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Received {
     /// A valid measurement.

@@ -40,7 +40,12 @@ pub fn task_projection<const M: usize, const N: usize>(
 ) -> Option<TaskProjection<M, N>> {
     let m_inv_jt = m_inv * jac.transpose();
     let lambda_inv = jac * m_inv_jt;
-    let task_inertia = symmetric_pseudo_inverse(&lambda_inv)?;
+    // Fast path: a well-conditioned task inverts by Cholesky; only a (nearly) rank-deficient one
+    // pays for the eigendecomposition.
+    let task_inertia = match cholesky_inverse(&lambda_inv) {
+        Some(inv) => inv,
+        None => symmetric_pseudo_inverse(&lambda_inv)?,
+    };
     let jbar = m_inv_jt * task_inertia;
     let mut nullspace_transpose = -(jac.transpose() * jbar.transpose());
     for i in 0..N {
@@ -81,6 +86,47 @@ pub fn hierarchical_projectors<const N: usize>(
     stacked.fixed_view_mut::<3, N>(3, 0).copy_from(j_wrist);
     let second = task_projection(&stacked, m_inv)?.nullspace_transpose;
     Some(HierarchicalProjectors { first, second })
+}
+
+/// Inverse of a symmetric positive definite matrix by Cholesky, `None` when a pivot falls below
+/// [`RANK_TOLERANCE`] times the largest diagonal entry (then the caller takes the pseudo-inverse).
+pub fn cholesky_inverse<const M: usize>(a: &SMatrix<f64, M, M>) -> Option<SMatrix<f64, M, M>> {
+    let scale = (0..M).map(|i| a[(i, i)]).fold(0.0, f64::max);
+    if !(scale > 0.0 && scale.is_finite()) {
+        return None;
+    }
+    let mut l = SMatrix::<f64, M, M>::zeros();
+    for j in 0..M {
+        let mut d = a[(j, j)];
+        for k in 0..j {
+            d -= l[(j, k)] * l[(j, k)];
+        }
+        if !(d > RANK_TOLERANCE * scale) {
+            return None;
+        }
+        let ljj = d.sqrt();
+        l[(j, j)] = ljj;
+        for i in (j + 1)..M {
+            let mut v = a[(i, j)];
+            for k in 0..j {
+                v -= l[(i, k)] * l[(j, k)];
+            }
+            l[(i, j)] = v / ljj;
+        }
+    }
+    // A⁻¹ = L⁻ᵀ L⁻¹: invert the triangle, then multiply.
+    let mut linv = SMatrix::<f64, M, M>::zeros();
+    for j in 0..M {
+        linv[(j, j)] = 1.0 / l[(j, j)];
+        for i in (j + 1)..M {
+            let mut v = 0.0;
+            for k in j..i {
+                v -= l[(i, k)] * linv[(k, j)];
+            }
+            linv[(i, j)] = v / l[(i, i)];
+        }
+    }
+    Some(linv.transpose() * linv)
 }
 
 /// Pseudo-inverse of a symmetric positive semi-definite matrix, by a cyclic Jacobi
@@ -157,6 +203,14 @@ pub fn symmetric_pseudo_inverse<const M: usize>(a: &SMatrix<f64, M, M>) -> Optio
 mod tests {
     use super::*;
     use nalgebra::Matrix3;
+
+    #[test]
+    fn cholesky_inverse_inverts_and_refuses_singular() {
+        let a = Matrix3::new(4.0, 1.0, 0.5, 1.0, 3.0, 0.2, 0.5, 0.2, 2.0);
+        assert!((cholesky_inverse(&a).unwrap() * a - Matrix3::identity()).abs().max() < 1e-12);
+        let u = nalgebra::Vector3::new(1.0, 2.0, -1.0);
+        assert!(cholesky_inverse(&(u * u.transpose())).is_none());
+    }
 
     #[test]
     fn pseudo_inverse_of_full_rank_is_the_inverse() {
