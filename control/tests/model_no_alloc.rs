@@ -2,42 +2,12 @@
 //! (Its own test binary, so the allocator applies only here.)
 
 use nalgebra::{SMatrix, SVector, Vector3};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use trocar_control::model::projector::{hierarchical_projectors, inertia_weighted_pinv, task_projection};
 use trocar_control::model::{lwr4plus, Data, ExternalWrench, LWR4PLUS_ELBOW, LWR4PLUS_SHOULDER, LWR4PLUS_WRIST};
 
-struct Counting;
-
-thread_local! {
-    // Per thread, so tests running in parallel do not see each other's allocations.
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn allocations() -> usize {
-    ALLOCATIONS.with(|c| c.get())
-}
-
-fn count() {
-    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::allocations;
 
 #[test]
 fn fk_jacobians_dynamics_and_projectors_allocate_nothing() {
@@ -96,9 +66,5 @@ fn fk_jacobians_dynamics_and_projectors_allocate_nothing() {
 
 #[test]
 fn the_counter_sees_allocations() {
-    // Guards the test above against a counter that never counts.
-    let before = allocations();
-    let v: Vec<u64> = std::hint::black_box((0..100).collect());
-    assert_eq!(v.len(), 100);
-    assert!(allocations() > before);
+    counting_alloc::assert_counter_sees_allocations();
 }
