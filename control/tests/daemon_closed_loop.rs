@@ -15,7 +15,10 @@ fn daemon_and_sim_robot_over_udp_track_within_twice_the_in_process_errors() {
     // 100+ ms happens. The comm-timeout reaction has its own test (daemon_faults); here it is
     // widened so the comparison measures control, not the host's scheduler.
     let out = run_pair_with("closed_loop", duration, "comm_timeout_ms = 1000.0", "", &[]);
-    eprintln!("{}", out.daemon_stderr.lines().rev().take(8).collect::<Vec<_>>().join("\n"));
+    eprintln!(
+        "{}",
+        out.daemon_stderr.lines().rev().take(8).collect::<Vec<_>>().join("\n")
+    );
     assert_eq!(out.metrics["final_mode"], "teleop", "events: {:?}", out.events);
     let teleop_s = out.metrics["teleop"]["duration_s"].as_f64().unwrap();
     assert!(teleop_s > duration - 2.0, "teleop lasted only {teleop_s} s");

@@ -24,9 +24,16 @@ fn five_percent_packet_loss_is_counted_and_bridged_without_stopping() {
 fn a_20_ms_stall_is_a_communication_timeout_and_a_safe_stop_with_a_black_box() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let out = run_pair("stall", 3.0, "", &["--stall-at-s", "1.0", "--stall-ms", "20"]);
-    assert!(out.has_event("communication_timeout", "safe_stop"), "events: {:?}", out.events);
+    assert!(
+        out.has_event("communication_timeout", "safe_stop"),
+        "events: {:?}",
+        out.events
+    );
     assert_eq!(out.metrics["final_mode"], "safe_stop");
-    assert!(out.metrics["blackbox_dumps"].as_u64().unwrap() >= 1, "no black-box dump");
+    assert!(
+        out.metrics["blackbox_dumps"].as_u64().unwrap() >= 1,
+        "no black-box dump"
+    );
     out.assert_torques_safe();
 }
 
@@ -44,7 +51,11 @@ fn a_wrong_size_datagram_is_rejected_and_counted_and_control_continues() {
 fn fri_quality_below_ok_ramps_to_a_gravity_compensation_hold() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let out = run_pair("quality", 3.0, "", &["--quality-drop-at-s", "1.0"]);
-    assert!(out.has_event("fri_quality_low", "gravity_comp_hold"), "events: {:?}", out.events);
+    assert!(
+        out.has_event("fri_quality_low", "gravity_comp_hold"),
+        "events: {:?}",
+        out.events
+    );
     assert_eq!(out.metrics["final_mode"], "safe_stop");
     out.assert_torques_safe();
 }
@@ -88,7 +99,11 @@ fn killing_the_vision_publisher_freezes_the_trocar_then_stops() {
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
-    let find = |reason: &str, reaction: &str| events.iter().position(|e| e["reason"] == reason && e["reaction"] == reaction);
+    let find = |reason: &str, reaction: &str| {
+        events
+            .iter()
+            .position(|e| e["reason"] == reason && e["reaction"] == reaction)
+    };
     let freeze = find("trocar_stale", "freeze_trocar").unwrap_or_else(|| panic!("no freeze: {events:?}"));
     let stop = find("trocar_timeout", "safe_stop").unwrap_or_else(|| panic!("no stop: {events:?}"));
     assert!(freeze < stop, "freeze must come first: {events:?}");

@@ -1,13 +1,11 @@
 //! The full loop body allocates nothing: 10 000 cycles of robot read (in-process simulator) →
 //! inputs (iceoryx2 subscribers) → controller (`ihrcc`, teleop) → supervisor → torque shaping →
-//! FRI measurement decode and command encode (pre-filled packet) → telemetry publish → log push,
-//! under a counting global allocator (per thread). Its own test binary, so the allocator applies
-//! only here.
+//! FRI measurement decode and command encode (pre-filled packet) → telemetry into the publisher
+//! ring → log push, under the shared counting global allocator (per thread). Its own test binary,
+//! so the allocator applies only here. (iceoryx2 `publish()` allocates once per call, which is why
+//! telemetry and replies leave through `TransportIo`'s publisher thread.)
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::path::Path;
-use trocar_control::daemon::config::{Backend, StartMode, TrocarSource};
 use trocar_control::daemon::inputs::TransportIo;
 use trocar_control::daemon::log::log_ring;
 use trocar_control::daemon::{DaemonConfig, Robot, SimRobot, Tick, Wait};
@@ -15,45 +13,16 @@ use trocar_control::fri::codec::{FriState, MsrPacket, CMD_SIZE, MSR_ID, MSR_SIZE
 use trocar_control::fri::remote::FriRemote;
 use trocar_control::sim::{Scenario, World};
 
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn allocations() -> usize {
-    ALLOCATIONS.with(|c| c.get())
-}
-
-fn count() {
-    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::{allocations, assert_counter_sees_allocations};
 
 #[test]
 fn ten_thousand_cycles_of_the_full_loop_body_allocate_nothing() {
+    assert_counter_sees_allocations();
     let scenario =
         Scenario::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/001_teleop.toml")).unwrap();
-    let mut config = DaemonConfig::default();
-    config.robot.backend = Backend::Sim;
-    config.trocar.source = TrocarSource::Sim;
-    config.start.mode = StartMode::Teleop;
+    let mut config = DaemonConfig::in_process_teleop();
     config.transport.iceoryx2.service_prefix = format!("dtnoalloc{}", std::process::id());
     let io = TransportIo::new(&config.transport).unwrap();
     let (producer, mut consumer) = log_ring(1 << 15);
@@ -76,7 +45,9 @@ fn ten_thousand_cycles_of_the_full_loop_body_allocate_nothing() {
     let mut stages = [0usize; 4];
     let mut body = |tick: &mut Tick, robot: &mut SimRobot, stages: &mut [usize; 4]| {
         let a0 = allocations();
-        let Wait::Sample(sample) = robot.wait_state().unwrap() else { unreachable!() };
+        let Wait::Sample(sample) = robot.wait_state().unwrap() else {
+            unreachable!()
+        };
         let a1 = allocations();
         let decoded = MsrPacket::decode(&msr_bytes).unwrap();
         remote.observe(&decoded);
@@ -108,7 +79,11 @@ fn ten_thousand_cycles_of_the_full_loop_body_allocate_nothing() {
         }
     }
     let allocated = allocations() - before;
-    assert_eq!(tick.mode, trocar_shared::Mode::Teleop, "the controller must have been running");
+    assert_eq!(
+        tick.mode,
+        trocar_shared::Mode::Teleop,
+        "the controller must have been running"
+    );
     assert!(tick.stats.ticks >= 10_000);
     assert_eq!(
         allocated, 0,

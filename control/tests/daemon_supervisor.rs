@@ -4,7 +4,6 @@
 //! name their field.
 
 use std::path::Path;
-use trocar_control::daemon::config::{Backend, TrocarSource};
 use trocar_control::daemon::log::{log_ring, LogRecord};
 use trocar_control::daemon::{DaemonConfig, Robot, SimRobot, Tick, Wait};
 use trocar_control::sim::{Scenario, World};
@@ -15,12 +14,7 @@ fn scenario() -> Scenario {
 }
 
 fn config() -> DaemonConfig {
-    let mut c = DaemonConfig::default();
-    c.robot.backend = Backend::Sim;
-    c.trocar.source = TrocarSource::Sim;
-    c.run.transport = false;
-    c.start.mode = trocar_control::daemon::config::StartMode::Teleop;
-    c
+    DaemonConfig::in_process_teleop()
 }
 
 struct Rig {
@@ -45,7 +39,9 @@ impl Rig {
 
     /// One full cycle; `edit` may change the sample (fault injection). Returns the torque sent.
     fn step(&mut self, edit: impl FnOnce(&mut trocar_control::daemon::Sample)) -> trocar_control::sim::Joints {
-        let Wait::Sample(mut s) = self.robot.wait_state().unwrap() else { panic!("sim is never silent") };
+        let Wait::Sample(mut s) = self.robot.wait_state().unwrap() else {
+            panic!("sim is never silent")
+        };
         edit(&mut s);
         let tau = self.tick.tick(&s);
         assert!(tau.iter().all(|x| x.is_finite()), "non-finite torque {tau}");
@@ -56,8 +52,10 @@ impl Rig {
         while let Ok(r) = self.log.pop() {
             if let LogRecord::Event { event, .. } = r {
                 let name = |v: serde_json::Value| v.as_str().unwrap().to_string();
-                self.events
-                    .push((name(serde_json::json!(event.reason)), name(serde_json::json!(event.reaction))));
+                self.events.push((
+                    name(serde_json::json!(event.reason)),
+                    name(serde_json::json!(event.reaction)),
+                ));
             }
         }
         tau
@@ -83,7 +81,10 @@ fn nan_in_the_trocar_estimate_is_a_safe_stop_with_finite_torque() {
     let mut prev = rig.step(|_| {});
     for _ in 0..500 {
         let tau = rig.step(|_| {});
-        assert!((tau - prev).amax() <= rig.tick.shaper().limits.step + 1e-9, "torque jumped");
+        assert!(
+            (tau - prev).amax() <= rig.tick.shaper().limits.step + 1e-9,
+            "torque jumped"
+        );
         prev = tau;
     }
     assert!(rig.has("non_finite_input", "safe_stop"), "{:?}", rig.events);
@@ -102,34 +103,49 @@ fn nan_in_the_robot_state_commands_zero_additional_torque() {
     }
     assert!(rig.has("non_finite_state", "gravity_comp_hold"), "{:?}", rig.events);
     assert_eq!(rig.tick.safety(), trocar_shared::SafetyState::GravityHold);
-    assert!(rig.tick.shaper().last().amax() < 1e-9, "gravity hold must end at zero additional torque");
+    assert!(
+        rig.tick.shaper().last().amax() < 1e-9,
+        "gravity hold must end at zero additional torque"
+    );
 }
 
 #[test]
 fn approaching_a_joint_limit_stops_before_the_margin_is_crossed() {
     let s = scenario();
     let model = s.nominal.clone();
-    let mut rig = Rig::new(&config(), &s);
+    // Hands-on (zero commanded torque), so no controller reacts to the injected joint motion
+    // and only the joint-limit check is under test.
+    let mut c = config();
+    c.start.mode = trocar_control::daemon::config::StartMode::HandsOn;
+    let mut rig = Rig::new(&c, &s);
     for _ in 0..300 {
         rig.step(|_| {});
     }
-    // Joint 4 (index 3) drifts towards its lower limit at 1 rad/s (as if the arm were pushed).
+    // Joint 4 (index 3) drifts towards its lower limit at 0.3 rad/s (as if the arm were pushed).
     let lower = model.limits[3].lower;
     let mut offset = 0.0;
     let mut stopped_at = None;
-    for _ in 0..2000 {
-        offset += 1e-3;
+    for _ in 0..3000 {
+        offset += 3e-4;
         let mut q3 = 0.0;
         rig.step(|s| {
             s.state.q[3] -= offset;
+            s.state.qd[3] -= 0.3;
             q3 = s.state.q[3];
         });
-        if rig.tick.mode == Mode::SafeStop && stopped_at.is_none() {
+        if rig.tick.mode == Mode::SafeStop {
             stopped_at = Some(q3);
+            break;
         }
     }
     let q3 = stopped_at.expect("never stopped");
-    assert!(rig.has("joint_position_limit", "safe_stop"), "{:?}", rig.events);
+    let first_stop = rig.events.iter().find(|(_, reaction)| reaction == "safe_stop");
+    assert_eq!(
+        first_stop.map(|(r, _)| r.as_str()),
+        Some("joint_position_limit"),
+        "{:?}",
+        rig.events
+    );
     assert!(q3 >= lower, "stopped only at {q3} (limit {lower})");
     assert!(q3 <= lower + 0.05 + 2e-3, "stopped too early at {q3}");
 }
@@ -153,7 +169,8 @@ fn config_errors_name_the_field() {
     assert_eq!(err.field, "controller.name");
     assert!(err.rule.contains("ihrcc"));
     let err = DaemonConfig::from_toml_str("[safety]\ntorque_rate = 1.0\n", base).unwrap_err();
-    assert!(err.rule.contains("unknown field"), "{err}");
+    assert!(err.rule.contains("unknown field `torque_rate`"), "{err}");
+    assert_eq!(err.field, "safety");
     let err = DaemonConfig::from_toml_str("[trocar]\nmax_age_ms = 100\nstop_age_ms = 50\n", base).unwrap_err();
     assert_eq!(err.field, "trocar.stop_age_ms");
 }

@@ -321,11 +321,17 @@ impl DaemonConfig {
     /// Parse and validate; relative paths are resolved against `base_dir`.
     pub fn from_toml_str(text: &str, base_dir: &Path) -> Result<Self, ConfigError> {
         let mut config: DaemonConfig = toml::from_str(text).map_err(|e| {
-            // toml's message names the key ("unknown field `foo`"); its span gives the line.
+            // toml names the key ("unknown field `blend`"); the table comes from the span.
+            let at = e.span().map_or(0, |s| s.start).min(text.len());
+            let line = text[..at].lines().count().max(1);
+            let table = text[..at]
+                .lines()
+                .rev()
+                .find_map(|l| l.trim().strip_prefix('[').and_then(|l| l.split(']').next()))
+                .unwrap_or("(top level)");
             ConfigError {
-                field: "config".into(),
-                rule: e.message().trim().to_string()
-                    + &e.span().map(|s| format!(" (at byte {})", s.start)).unwrap_or_default(),
+                field: table.to_string(),
+                rule: format!("{} (line {line})", e.message().trim()),
             }
         })?;
         if config.robot.scenario.is_relative() {

@@ -40,7 +40,8 @@ pub fn wait_ready(child: &mut Child, what: &str) -> String {
             }
         }
     });
-    rx.recv_timeout(Duration::from_secs(30)).unwrap_or_else(|_| panic!("{what} never printed a ready line"))
+    rx.recv_timeout(Duration::from_secs(30))
+        .unwrap_or_else(|_| panic!("{what} never printed a ready line"))
 }
 
 pub struct Daemon {
@@ -89,7 +90,11 @@ service_prefix = "{prefix}"
         .find_map(|w| w.strip_prefix("fri_port="))
         .and_then(|p| p.parse().ok())
         .unwrap_or_else(|| panic!("no port in '{line}'"));
-    Daemon { child, port, dir: run_dir }
+    Daemon {
+        child,
+        port,
+        dir: run_dir,
+    }
 }
 
 /// Start `sim-robot` against `port` with extra arguments.
@@ -152,13 +157,18 @@ pub struct Outcome {
 
 impl Outcome {
     pub fn has_event(&self, reason: &str, reaction: &str) -> bool {
-        self.events.iter().any(|e| e["reason"] == reason && e["reaction"] == reaction)
+        self.events
+            .iter()
+            .any(|e| e["reason"] == reason && e["reaction"] == reaction)
     }
 
     /// The robot was never commanded a non-finite or over-limit torque, nor a jump above the
     /// rate limit (1 Nm/ms, plus f32 rounding).
     pub fn assert_torques_safe(&self) {
-        assert_eq!(self.emulator["bad_commands"], 0, "non-finite/over-limit torque reached the robot");
+        assert_eq!(
+            self.emulator["bad_commands"], 0,
+            "non-finite/over-limit torque reached the robot"
+        );
         let step = self.emulator["peak_step_nm"].as_f64().unwrap();
         assert!(step <= 1.0 + 1e-3, "torque step {step} Nm per cycle reached the robot");
     }
@@ -171,7 +181,13 @@ pub fn run_pair(name: &str, duration_s: f64, daemon_extra: &str, robot_args: &[&
 }
 
 /// [`run_pair`] with extra keys for the daemon's `[robot]` table.
-pub fn run_pair_with(name: &str, duration_s: f64, robot_extra: &str, daemon_extra: &str, robot_args: &[&str]) -> Outcome {
+pub fn run_pair_with(
+    name: &str,
+    duration_s: f64,
+    robot_extra: &str,
+    daemon_extra: &str,
+    robot_args: &[&str],
+) -> Outcome {
     let dir = temp_dir(name);
     let prefix = prefix(name);
     let mut daemon = start_daemon(&dir, &prefix, duration_s, robot_extra, daemon_extra);
