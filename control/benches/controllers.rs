@@ -25,7 +25,10 @@ fn bench_controllers(c: &mut Criterion) {
     let inputs = ControlInputs {
         tip_position: Vector3::new(-0.229, 0.485, 0.208),
         tip_velocity: Vector3::new(0.01, 0.0, 0.0),
-        trocar: TrocarEstimate { position: Vector3::new(-0.24, 0.49, 0.31), velocity: Vector3::zeros() },
+        trocar: TrocarEstimate {
+            position: Vector3::new(-0.24, 0.49, 0.31),
+            velocity: Vector3::zeros(),
+        },
         swivel_band: SwivelBand { min: -0.3, max: 0.3 },
         dt: 1e-3,
     };

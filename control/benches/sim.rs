@@ -9,8 +9,13 @@ use std::path::Path;
 use trocar_control::sim::{run_scenario, RunOptions, Scenario};
 
 fn median_factor(scenario: &Scenario) -> (f64, f64, f64) {
-    let options = RunOptions { duration_s: Some(60.0), ..RunOptions::default() };
-    let mut factors: Vec<f64> = (0..5).map(|_| run_scenario(scenario, &options).expect("run").realtime_factor()).collect();
+    let options = RunOptions {
+        duration_s: Some(60.0),
+        ..RunOptions::default()
+    };
+    let mut factors: Vec<f64> = (0..5)
+        .map(|_| run_scenario(scenario, &options).expect("run").realtime_factor())
+        .collect();
     factors.sort_by(f64::total_cmp);
     (factors[2], factors[0], factors[4])
 }
@@ -23,7 +28,10 @@ fn main() {
     let mut plain = with_controller.clone();
     plain.spec.controller.name = "joint-pd-gravity".into();
     plain.spec.controller.gains = toml::Table::new();
-    for (label, scenario) in [("joint-pd-gravity", &plain), (with_controller.spec.controller.name.as_str(), &with_controller)] {
+    for (label, scenario) in [
+        ("joint-pd-gravity", &plain),
+        (with_controller.spec.controller.name.as_str(), &with_controller),
+    ] {
         let (median, min, max) = median_factor(scenario);
         println!("sim/demo 60 s @ 1 kHz control, 5 kHz physics, {label}: real-time factor median {median:.0}x (min {min:.0}x, max {max:.0}x over 5 runs)");
     }

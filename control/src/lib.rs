@@ -3,6 +3,6 @@ pub mod controller;
 pub mod daemon;
 pub mod fri;
 pub mod model;
-pub mod reproduce;
 pub mod registration;
+pub mod reproduce;
 pub mod sim;

@@ -32,7 +32,11 @@ pub struct Variant {
 }
 
 const fn paper(name: &'static str) -> Variant {
-    Variant { label: name, name, gains: "" }
+    Variant {
+        label: name,
+        name,
+        gains: "",
+    }
 }
 
 #[derive(Clone, Copy)]
@@ -43,9 +47,24 @@ pub struct PaperRow {
     pub rcm_max: (f64, f64),
 }
 
-const TABLE_I_LINE: PaperRow = PaperRow { trajectory_rmse: (0.058, 0.009), trajectory_max: (4.135, 2.611), rcm_rmse: (0.260, 0.230), rcm_max: (19.131, 16.951) };
-const TABLE_I_SINE: PaperRow = PaperRow { trajectory_rmse: (0.073, 0.030), trajectory_max: (4.719, 1.787), rcm_rmse: (0.329, 0.302), rcm_max: (19.759, 17.709) };
-const TABLE_I_HELIX: PaperRow = PaperRow { trajectory_rmse: (0.095, 0.059), trajectory_max: (5.159, 2.616), rcm_rmse: (0.422, 0.398), rcm_max: (19.199, 18.55) };
+const TABLE_I_LINE: PaperRow = PaperRow {
+    trajectory_rmse: (0.058, 0.009),
+    trajectory_max: (4.135, 2.611),
+    rcm_rmse: (0.260, 0.230),
+    rcm_max: (19.131, 16.951),
+};
+const TABLE_I_SINE: PaperRow = PaperRow {
+    trajectory_rmse: (0.073, 0.030),
+    trajectory_max: (4.719, 1.787),
+    rcm_rmse: (0.329, 0.302),
+    rcm_max: (19.759, 17.709),
+};
+const TABLE_I_HELIX: PaperRow = PaperRow {
+    trajectory_rmse: (0.095, 0.059),
+    trajectory_max: (5.159, 2.616),
+    rcm_rmse: (0.422, 0.398),
+    rcm_max: (19.199, 18.55),
+};
 
 const NEURAL: &[Variant] = &[paper("decoupled"), paper("neural-admittance")];
 const HUMAN_ROBOT: &[Variant] = &[paper("dcac"), paper("ihrcc")];
@@ -74,19 +93,110 @@ const GOALS: &[Variant] = &[
 
 /// The experiments, in report order.
 pub const EXPERIMENTS: &[Experiment] = &[
-    Experiment { id: "000_line", paper: "000", title: "Table I, straight line, moving RCM (0.05 m at 5 Hz)", scenario: "000_line.toml", controllers: NEURAL, paper_numbers: Some(TABLE_I_LINE) },
-    Experiment { id: "000_sine", paper: "000", title: "Table I, sine, moving RCM (0.05 m at 5 Hz)", scenario: "000_sine.toml", controllers: NEURAL, paper_numbers: Some(TABLE_I_SINE) },
-    Experiment { id: "000_helix", paper: "000", title: "Table I, helix, moving RCM (0.05 m at 5 Hz)", scenario: "000_helix.toml", controllers: NEURAL, paper_numbers: Some(TABLE_I_HELIX) },
-    Experiment { id: "000_line_breathing", paper: "000", title: "straight line, realistic breathing", scenario: "000_line_breathing.toml", controllers: NEURAL, paper_numbers: None },
-    Experiment { id: "000_sine_breathing", paper: "000", title: "sine, realistic breathing", scenario: "000_sine_breathing.toml", controllers: NEURAL, paper_numbers: None },
-    Experiment { id: "000_helix_breathing", paper: "000", title: "helix, realistic breathing", scenario: "000_helix_breathing.toml", controllers: NEURAL, paper_numbers: None },
-    Experiment { id: "001_nurse_push", paper: "001", title: "Fig. 10, fixed pose, nurse pushes the elbow", scenario: "001_nurse_push.toml", controllers: HUMAN_ROBOT, paper_numbers: None },
-    Experiment { id: "001_teleop", paper: "001", title: "Fig. 11, teleoperated tasks", scenario: "001_teleop.toml", controllers: HUMAN_ROBOT, paper_numbers: None },
-    Experiment { id: "002_fixed_pose_hand", paper: "002", title: "Fig. 7, fixed pose with hand interaction", scenario: "002_fixed_pose_hand.toml", controllers: SAFETY, paper_numbers: None },
-    Experiment { id: "002_half_ellipse", paper: "002", title: "Fig. 8 (I), half-ellipse task", scenario: "002_half_ellipse.toml", controllers: SECS, paper_numbers: None },
-    Experiment { id: "002_sine", paper: "002", title: "Fig. 8 (II), sine task", scenario: "002_sine.toml", controllers: SECS, paper_numbers: None },
-    Experiment { id: "002_triangle", paper: "002", title: "Fig. 8 (III), triangle task", scenario: "002_triangle.toml", controllers: SECS, paper_numbers: None },
-    Experiment { id: "goals", paper: "goals", title: "realistic breathing (10 mm, 0.25 Hz), nurse push and model error", scenario: "goals.toml", controllers: GOALS, paper_numbers: None },
+    Experiment {
+        id: "000_line",
+        paper: "000",
+        title: "Table I, straight line, moving RCM (0.05 m at 5 Hz)",
+        scenario: "000_line.toml",
+        controllers: NEURAL,
+        paper_numbers: Some(TABLE_I_LINE),
+    },
+    Experiment {
+        id: "000_sine",
+        paper: "000",
+        title: "Table I, sine, moving RCM (0.05 m at 5 Hz)",
+        scenario: "000_sine.toml",
+        controllers: NEURAL,
+        paper_numbers: Some(TABLE_I_SINE),
+    },
+    Experiment {
+        id: "000_helix",
+        paper: "000",
+        title: "Table I, helix, moving RCM (0.05 m at 5 Hz)",
+        scenario: "000_helix.toml",
+        controllers: NEURAL,
+        paper_numbers: Some(TABLE_I_HELIX),
+    },
+    Experiment {
+        id: "000_line_breathing",
+        paper: "000",
+        title: "straight line, realistic breathing",
+        scenario: "000_line_breathing.toml",
+        controllers: NEURAL,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "000_sine_breathing",
+        paper: "000",
+        title: "sine, realistic breathing",
+        scenario: "000_sine_breathing.toml",
+        controllers: NEURAL,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "000_helix_breathing",
+        paper: "000",
+        title: "helix, realistic breathing",
+        scenario: "000_helix_breathing.toml",
+        controllers: NEURAL,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "001_nurse_push",
+        paper: "001",
+        title: "Fig. 10, fixed pose, nurse pushes the elbow",
+        scenario: "001_nurse_push.toml",
+        controllers: HUMAN_ROBOT,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "001_teleop",
+        paper: "001",
+        title: "Fig. 11, teleoperated tasks",
+        scenario: "001_teleop.toml",
+        controllers: HUMAN_ROBOT,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "002_fixed_pose_hand",
+        paper: "002",
+        title: "Fig. 7, fixed pose with hand interaction",
+        scenario: "002_fixed_pose_hand.toml",
+        controllers: SAFETY,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "002_half_ellipse",
+        paper: "002",
+        title: "Fig. 8 (I), half-ellipse task",
+        scenario: "002_half_ellipse.toml",
+        controllers: SECS,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "002_sine",
+        paper: "002",
+        title: "Fig. 8 (II), sine task",
+        scenario: "002_sine.toml",
+        controllers: SECS,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "002_triangle",
+        paper: "002",
+        title: "Fig. 8 (III), triangle task",
+        scenario: "002_triangle.toml",
+        controllers: SECS,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "goals",
+        paper: "goals",
+        title: "realistic breathing (10 mm, 0.25 Hz), nurse push and model error",
+        scenario: "goals.toml",
+        controllers: GOALS,
+        paper_numbers: None,
+    },
 ];
 
 /// Result of one controller on one experiment.
@@ -103,12 +213,20 @@ pub fn run_experiment(exp: &Experiment, scenarios: &Path, out: &Path, options: &
     exp.controllers
         .iter()
         .map(|v| {
-            let gains: Option<toml::Table> = if v.gains.is_empty() { None } else { Some(v.gains.parse()?) };
+            let gains: Option<toml::Table> = if v.gains.is_empty() {
+                None
+            } else {
+                Some(v.gains.parse()?)
+            };
             let mut controller = registry::build(v.name, gains.as_ref(), scenario.nominal.clone())?;
             let run = run_with_controller(&scenario, controller.as_mut(), options)?;
             let folder = out.join(exp.id).join(v.label.replace(' ', "_").replace(['(', ')'], ""));
             write_run(&run, &scenario, &folder)?;
-            Ok(RunResult { controller: v.label.to_string(), metrics: run.metrics, folder })
+            Ok(RunResult {
+                controller: v.label.to_string(),
+                metrics: run.metrics,
+                folder,
+            })
         })
         .collect()
 }
@@ -147,7 +265,10 @@ pub fn render(results: &[(&Experiment, Vec<RunResult>)], report_dir: &Path, comm
             );
         }
         if exp.id == "goals" {
-            let _ = writeln!(s, "\nGoals (controllers issue): RCM RMSE ≤ 1 mm and max ≤ 3 mm, tip RMSE ≤ 1 mm, ‖F_e‖ RMS ≤ 1 N.\n");
+            let _ = writeln!(
+                s,
+                "\nGoals (controllers issue): RCM RMSE ≤ 1 mm and max ≤ 3 mm, tip RMSE ≤ 1 mm, ‖F_e‖ RMS ≤ 1 N.\n"
+            );
             for r in runs {
                 let m = &r.metrics;
                 let ok = |b: bool| if b { "met" } else { "**not met**" };
@@ -168,7 +289,11 @@ pub fn render(results: &[(&Experiment, Vec<RunResult>)], report_dir: &Path, comm
         let _ = writeln!(s);
         for r in runs {
             let rel = pathdiff(&r.folder, report_dir);
-            let _ = writeln!(s, "`{}`: ![errors]({rel}/errors.png) ![swivel]({rel}/swivel.png)\n", r.controller);
+            let _ = writeln!(
+                s,
+                "`{}`: ![errors]({rel}/errors.png) ![swivel]({rel}/swivel.png)\n",
+                r.controller
+            );
         }
     }
     s

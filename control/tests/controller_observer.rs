@@ -12,7 +12,10 @@ type Joints = SVector<f64, 7>;
 fn momentum_observer_recovers_a_constant_external_torque_within_two_percent() {
     let model = lwr4plus();
     let q0 = Joints::from_row_slice(&[-1.13, 0.36, 0.0, -1.7, 0.0, 0.91, 0.0]);
-    let config = PlantConfig { friction_scale: 0.0, ..PlantConfig::default() };
+    let config = PlantConfig {
+        friction_scale: 0.0,
+        ..PlantConfig::default()
+    };
     let mut plant = Plant::new(model.clone(), "lwr_flange", config, q0).unwrap();
     let tau_ext = Joints::from_row_slice(&[3.0, -4.0, 2.0, 1.5, -0.8, 0.5, 0.2]);
     let mut observer = MomentumObserver::new(Joints::repeat(40.0));
@@ -31,9 +34,16 @@ fn momentum_observer_recovers_a_constant_external_torque_within_two_percent() {
         let gravity = model.gravity_torque(&mut data, &q);
         estimate = observer.step(&mass, &coriolis, &gravity, &qd, &plant.tau_joint, dt);
         for _ in 0..substeps {
-            plant.substep(&tau_motor, |_, _, _, _| JointLoad { tau: tau_ext, damping: nalgebra::SMatrix::zeros() });
+            plant.substep(&tau_motor, |_, _, _, _| JointLoad {
+                tau: tau_ext,
+                damping: nalgebra::SMatrix::zeros(),
+            });
         }
     }
     let err = (estimate - tau_ext).norm() / tau_ext.norm();
-    assert!(err < 0.02, "observer error {:.2} % (estimate {estimate}, truth {tau_ext})", err * 100.0);
+    assert!(
+        err < 0.02,
+        "observer error {:.2} % (estimate {estimate}, truth {tau_ext})",
+        err * 100.0
+    );
 }

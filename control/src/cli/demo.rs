@@ -19,19 +19,34 @@ pub struct DemoArgs {
 
 pub fn run(args: DemoArgs) -> Result<()> {
     let scenario = Scenario::from_toml_str(DEMO_SCENARIO, Path::new("."))?;
-    let options = RunOptions { duration_s: None, seed: None, progress: std::io::stderr().is_terminal() };
+    let options = RunOptions {
+        duration_s: None,
+        seed: None,
+        progress: std::io::stderr().is_terminal(),
+    };
     let run = run_scenario(&scenario, &options)?;
     write_run(&run, &scenario, &args.out)?;
     let m = &run.metrics;
-    println!("trocar demo: {} with `{}` on the simulated LWR4+ ({:.0}× real time)", scenario.spec.description, m.controller, run.realtime_factor());
+    println!(
+        "trocar demo: {} with `{}` on the simulated LWR4+ ({:.0}× real time)",
+        scenario.spec.description,
+        m.controller,
+        run.realtime_factor()
+    );
     let line = |what: &str, value: f64, unit: &str, goal: f64| {
-        println!("  {what:<22} {value:>7.2} {unit:<3} (goal ≤ {goal} {unit}: {})", if value <= goal { "met" } else { "not met" });
+        println!(
+            "  {what:<22} {value:>7.2} {unit:<3} (goal ≤ {goal} {unit}: {})",
+            if value <= goal { "met" } else { "not met" }
+        );
     };
     line("RCM error RMSE", m.rcm_error_m.rmse * 1e3, "mm", 1.0);
     line("RCM error max", m.rcm_error_m.max * 1e3, "mm", 3.0);
     line("tip error RMSE", m.tip_error_m.rmse * 1e3, "mm", 1.0);
     line("wall force RMS", m.wall_force_n.rmse, "N", 1.0);
-    println!("  swivel ψ in [{:.3}, {:.3}] rad, safe band [{:.2}, {:.2}]", m.swivel_rad.min, m.swivel_rad.max, m.swivel_rad.band_min, m.swivel_rad.band_max);
+    println!(
+        "  swivel ψ in [{:.3}, {:.3}] rad, safe band [{:.2}, {:.2}]",
+        m.swivel_rad.min, m.swivel_rad.max, m.swivel_rad.band_min, m.swivel_rad.band_max
+    );
     println!("  run folder: {}", args.out.display());
     Ok(())
 }

@@ -1,37 +1,38 @@
 //! `trocar-control model show|eval`.
 
 use anyhow::{Context, Result};
-use clap::Subcommand;
+use clap::{Args, Subcommand};
 use std::path::PathBuf;
 use trocar_control::model::{eval, Chain, LoadOptions, LWR4PLUS_BASE, LWR4PLUS_TIP, LWR4PLUS_URDF};
+
+/// Which chain of which URDF (shared by `show` and `eval`).
+#[derive(Args)]
+pub struct ChainArgs {
+    /// URDF file (default: the shipped LWR4+ with its 0.22 m tool).
+    #[arg(long)]
+    urdf: Option<PathBuf>,
+    /// Base link of the chain.
+    #[arg(long, default_value = LWR4PLUS_BASE)]
+    base: String,
+    /// Tip frame (a URDF link) of the chain.
+    #[arg(long, default_value = LWR4PLUS_TIP)]
+    tip: String,
+    /// Lock a moving joint off the chain at a position, e.g. `--lock finger_joint=0.02`.
+    #[arg(long = "lock", value_name = "JOINT=POS")]
+    locks: Vec<String>,
+}
 
 #[derive(Subcommand)]
 pub enum ModelCommand {
     /// Print the chain: joints with limits, bodies with masses, named frames.
     Show {
-        /// URDF file (default: the shipped LWR4+ with its 0.22 m tool).
-        #[arg(long)]
-        urdf: Option<PathBuf>,
-        /// Base link of the chain.
-        #[arg(long, default_value = LWR4PLUS_BASE)]
-        base: String,
-        /// Tip frame (a URDF link) of the chain.
-        #[arg(long, default_value = LWR4PLUS_TIP)]
-        tip: String,
-        /// Lock a moving joint off the chain at a position, e.g. `--lock finger_joint=0.02`.
-        #[arg(long = "lock", value_name = "JOINT=POS")]
-        locks: Vec<String>,
+        #[command(flatten)]
+        chain: ChainArgs,
     },
     /// Evaluate FK, tip Jacobian, M, g, C q̇ + g, C and forward dynamics at one state.
     Eval {
-        #[arg(long)]
-        urdf: Option<PathBuf>,
-        #[arg(long, default_value = LWR4PLUS_BASE)]
-        base: String,
-        #[arg(long, default_value = LWR4PLUS_TIP)]
-        tip: String,
-        #[arg(long = "lock", value_name = "JOINT=POS")]
-        locks: Vec<String>,
+        #[command(flatten)]
+        chain: ChainArgs,
         /// Joint positions, base to tip, comma separated (rad or m).
         #[arg(long, allow_hyphen_values = true)]
         q: String,
@@ -39,7 +40,7 @@ pub enum ModelCommand {
         #[arg(long, allow_hyphen_values = true)]
         qd: Option<String>,
         /// Print one JSON object (fk_tip, jacobian_tip, mass, gravity, nle, coriolis,
-        /// aba_zero_torque, …) instead of a table.
+        /// aba_zero_torque, …) instead of an indented one.
         #[arg(long)]
         json: bool,
     },
@@ -56,7 +57,8 @@ fn parse_list(name: &str, text: &str) -> Result<Vec<f64>> {
         .collect()
 }
 
-fn load(urdf: &Option<PathBuf>, base: &str, tip: &str, locks: &[String]) -> Result<Chain> {
+fn load(args: &ChainArgs) -> Result<Chain> {
+    let ChainArgs { urdf, base, tip, locks } = args;
     let mut options = LoadOptions::default();
     for lock in locks {
         let (joint, at) = lock
@@ -76,21 +78,13 @@ fn load(urdf: &Option<PathBuf>, base: &str, tip: &str, locks: &[String]) -> Resu
 
 pub fn run(command: ModelCommand) -> Result<()> {
     match command {
-        ModelCommand::Show { urdf, base, tip, locks } => {
-            let chain = load(&urdf, &base, &tip, &locks)?;
+        ModelCommand::Show { chain } => {
+            let chain = load(&chain)?;
             print_chain(&chain);
             Ok(())
         }
-        ModelCommand::Eval {
-            urdf,
-            base,
-            tip,
-            locks,
-            q,
-            qd,
-            json,
-        } => {
-            let chain = load(&urdf, &base, &tip, &locks)?;
+        ModelCommand::Eval { chain, q, qd, json } => {
+            let chain = load(&chain)?;
             let q = parse_list("q", &q)?;
             let qd = match qd {
                 Some(text) => parse_list("qd", &text)?,

@@ -38,11 +38,24 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
     let scenarios = scenarios_dir(args.scenarios);
     let report = args.report.clone().unwrap_or_else(|| args.out.join("results.md"));
     let report_dir = report.parent().map(|p| p.to_path_buf()).unwrap_or_default();
-    let options = RunOptions { duration_s: None, seed: None, progress: false };
+    let options = RunOptions {
+        duration_s: None,
+        seed: None,
+        progress: false,
+    };
     let mut results = Vec::new();
-    for exp in EXPERIMENTS.iter().filter(|e| args.only.as_ref().is_none_or(|o| e.id.contains(o.as_str()))) {
-        eprintln!("{} ({}): {}", exp.id, exp.scenario, exp.controllers.iter().map(|v| v.label).collect::<Vec<_>>().join(", "));
-        let runs = run_experiment(exp, &scenarios, &args.out, &options).with_context(|| format!("experiment {}", exp.id))?;
+    for exp in EXPERIMENTS
+        .iter()
+        .filter(|e| args.only.as_ref().is_none_or(|o| e.id.contains(o.as_str())))
+    {
+        eprintln!(
+            "{} ({}): {}",
+            exp.id,
+            exp.scenario,
+            exp.controllers.iter().map(|v| v.label).collect::<Vec<_>>().join(", ")
+        );
+        let runs =
+            run_experiment(exp, &scenarios, &args.out, &options).with_context(|| format!("experiment {}", exp.id))?;
         results.push((exp, runs));
     }
     let mut command = format!("trocar-control reproduce --out {}", args.out.display());

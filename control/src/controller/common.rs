@@ -48,7 +48,11 @@ pub fn swivel_band(band: &SafeBand, gains: &super::gains::SwivelGains) -> Swivel
 /// constrains the shaft's lateral position (the wrist may slide along the shaft), so the stacked
 /// tip + RCM task is 5 × 7 and full rank, where the 6-row stack is rank 5 for a straight tool.
 pub fn lateral_rows(j_wrist: &SMatrix<f64, 3, 7>, u: &nalgebra::Vector3<f64>) -> SMatrix<f64, 2, 7> {
-    let helper = if u.x.abs() < 0.9 { nalgebra::Vector3::x() } else { nalgebra::Vector3::y() };
+    let helper = if u.x.abs() < 0.9 {
+        nalgebra::Vector3::x()
+    } else {
+        nalgebra::Vector3::y()
+    };
     let b1 = u.cross(&helper).normalize();
     let b2 = u.cross(&b1);
     let mut out = SMatrix::<f64, 2, 7>::zeros();

@@ -12,7 +12,7 @@
 
 use super::arm::{mass_and_inverse, ArmFrames, ArmState, Joints};
 use super::common::{coriolis_feedforward, null_space_damping, nullspace_or_identity, swivel_band, MM};
-use super::fuzzy::{fuzzy_basis, AdaptiveFuzzy, FuzzyGains};
+use super::fuzzy::{fuzzy_basis, AdaptiveFuzzy};
 use super::gains::PoseGains;
 use super::impedance::{orientation_error, pose_wrench, Gains3};
 use super::rcm::rcm_orientation;
@@ -42,15 +42,6 @@ impl PoseCompliance {
             fuzzy: AdaptiveFuzzy::default(),
             swivel_force: Vector3::zeros(),
         })
-    }
-
-    fn fuzzy_gains(&self) -> FuzzyGains<6> {
-        let f = &self.gains.fuzzy;
-        FuzzyGains {
-            rate: SVector::<f64, 6>::from_row_slice(&f.rate),
-            p: (f.p[0], f.p[1]),
-            bound: SVector::<f64, 6>::from_fn(|i, _| if f.bound[i] > 0.0 { f.bound[i] } else { f64::INFINITY }),
-        }
     }
 }
 
@@ -141,7 +132,7 @@ impl Controller for PoseCompliance {
             let w = Vector3::new(t[3], t[4], t[5]);
             let w_perp = w - u * u.dot(&w);
             let e_rate = Vector6::new(vel_err.x, vel_err.y, vel_err.z, -w_perp.x, -w_perp.y, -w_perp.z) * MM;
-            let gains = self.fuzzy_gains();
+            let gains = g.fuzzy.rows::<6>(0);
             self.fuzzy.update(&gains, &xi, &e, &e_rate, dt);
             let f = self.fuzzy.output(&xi);
             let m = Vector3::new(f[3], f[4], f[5]);

@@ -14,7 +14,7 @@
 
 use super::admittance::{AdmittanceGains, AdmittanceModel};
 use super::arm::{mass_and_inverse, ArmFrames, ArmState, Differentiator, Joints};
-use super::common::{null_space_damping, nullspace_or_identity, stack_lateral, lateral_rows};
+use super::common::{lateral_rows, null_space_damping, nullspace_or_identity, stack_lateral};
 use super::gains::DecoupledGains;
 use super::observer::MomentumObserver;
 use super::rbf::{rbf_basis, RbfNetwork, RbfSettings};

@@ -88,6 +88,25 @@ pub struct FuzzyConfig {
     pub bound: [f64; 6],
 }
 
+impl FuzzyConfig {
+    /// The update-law gains of `O` consecutive output rows starting at `first` (a bound ≤ 0 means
+    /// unbounded).
+    pub fn rows<const O: usize>(&self, first: usize) -> super::fuzzy::FuzzyGains<O> {
+        super::fuzzy::FuzzyGains {
+            rate: nalgebra::SVector::from_fn(|i, _| self.rate[first + i]),
+            p: (self.p[0], self.p[1]),
+            bound: nalgebra::SVector::from_fn(|i, _| {
+                let b = self.bound[first + i];
+                if b > 0.0 {
+                    b
+                } else {
+                    f64::INFINITY
+                }
+            }),
+        }
+    }
+}
+
 impl Default for FuzzyConfig {
     fn default() -> Self {
         Self {

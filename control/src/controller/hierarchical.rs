@@ -13,8 +13,10 @@
 //! plus Ĉ q̇ and joint damping in the deepest null space (docs/controllers.md).
 
 use super::arm::{mass_and_inverse, ArmFrames, ArmState, Differentiator, Joints};
-use super::common::{coriolis_feedforward, null_space_damping, nullspace_or_identity, stack_lateral, lateral_rows, swivel_band, MM};
-use super::fuzzy::{fuzzy_basis, AdaptiveFuzzy, FuzzyGains};
+use super::common::{
+    coriolis_feedforward, lateral_rows, null_space_damping, nullspace_or_identity, stack_lateral, swivel_band, MM,
+};
+use super::fuzzy::{fuzzy_basis, AdaptiveFuzzy};
 use super::gains::HierarchicalGains;
 use super::rcm::wrist_error_lambda;
 use super::swivel_force::swivel_force;
@@ -33,16 +35,6 @@ pub struct HierarchicalRcm {
     pub fuzzy_rcm: AdaptiveFuzzy<3>,
     /// The swivel force of the last step (N), for telemetry.
     pub swivel_force: Vector3<f64>,
-}
-
-fn fuzzy_gains(g: &HierarchicalGains, rows: std::ops::Range<usize>) -> FuzzyGains<3> {
-    let f = &g.fuzzy;
-    let bound = |b: f64| if b > 0.0 { b } else { f64::INFINITY };
-    FuzzyGains {
-        rate: SVector::<f64, 3>::from_fn(|i, _| f.rate[rows.start + i]),
-        p: (f.p[0], f.p[1]),
-        bound: SVector::<f64, 3>::from_fn(|i, _| bound(f.bound[rows.start + i])),
-    }
 }
 
 /// Fuzzy input (desired, desired rate, actual, actual rate): 12 values.
@@ -116,7 +108,7 @@ impl Controller for HierarchicalRcm {
             // Decoupled fuzzy compensators (001 eqs. 22–23), errors in mm.
             let xi_x = fuzzy_basis(&fuzzy_input(&x_des, &xd_des, &x, &xd));
             self.fuzzy_tip.update(
-                &fuzzy_gains(&g, 0..3),
+                &g.fuzzy.rows::<3>(0),
                 &xi_x,
                 &((x_des - x) * MM),
                 &((xd_des - xd) * MM),
@@ -128,7 +120,7 @@ impl Controller for HierarchicalRcm {
             let (n1d, n1d_rate) = (n1 - e_n, n1_rate - e_n_rate);
             let xi_n = fuzzy_basis(&fuzzy_input(&n1d, &n1d_rate, &n1, &n1_rate));
             self.fuzzy_rcm
-                .update(&fuzzy_gains(&g, 3..6), &xi_n, &(-e_n * MM), &(-e_n_rate * MM), dt);
+                .update(&g.fuzzy.rows::<3>(3), &xi_n, &(-e_n * MM), &(-e_n_rate * MM), dt);
             f_n += self.fuzzy_rcm.output(&xi_n);
             // Swivel safety in the second null space (001 eq. 18).
             let band = swivel_band(&inputs.swivel_band, &g.swivel);

@@ -10,8 +10,13 @@ use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
 /// (000 eq. 25, 001 eq. 26).
 #[inline]
 pub fn rcm_error(trocar: &Vector3<f64>, tip: &Vector3<f64>, holder: &Vector3<f64>) -> f64 {
-    let u = tool_axis(tip, holder);
-    (trocar - tip).cross(&u).norm()
+    rcm_error_along(trocar, tip, &tool_axis(tip, holder))
+}
+
+/// RCM error for a known unit shaft direction `axis` through the tip.
+#[inline]
+pub fn rcm_error_along(trocar: &Vector3<f64>, tip: &Vector3<f64>, axis: &Vector3<f64>) -> f64 {
+    (trocar - tip).cross(axis).norm()
 }
 
 /// Unit tool axis from the holder (wrist/flange) to the tip.

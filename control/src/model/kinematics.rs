@@ -15,7 +15,11 @@ impl<const N: usize> Model<N> {
         let mut parent = Transform::identity();
         for i in 0..N {
             let j = &self.joints[i];
-            let rot_po = if j.origin_unrotated { parent.rot } else { parent.rot * j.origin.rot };
+            let rot_po = if j.origin_unrotated {
+                parent.rot
+            } else {
+                parent.rot * j.origin.rot
+            };
             let trans_o = parent.rot * j.origin.trans + parent.trans;
             let z = rot_po * j.axis;
             let (placement, subspace) = match j.kind {

@@ -150,7 +150,13 @@ impl AxisKind {
 
 /// `rot · Rot(axis, q)` given `(sin q, cos q)`; for an aligned axis only two columns change.
 #[inline(always)]
-pub fn rotate_about_axis(rot: &Matrix3<f64>, kind: AxisKind, axis: &Vector3<f64>, sin_q: f64, cos_q: f64) -> Matrix3<f64> {
+pub fn rotate_about_axis(
+    rot: &Matrix3<f64>,
+    kind: AxisKind,
+    axis: &Vector3<f64>,
+    sin_q: f64,
+    cos_q: f64,
+) -> Matrix3<f64> {
     match kind {
         AxisKind::Aligned(k, positive) => {
             // Rot about +e_k maps e_a → c e_a + s e_b and e_b → −s e_a + c e_b, (k, a, b) cyclic.
@@ -428,10 +434,19 @@ mod tests {
         let r = rotation_from_rpy([0.3, -0.7, 1.1]);
         let s = Matrix3::new(0.1, 0.01, 0.02, 0.01, 0.2, 0.03, 0.02, 0.03, 0.15);
         assert!((rotate_symmetric(&r, &s) - r * s * r.transpose()).norm() < 1e-15);
-        for axis in [Vector3::x(), -Vector3::y(), Vector3::z(), -Vector3::x(), Vector3::new(0.6, 0.0, 0.8)] {
+        for axis in [
+            Vector3::x(),
+            -Vector3::y(),
+            Vector3::z(),
+            -Vector3::x(),
+            Vector3::new(0.6, 0.0, 0.8),
+        ] {
             let kind = AxisKind::of(&axis);
             let (sq, cq) = 0.77f64.sin_cos();
-            assert!((rotate_about_axis(&r, kind, &axis, sq, cq) - r * axis_rotation(&axis, sq, cq)).norm() < 1e-15, "{axis:?}");
+            assert!(
+                (rotate_about_axis(&r, kind, &axis, sq, cq) - r * axis_rotation(&axis, sq, cq)).norm() < 1e-15,
+                "{axis:?}"
+            );
         }
         let c = Vector3::new(0.1, -0.2, 0.3);
         let k = skew(&c);

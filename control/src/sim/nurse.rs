@@ -68,19 +68,7 @@ pub struct Nurse {
 }
 
 /// Unit swivel direction at the elbow (see the module doc); zero if the arm is stretched.
-pub fn swivel_direction(shoulder: &Vector3<f64>, elbow: &Vector3<f64>, wrist: &Vector3<f64>) -> Vector3<f64> {
-    let sw = wrist - shoulder;
-    let u = sw / sw.norm();
-    let se = elbow - shoulder;
-    let r = se - u * u.dot(&se);
-    let d = u.cross(&r);
-    let n = d.norm();
-    if n > 1e-9 {
-        d / n
-    } else {
-        Vector3::zeros()
-    }
-}
+pub use crate::controller::swivel_force::elbow_swivel_direction as swivel_direction;
 
 impl Nurse {
     /// At most [`MAX_PUSHES`] pushes (the scenario validation checks it); extra ones are ignored.

@@ -95,11 +95,8 @@ pub fn shaft_closest_point(
     (flange + axis * s, axis, s, clamped)
 }
 
-/// RCM error d = ‖(P − X) × û‖ (001 eq. 26): the distance from `trocar` to the line through the
-/// tip `tip` with direction `axis`.
-pub fn rcm_error(trocar: &Vector3<f64>, tip: &Vector3<f64>, axis: &Vector3<f64>) -> f64 {
-    (trocar - tip).cross(axis).norm()
-}
+/// RCM error d = ‖(P − X) × û‖ (001 eq. 26), shared with the controllers.
+pub use crate::controller::rcm::rcm_error_along as rcm_error;
 
 #[derive(Clone, Copy, Debug)]
 pub struct Wall {
