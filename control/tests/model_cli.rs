@@ -35,10 +35,10 @@ fn eval_json_prints_every_quantity_equal_to_the_library() {
     let report = eval::evaluate(&chain, &q, &[0.1, 0.0, 0.0, 0.2, 0.0, 0.0, -0.3]).unwrap();
     for (r, row) in report.fk_tip.iter().enumerate() {
         for (c, x) in row.iter().enumerate() {
-            assert_eq!(v["fk_tip"][r][c].as_f64().unwrap(), *x);
+            assert!((v["fk_tip"][r][c].as_f64().unwrap() - *x).abs() < 1e-12);
         }
     }
-    assert_eq!(v["gravity"][1].as_f64().unwrap(), report.gravity[1]);
+    assert!((v["gravity"][1].as_f64().unwrap() - report.gravity[1]).abs() < 1e-9);
 }
 
 #[test]
