@@ -11,6 +11,7 @@ use counting_alloc::allocations;
 
 #[test]
 fn a_control_cycle_allocates_nothing() {
+    counting_alloc::assert_counter_sees_allocations();
     // 001_nurse_push with breathing and a tissue plane added: every per-step module is active.
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/001_nurse_push.toml");
     let text = std::fs::read_to_string(path).unwrap().replace(
