@@ -27,17 +27,28 @@ fn run(scenario: &str, controller: &str) -> Metrics {
 }
 
 #[test]
-fn neural_admittance_tracks_the_trajectory_better_than_decoupled_under_breathing() {
-    // 000 Table I metric: trajectory RMSE. (000's second metric, RCM RMSE, is *not* improved
-    // by the RBF on our simulator — see docs/results.md; we do not assert it.)
-    for scenario in ["000_line_breathing.toml", "000_sine_breathing.toml"] {
+fn neural_admittance_beats_decoupled_on_trajectory_and_rcm_rmse_under_breathing() {
+    // 000 Table I metrics, on the paper's three paths with a realistic moving RCM (Lujan breathing,
+    // 10 mm, 4 s). On the paper's own 0.05 m at 5 Hz RCM motion the RBF does not help the RCM
+    // error (docs/results.md); that motion is 5 g of peak acceleration (docs/simulator.md).
+    for scenario in [
+        "000_line_breathing.toml",
+        "000_sine_breathing.toml",
+        "000_helix_breathing.toml",
+    ] {
         let base = run(scenario, "decoupled");
         let neural = run(scenario, "neural-admittance");
         assert!(
             neural.tip_error_m.rmse < base.tip_error_m.rmse,
-            "{scenario}: neural {:.3} mm vs decoupled {:.3} mm",
+            "{scenario}: trajectory RMSE neural {:.3} mm vs decoupled {:.3} mm",
             neural.tip_error_m.rmse * 1e3,
             base.tip_error_m.rmse * 1e3
+        );
+        assert!(
+            neural.rcm_error_m.rmse < base.rcm_error_m.rmse,
+            "{scenario}: RCM RMSE neural {:.3} mm vs decoupled {:.3} mm",
+            neural.rcm_error_m.rmse * 1e3,
+            base.rcm_error_m.rmse * 1e3
         );
     }
 }

@@ -31,8 +31,8 @@ pub struct DecoupledAdmittance {
     frames: ArmFrames,
     observer: MomentumObserver<7>,
     admittance: AdmittanceModel,
-    /// `Some` for `neural-admittance`.
-    rbf: Option<(RbfSettings<6>, RbfNetwork<6>)>,
+    /// `Some` for `neural-admittance`: the settings, the tip network and the wrist network.
+    rbf: Option<(RbfSettings<6>, RbfNetwork<6>, RbfNetwork<6>)>,
     wrist_target_rate: Differentiator,
     /// Last estimated tip force (N), for telemetry and tests.
     pub tip_force_estimate: Vector3<f64>,
@@ -45,7 +45,7 @@ impl DecoupledAdmittance {
             let mut s = RbfSettings::paper();
             s.rate = gains.rbf_rate;
             s.leakage = gains.rbf_leakage;
-            (s, RbfNetwork::default())
+            (s, RbfNetwork::default(), RbfNetwork::default())
         });
         Ok(Self {
             name: if neural { "neural-admittance" } else { "decoupled" },
@@ -64,7 +64,7 @@ impl DecoupledAdmittance {
     /// The RBF offset r_nn currently applied (zero for `decoupled`).
     pub fn neural_offset(&self, tip: &Vector3<f64>, tip_velocity: &Vector3<f64>) -> Vector3<f64> {
         match &self.rbf {
-            Some((s, net)) => net.output(&rbf_basis(s, &rbf_input(tip, tip_velocity))),
+            Some((s, net, _)) => net.output(&rbf_basis(s, &rbf_input(tip, tip_velocity))),
             None => Vector3::zeros(),
         }
     }
@@ -98,8 +98,9 @@ impl Controller for DecoupledAdmittance {
     fn reset(&mut self) {
         self.observer.reset();
         self.admittance.reset();
-        if let Some((_, net)) = &mut self.rbf {
-            net.reset();
+        if let Some((_, tip_net, wrist_net)) = &mut self.rbf {
+            tip_net.reset();
+            wrist_net.reset();
         }
         self.wrist_target_rate.reset();
         self.tip_force_estimate = Vector3::zeros();
@@ -135,7 +136,7 @@ impl Controller for DecoupledAdmittance {
 
         // RBF offset (000 eqs. 30–31, 33).
         let rc = match &mut self.rbf {
-            Some((settings, net)) => {
+            Some((settings, net, _)) => {
                 let xi = rbf_basis(settings, &rbf_input(&tip, &tip_velocity));
                 net.update(settings, &xi, &(r1c - tip), dt);
                 r1c + net.output(&xi)
@@ -149,7 +150,17 @@ impl Controller for DecoupledAdmittance {
         // Wrist toward the RCM wrist target, in the tip's null space (000 eqs. 17, 24, 29).
         let r2d = wrist_target(&r1c, &inputs.trocar.position, &tip, &arm.wrist);
         let r2d_rate = self.wrist_target_rate.update(&r2d, dt);
-        let f_wrist = Vector3::from(g.wrist_stiffness).component_mul(&(r2d - arm.wrist))
+        // The same compensation on the wrist task (departure 20): the moving RCM disturbs the
+        // shaft, so the wrist spring gets its own RBF offset, learnt from e_r2 = r_2d − r₂.
+        let r2c = match &mut self.rbf {
+            Some((settings, _, net)) if g.rbf_on_wrist => {
+                let xi = rbf_basis(settings, &rbf_input(&arm.wrist, &arm.wrist_velocity));
+                net.update(settings, &xi, &(r2d - arm.wrist), dt);
+                r2d + net.output(&xi)
+            }
+            _ => r2d,
+        };
+        let f_wrist = Vector3::from(g.wrist_stiffness).component_mul(&(r2c - arm.wrist))
             + Vector3::from(g.wrist_damping).component_mul(&(r2d_rate - arm.wrist_velocity));
         let n1 = nullspace_or_identity(&j1, &m_inv);
         let tau_n = n1 * (arm.j_wrist.transpose() * f_wrist);

@@ -139,6 +139,8 @@ pub struct DecoupledGains {
     /// RBF compensator (000 Sec. 3.0.2: γ = 0.2, ς = 0.05); used by `neural-admittance` only.
     pub rbf_rate: f64,
     pub rbf_leakage: f64,
+    /// Also compensate the wrist (RCM) task with its own RBF network (docs/controllers.md, 20).
+    pub rbf_on_wrist: bool,
     /// Add Ĉ(q, q̇) q̇ from the controller's model (000 eq. 27; the KRC adds ĝ).
     pub coriolis_compensation: bool,
     pub null_damping: [f64; 7],
@@ -158,6 +160,7 @@ impl Default for DecoupledGains {
             observer_gain: 50.0,
             rbf_rate: 0.2,
             rbf_leakage: 0.05,
+            rbf_on_wrist: true,
             coriolis_compensation: true,
             null_damping: DEFAULT_NULL_DAMPING,
         }
