@@ -1,6 +1,9 @@
 //! FRI codec: every field at the byte offset of the reference table, exact sizes, round trips,
 //! refusal of wrong sizes and ids, and the remote's answer rules.
 
+// Packets are built field by field on purpose: each line marks one field of the reference table.
+#![allow(clippy::field_reassign_with_default)]
+
 use proptest::prelude::*;
 use trocar_control::fri::codec::*;
 use trocar_control::fri::remote::{CommandAuthority, FriRemote};
@@ -303,10 +306,8 @@ fn command_mode_sends_the_torque_recipe_and_mirrors_sequence_counters() {
     let c1 = remote.answer(&m, &tau);
     assert_eq!(c1.head.refl_seq, m.head.send_seq);
     assert_eq!((c1.head.packet_size, c1.head.datagram_id), (376, 0x1005));
-    for i in 0..7 {
-        assert_eq!(c1.cmd.jnt_pos[i], m.data.msr_jnt_pos[i]);
-        assert_eq!(c1.cmd.add_jnt_trq[i], tau[i] as f32);
-    }
+    assert_eq!(c1.cmd.jnt_pos, m.data.msr_jnt_pos);
+    assert_eq!(c1.cmd.add_jnt_trq, tau.map(|t| t as f32));
     m.head.send_seq = m.head.send_seq.wrapping_add(1);
     let c2 = remote.answer(&m, &tau);
     assert_eq!(c2.head.send_seq, c1.head.send_seq.wrapping_add(1));

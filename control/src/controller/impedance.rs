@@ -49,6 +49,7 @@ pub fn orientation_error(r: &Matrix3<f64>, r_des: &Matrix3<f64>) -> Vector3<f64>
 /// 6-D pose compliance (002 eqs. 4–5): wrench (force; moment) from the pose error and the
 /// twist, with `gains_position` on the position rows and `gains_orientation` on the rotation.
 #[inline]
+#[allow(clippy::too_many_arguments)] // actual and desired pose and velocity, each named as in 002 eq. 4
 pub fn pose_wrench(
     gains_position: &Gains3,
     gains_orientation: &Gains3,

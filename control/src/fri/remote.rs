@@ -108,9 +108,9 @@ impl FriRemote {
             }
             CommandAuthority::Torque => {
                 let finite = torque.iter().all(|t| t.is_finite());
-                for i in 0..JOINTS {
-                    cmd.cmd.jnt_pos[i] = d.msr_jnt_pos[i];
-                    cmd.cmd.add_jnt_trq[i] = if finite { torque[i] as f32 } else { 0.0 };
+                cmd.cmd.jnt_pos = d.msr_jnt_pos;
+                for (out, t) in cmd.cmd.add_jnt_trq.iter_mut().zip(torque) {
+                    *out = if finite { *t as f32 } else { 0.0 };
                 }
             }
         }

@@ -101,7 +101,8 @@ pub fn cholesky_inverse<const M: usize>(a: &SMatrix<f64, M, M>) -> Option<SMatri
         for k in 0..j {
             d -= l[(j, k)] * l[(j, k)];
         }
-        if !(d > RANK_TOLERANCE * scale) {
+        // Written so that a NaN pivot also refuses.
+        if d.is_nan() || d <= RANK_TOLERANCE * scale {
             return None;
         }
         let ljj = d.sqrt();
