@@ -120,6 +120,9 @@ pub fn run_emulator(
     let mut last_cmd: Option<CmdPacket> = None;
     let mut last_trq = Joints::zeros();
     let mut misses_in_row = 0u32;
+    // Wall-clock start of the injected stall: the link must be silent for `stall_ms` of real
+    // time, even if the emulator catches up on cycles after a scheduling hiccup.
+    let mut stall_started_ns: Option<u64> = None;
     let mut answered_window = [true; 100];
     let mut cmd_since_s: Option<f64> = None;
     let mut rcm_sq = 0.0;
@@ -160,7 +163,10 @@ pub fn run_emulator(
             hold.reset();
         }
         let stalled = match (f.stall_at_s, t_cmd) {
-            (Some(at), Some(t)) => t >= at && t < at + f.stall_ms * 1e-3,
+            (Some(at), Some(t)) if t >= at => {
+                let started = *stall_started_ns.get_or_insert(cycle_start);
+                (cycle_start - started) as f64 * 1e-6 < f.stall_ms
+            }
             _ => false,
         };
 
