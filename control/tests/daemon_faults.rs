@@ -12,8 +12,16 @@ fn five_percent_packet_loss_is_counted_and_bridged_without_stopping() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let out = run_pair("loss", 4.0, "", &["--drop-rate", "0.05"]);
     assert!(out.has_event("packet_lost", "warn"), "events: {:?}", out.events);
-    let lost = out.metrics["link"]["packets_lost"].as_u64().unwrap();
-    assert!(lost > 100, "only {lost} losses counted");
+    // About 5 % of the cycles the daemon saw (a rate of its own ticks, not of wall time: on a
+    // loaded machine fewer cycles run in the 4 s).
+    let lost = out.metrics["link"]["packets_lost"].as_u64().unwrap() as f64;
+    let ticks = out.metrics["loop"]["ticks"].as_u64().unwrap() as f64;
+    let rate = lost / (ticks + lost);
+    assert!(ticks > 1000.0, "only {ticks} ticks");
+    assert!(
+        (0.025..0.10).contains(&rate),
+        "{lost} losses in {ticks} ticks: {rate:.3}"
+    );
     assert_eq!(out.metrics["final_mode"], "teleop", "events: {:?}", out.events);
     let rcm = out.metrics["teleop"]["rcm_error_m"]["max"].as_f64().unwrap();
     assert!(rcm < 0.01, "RCM error {rcm} m under 5 % loss");

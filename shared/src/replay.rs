@@ -11,7 +11,9 @@
 //! Windows are committed only for frames that passed the tag check and validation, so a
 //! forger cannot advance a window and lock the real sender out.
 //!
-//! Senders are told apart by source address. The table is a fixed array (no allocation); when
+//! A sender is whatever identity the caller passes: `udp::FrameFilter` passes one fixed identity
+//! when frames are authenticated (the key is the sender; a replay from a new address must not
+//! get a fresh window) and the source address otherwise. The table is a fixed array (no allocation); when
 //! it is full the sender silent for longest is evicted. A publisher seeds its sequence from
 //! wall-clock microseconds (`crate::udp`), so a restarted publisher — new source port or
 //! not — starts above everything it sent before and is accepted at once.

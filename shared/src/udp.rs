@@ -63,12 +63,24 @@ impl<T: Message> FrameFilter<T> {
         }
     }
 
+    /// Whose replay window a frame from `from` is checked against. With a key, the sender's
+    /// identity is the key, not the source address (which anyone on the path can pick): a
+    /// genuine frame replayed from another address must meet the same window. Without a key
+    /// (trusted links only) senders are told apart by address.
+    fn identity(&self, from: SocketAddr) -> SocketAddr {
+        if self.codec.is_authenticated() {
+            SocketAddr::from(([0, 0, 0, 0], 0))
+        } else {
+            from
+        }
+    }
+
     /// Accept `datagram` from `from` at `now_ns`, or count and return why it was dropped.
     /// Never panics, never allocates.
     pub fn accept(&mut self, datagram: &[u8], from: SocketAddr, now_ns: u64) -> Result<(FrameHeader, T), DropReason> {
         match self.check(datagram, from) {
             Ok((header, msg)) => {
-                self.senders.commit(from, header.seq, now_ns);
+                self.senders.commit(self.identity(from), header.seq, now_ns);
                 Ok((header, msg))
             }
             Err((reason, detail)) => {
@@ -87,7 +99,9 @@ impl<T: Message> FrameFilter<T> {
             .codec
             .open(datagram, T::KIND, self.payload_len)
             .map_err(|r| (r, None))?;
-        self.senders.check(from, header.seq).map_err(|r| (r, None))?;
+        self.senders
+            .check(self.identity(from), header.seq)
+            .map_err(|r| (r, None))?;
         let msg = decode::<T>(payload).map_err(|_| (DropReason::Undecodable, None))?;
         msg.validate().map_err(|e| (DropReason::Invalid, Some(e)))?;
         Ok((header, msg))

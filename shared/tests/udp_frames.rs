@@ -183,7 +183,7 @@ fn unkeyed_subscriber_drops_tagged_frames_as_unexpected_tag() {
 }
 
 #[test]
-fn replayed_and_out_of_order_frames_are_dropped_per_sender() {
+fn replayed_and_out_of_order_frames_are_dropped_whatever_address_they_come_from() {
     let codec = keyed();
     let mut filter = FrameFilter::<TrocarEstimate>::new(codec.clone());
     let at = |seq| frame_of(&codec, &estimate(seq), seq);
@@ -204,9 +204,17 @@ fn replayed_and_out_of_order_frames_are_dropped_per_sender() {
         "older than the window"
     );
     assert!(filter.accept(&at(101), sender(1), 0).is_ok(), "the stream goes on");
+    assert_eq!(
+        filter.accept(&at(100), sender(2), 0).err(),
+        Some(DropReason::Replayed),
+        "with a key, a replay from another address meets the same window"
+    );
+    let mut open = FrameFilter::<TrocarEstimate>::new(FrameCodec::unauthenticated());
+    let plain = |seq| frame_of(&FrameCodec::unauthenticated(), &estimate(seq), seq);
+    assert!(open.accept(&plain(100), sender(1), 0).is_ok());
     assert!(
-        filter.accept(&at(100), sender(2), 0).is_ok(),
-        "another sender has its own window"
+        open.accept(&plain(100), sender(2), 0).is_ok(),
+        "without a key, each address has its own window"
     );
     // A forged frame with a huge sequence must not advance the window and lock the sender out.
     let forged = with(at(1_000_000), |f| f[HEADER_LEN] ^= 1);
@@ -223,7 +231,7 @@ fn replayed_and_out_of_order_frames_are_dropped_per_sender() {
         Some(DropReason::Invalid)
     );
     assert!(filter.accept(&at(103), sender(1), 0).is_ok());
-    assert_eq!(filter.drops().count(DropReason::Replayed), 2);
+    assert_eq!(filter.drops().count(DropReason::Replayed), 3);
     assert_eq!(filter.drops().count(DropReason::OutOfOrder), 1);
 }
 

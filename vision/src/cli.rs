@@ -30,6 +30,9 @@ pub enum Command {
     Run {
         #[arg(long)]
         config: PathBuf,
+        /// Write the run statistics (JSON) here at exit.
+        #[arg(long)]
+        stats: Option<PathBuf>,
     },
     /// Detect the board in images and print ids, T_cam_board, reprojection error, trocar.
     Detect {
@@ -152,16 +155,23 @@ pub fn detect_images(
 /// Runs the CLI; returns the process exit code.
 pub fn main_with(cli: Cli) -> anyhow::Result<i32> {
     match cli.command {
-        Command::Run { config } => {
+        Command::Run { config, stats } => {
             let cfg = crate::config::VisionConfig::load(&config)?;
             let tcfg = match &cfg.transport {
                 Some(p) => trocar_shared::Config::load(p)?,
                 None => trocar_shared::Config::default(),
             };
+            if let crate::config::SourceConfig::Synthetic { world: Some(w), .. } = &cfg.source {
+                w.check_distinct_from(&tcfg)
+                    .map_err(|e| anyhow::anyhow!("config {}: {e}", config.display()))?;
+            }
             let mut outputs = crate::service::TransportOutputs::new(&tcfg)?;
             let stop = crate::service::shutdown_flag()?;
-            let stats = crate::service::run(&cfg, &mut outputs, &stop)?;
-            eprintln!("{}", serde_json::to_string(&stats)?);
+            let run_stats = crate::service::run(&cfg, &mut outputs, &stop)?;
+            if let Some(p) = &stats {
+                run_stats.write_json(p)?;
+            }
+            eprintln!("{}", run_stats.summary());
             Ok(0)
         }
         Command::Detect {
@@ -236,6 +246,23 @@ pub fn main_with(cli: Cli) -> anyhow::Result<i32> {
             let gt = dataset::write_dataset(&out, &intr, &spec, None, seq, supersample, &effects)?;
             eprintln!("wrote {} frames to {}", gt.frames.len(), out.display());
             Ok(0)
+        }
+    }
+}
+
+/// The `trocar-vision` program: logs to stderr (`RUST_LOG`, default info), runs the command line,
+/// exits with its status (1 on error). In the library so the cross-process tests can build it.
+pub fn main() {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = <Cli as clap::Parser>::parse();
+    match main_with(cli) {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("trocar-vision: error: {e:#}");
+            std::process::exit(1);
         }
     }
 }

@@ -4,9 +4,14 @@
 //! ```toml
 //! intrinsics = "camera.yaml"          # ROS camera_info or OpenCV FileStorage YAML
 //! transport = "transport.toml"        # trocar-shared transport config (optional)
+//! path_republish_mm = 0.5             # republish TaskPaths when the board moved > this (or 0.1°)
 //! [source]                            # kind = camera | video | folder | synthetic
 //! kind = "synthetic"
 //! fps = 30.0
+//! [source.world]                      # optional: follow the simulator's true trocar (world.rs)
+//! iox_prefix = "trocar-world"
+//! board_rotation_xyzw = [1.0, 0.0, 0.0, 0.0]
+//! wait_s = 10.0
 //! [board]                             # see BoardSpec
 //! kind = "grid"
 //! dictionary = "DICT_5X5_100"
@@ -24,6 +29,10 @@
 //! shape = "half_ellipse"
 //! width_m = 0.15
 //! height_m = 0.08
+//! [overlay]                           # video, png_dir, window, tip_history, and the report strip:
+//! strip = "strip.png"
+//! strip_frames = 6
+//! strip_every_s = 5.0
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -39,6 +48,7 @@ use crate::paths::{PathShape, TaskPathSpec};
 use crate::phantom::Breathing;
 use crate::pose::PoseConfig;
 use crate::render::Effects;
+use crate::world::WorldConfig;
 
 #[derive(Debug, thiserror::Error)]
 #[error("config {path}: {reason}")]
@@ -47,6 +57,8 @@ pub struct ConfigError {
     pub reason: String,
 }
 
+// Parsed once at start-up: the variants' size difference costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum SourceConfig {
@@ -83,6 +95,10 @@ pub enum SourceConfig {
         /// Pace frames at `fps` in real time (false: as fast as possible).
         #[serde(default = "default_true")]
         realtime: bool,
+        /// Follow a simulated world instead of the breathing phantom (`rest` and `breathing`
+        /// are then ignored).
+        #[serde(default)]
+        world: Option<WorldConfig>,
     },
 }
 
@@ -97,6 +113,9 @@ fn default_supersample() -> usize {
 }
 fn default_true() -> bool {
     true
+}
+fn default_path_republish_mm() -> f64 {
+    0.5
 }
 
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -144,22 +163,22 @@ impl CameraPoseConfig {
             }
             return Ok(crate::dataset::isometry_from_rows(m));
         }
-        let [x, y, z, w] = self.rotation_xyzw;
-        let q = Quaternion::new(w, x, y, z);
-        if q.norm().is_nan() || (q.norm() - 1.0).abs() >= 1e-6 {
-            return Err(format!(
-                "camera_pose.rotation_xyzw: must be a unit quaternion (norm {})",
-                q.norm()
-            ));
-        }
+        let rotation = unit_quaternion(self.rotation_xyzw, "camera_pose.rotation_xyzw")?;
         if !self.translation_m.iter().all(|v| v.is_finite()) {
             return Err("camera_pose.translation_m: must be finite".into());
         }
-        Ok(Isometry3::from_parts(
-            Translation3::from(self.translation_m),
-            UnitQuaternion::from_quaternion(q),
-        ))
+        Ok(Isometry3::from_parts(Translation3::from(self.translation_m), rotation))
     }
+}
+
+/// A rotation given as (x, y, z, w); `field` names it in the error.
+pub fn unit_quaternion(xyzw: [f64; 4], field: &str) -> Result<UnitQuaternion<f64>, String> {
+    let [x, y, z, w] = xyzw;
+    let q = Quaternion::new(w, x, y, z);
+    if q.norm().is_nan() || (q.norm() - 1.0).abs() >= 1e-6 {
+        return Err(format!("{field}: must be a unit quaternion (norm {})", q.norm()));
+    }
+    Ok(UnitQuaternion::from_quaternion(q))
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -173,6 +192,12 @@ pub struct OverlayConfig {
     pub window: String,
     /// Tip-path points kept for drawing.
     pub tip_history: usize,
+    /// Write a frame strip for reports here (PNG): overlay frames every `strip_every_s`.
+    pub strip: Option<PathBuf>,
+    /// Frames in the strip, 1..=24.
+    pub strip_frames: usize,
+    /// Capture-time spacing of the strip frames, s.
+    pub strip_every_s: f64,
 }
 
 impl Default for OverlayConfig {
@@ -182,6 +207,9 @@ impl Default for OverlayConfig {
             png_dir: None,
             window: "auto".into(),
             tip_history: 600,
+            strip: None,
+            strip_frames: 6,
+            strip_every_s: 5.0,
         }
     }
 }
@@ -190,6 +218,9 @@ impl Default for OverlayConfig {
 #[serde(deny_unknown_fields)]
 pub struct VisionConfig {
     pub intrinsics: PathBuf,
+    /// Republish the task paths when the board moved more than this, mm (or 0.1°).
+    #[serde(default = "default_path_republish_mm")]
+    pub path_republish_mm: f64,
     pub transport: Option<PathBuf>,
     pub source: SourceConfig,
     pub board: BoardSpec,
@@ -251,9 +282,13 @@ impl VisionConfig {
                 fix(file);
             }
         }
-        for p in [&mut self.overlay.video, &mut self.overlay.png_dir]
-            .into_iter()
-            .flatten()
+        for p in [
+            &mut self.overlay.video,
+            &mut self.overlay.png_dir,
+            &mut self.overlay.strip,
+        ]
+        .into_iter()
+        .flatten()
         {
             fix(p);
         }
@@ -280,7 +315,26 @@ impl VisionConfig {
                 return Err("source.supersample: must be in 1..=16".into());
             }
             SourceConfig::Camera { device, .. } if *device < 0 => return Err("source.device: must be >= 0".into()),
+            SourceConfig::Synthetic { world: Some(w), .. } => w.validate()?,
             _ => {}
+        }
+        if !(self.path_republish_mm > 0.0 && self.path_republish_mm.is_finite()) {
+            return Err(format!(
+                "path_republish_mm: must be > 0 (got {})",
+                self.path_republish_mm
+            ));
+        }
+        if !(1..=24).contains(&self.overlay.strip_frames) {
+            return Err(format!(
+                "overlay.strip_frames: must be in 1..=24 (got {})",
+                self.overlay.strip_frames
+            ));
+        }
+        if !(self.overlay.strip_every_s > 0.0 && self.overlay.strip_every_s.is_finite()) {
+            return Err(format!(
+                "overlay.strip_every_s: must be > 0 (got {})",
+                self.overlay.strip_every_s
+            ));
         }
         if !matches!(self.overlay.window.as_str(), "auto" | "on" | "off") {
             return Err(format!(
@@ -345,5 +399,36 @@ separation_m = 0.006
         assert!(e.contains("bogus"), "{e}");
         let e = VisionConfig::from_toml(&BASE.replace("intrinsics = \"cam.yaml\"\n", "")).unwrap_err();
         assert!(e.contains("intrinsics"), "{e}");
+        let e = VisionConfig::from_toml(&format!("path_republish_mm = 0.0\n{BASE}")).unwrap_err();
+        assert!(e.contains("path_republish_mm: must be > 0"), "{e}");
+        let e = VisionConfig::from_toml(&format!("{BASE}[overlay]\nstrip_frames = 25\n")).unwrap_err();
+        assert!(e.contains("overlay.strip_frames: must be in 1..=24"), "{e}");
+        let e = VisionConfig::from_toml(&format!("{BASE}[overlay]\nstrip_every_s = 0.0\n")).unwrap_err();
+        assert!(e.contains("overlay.strip_every_s: must be > 0"), "{e}");
+        let e = VisionConfig::from_toml(&BASE.replace(
+            "kind = \"synthetic\"",
+            "kind = \"synthetic\"\n[source.world]\nwait_s = -1.0",
+        ))
+        .unwrap_err();
+        assert!(e.contains("source.world.wait_s: must be > 0"), "{e}");
+    }
+
+    #[test]
+    fn world_table_and_new_keys_parse_with_defaults() {
+        let c = VisionConfig::from_toml(&BASE.replace("kind = \"synthetic\"", "kind = \"synthetic\"\n[source.world]"))
+            .unwrap();
+        let SourceConfig::Synthetic { world: Some(w), .. } = &c.source else {
+            panic!("no world: {:?}", c.source)
+        };
+        assert_eq!(*w, WorldConfig::default());
+        assert_eq!(c.path_republish_mm, 0.5);
+        assert_eq!(
+            (
+                c.overlay.strip.as_ref(),
+                c.overlay.strip_frames,
+                c.overlay.strip_every_s
+            ),
+            (None, 6, 5.0)
+        );
     }
 }

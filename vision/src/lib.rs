@@ -5,11 +5,12 @@
 //! One concept per module, in pipeline order:
 //! [`source`] (camera, video, folder, synthetic) → [`detect`] (markers) → [`pose`] (T_cam_board)
 //! → [`trocar`] (base ← cam ← board ← trocar) → [`filter`] (CV Kalman, gating) → [`overlay`]
-//! (AR drawing) and [`service`] (publishing). Around them: [`board`] (board definitions and the
-//! 4.6 frame convention), [`intrinsics`] (camera model, camera_info / FileStorage YAML),
-//! [`paths`] (task paths in the board frame), [`render`] (exact supersampled synthetic camera),
-//! [`phantom`] (breathing motion), [`dataset`] (rendered image sets with ground truth),
-//! [`config`] (TOML), [`cli`].
+//! (AR drawing; [`strip`], the frame strip for reports) and [`service`] (publishing; [`stats`],
+//! the run statistics). Around them: [`board`] (board definitions and the 4.6 frame
+//! convention), [`intrinsics`] (camera model, camera_info / FileStorage YAML), [`paths`] (task
+//! paths in the board frame), [`render`] (exact supersampled synthetic camera), [`phantom`]
+//! (breathing motion), [`world`] (the synthetic camera following a simulated world),
+//! [`dataset`] (rendered image sets with ground truth), [`config`] (TOML), [`cli`].
 
 pub mod board;
 pub mod cli;
@@ -25,7 +26,10 @@ pub mod pose;
 pub mod render;
 pub mod service;
 pub mod source;
+pub mod stats;
+pub mod strip;
 pub mod trocar;
+pub mod world;
 
 pub use board::{Board, BoardSpec};
 pub use detect::{Detection, Detector, DetectorConfig};

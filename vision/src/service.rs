@@ -2,8 +2,9 @@
 //!
 //! [`Pipeline`] is the per-frame core without I/O (tested directly); [`run`] wires it to the
 //! configured source, the trocar-shared transport (publishes `TrocarEstimate` every frame and
-//! `TaskPath`s when they change, subscribes to `ControlTelemetry`) and the overlay outputs, and
-//! stops cleanly on SIGINT/SIGTERM. A frame that cannot be used (unreadable image, no board,
+//! `TaskPath`s when they change, subscribes to `ControlTelemetry`) and the overlay outputs
+//! (video, PNGs, window, report strip), collects [`RunStats`], and stops cleanly on
+//! SIGINT/SIGTERM. A frame that cannot be used (unreadable image, no board,
 //! rejected pose) publishes status `Lost` (or `Predicted` while the filter coasts), never the
 //! last pose as if it were new.
 
@@ -24,6 +25,9 @@ use crate::overlay::{DrawPath, Hud, Overlay};
 use crate::paths::PathShape;
 use crate::pose::{estimate_pose, BoardPose, PoseConfig, PoseError};
 use crate::source::Frame;
+pub use crate::stats::RunStats;
+use crate::stats::StatsRecorder;
+use crate::strip::FrameStrip;
 use crate::trocar::FrameChain;
 
 /// Result of one frame.
@@ -257,57 +261,54 @@ pub fn shutdown_flag() -> anyhow::Result<Arc<AtomicBool>> {
     Ok(stop)
 }
 
-/// Sum of per-frame statistics printed on exit.
-#[derive(Debug, Default, Clone, serde::Serialize)]
-pub struct RunStats {
-    pub frames: u64,
-    pub tracking: u64,
-    pub lost: u64,
-    pub errors: u64,
-}
-
 /// Runs the service until the source ends or `stop` is set.
 pub fn run(cfg: &VisionConfig, outputs: &mut dyn Outputs, stop: &AtomicBool) -> anyhow::Result<RunStats> {
     let (mut pipe, board, paths) = build(cfg)?;
-    let mut source = crate::source::open(&cfg.source, &pipe.intrinsics, &board)?;
+    let mut source = crate::source::open(&cfg.source, &pipe.intrinsics, &board, &pipe.chain)?;
     let mut overlay = Overlay::new(pipe.intrinsics.clone(), paths.clone(), cfg.overlay.tip_history);
     let mut sink = OverlaySink::new(cfg, &pipe.intrinsics)?;
     let mut published_pose: Option<Isometry3<f64>> = None;
-    let mut stats = RunStats::default();
+    let mut stats = StatsRecorder::new(trocar_shared::clock::monotonic_ns());
     let mut telemetry: Option<ControlTelemetry> = None;
     let mut seq = 0u64;
+    let mut announced = false;
     while !stop.load(Ordering::Relaxed) {
         let frame: Frame = match source.next_frame() {
             Ok(Some(f)) => f,
             Ok(None) => break,
             Err(e @ crate::source::SourceError::Unreadable { .. }) => {
                 tracing::warn!("{e}");
-                stats.errors += 1;
+                stats.unreadable();
                 seq += 1;
                 let msg = pipe.missing_frame(trocar_shared::clock::monotonic_ns(), seq);
                 outputs.estimate(&msg)?;
-                stats.lost += 1;
                 continue;
             }
             Err(e) => return Err(e.into()),
         };
         seq += 1;
-        stats.frames += 1;
         let res = pipe.process(&frame.image, frame.capture_ns, seq);
         if let Err(e) = &res.pose {
             tracing::debug!(frame = frame.index, "no pose: {e}");
         }
         outputs.estimate(&res.estimate)?;
-        if res.estimate.status == EstimateStatus::Tracking.code() {
-            stats.tracking += 1;
-        } else if res.estimate.status == EstimateStatus::Lost.code() {
-            stats.lost += 1;
+        if !announced && res.estimate.status == EstimateStatus::Tracking.code() {
+            // The line process supervisors (the pipeline demo, tests) wait for.
+            announced = true;
+            println!("ready vision tracking frame={seq}");
+            let _ = std::io::Write::flush(&mut std::io::stdout());
         }
-        // Task paths move with the patient: republish when the board moved > 0.5 mm / 0.1°.
+        stats.frame(
+            &res.estimate,
+            frame.truth_trocar_base.as_ref(),
+            trocar_shared::clock::monotonic_ns(),
+        );
+        // Task paths move with the patient: republish when the board moved more than
+        // `path_republish_mm` or 0.1°.
         if let Some(pose) = pipe.last_pose {
             let moved = published_pose.is_none_or(|p| {
                 let (a, d) = crate::pose::pose_error(&p, &pose);
-                d > 5e-4 || a > 0.1f64.to_radians()
+                d > cfg.path_republish_mm * 1e-3 || a > 0.1f64.to_radians()
             });
             if moved && !paths.is_empty() {
                 for m in task_paths(cfg, &paths, &pipe.chain, &pose, frame.capture_ns) {
@@ -344,15 +345,18 @@ pub fn run(cfg: &VisionConfig, outputs: &mut dyn Outputs, stop: &AtomicBool) -> 
                 res.detection.as_ref(),
                 &hud,
             )?;
-            sink.write(&img, frame.index)?;
+            sink.write(&img, frame.index, frame.capture_ns)?;
         }
     }
+    sink.finish()?;
+    let stats = stats.finish(trocar_shared::clock::monotonic_ns());
     tracing::info!(?stats, "vision service stopped");
     Ok(stats)
 }
 
-/// Overlay outputs: video file, PNG folder, window.
+/// Overlay outputs: video file, PNG folder, window, report strip.
 pub struct OverlaySink {
+    strip: Option<FrameStrip>,
     video: Option<opencv::videoio::VideoWriter>,
     png_dir: Option<std::path::PathBuf>,
     window: bool,
@@ -378,6 +382,11 @@ impl OverlaySink {
             _ => 30.0,
         };
         Ok(OverlaySink {
+            strip: cfg
+                .overlay
+                .strip
+                .as_ref()
+                .map(|p| FrameStrip::new(p, cfg.overlay.strip_frames, cfg.overlay.strip_every_s)),
             video: None,
             png_dir: cfg.overlay.png_dir.clone(),
             window,
@@ -388,10 +397,13 @@ impl OverlaySink {
     }
 
     pub fn active(&self) -> bool {
-        self.video_path.is_some() || self.png_dir.is_some() || self.window
+        self.video_path.is_some() || self.png_dir.is_some() || self.window || self.strip.is_some()
     }
 
-    pub fn write(&mut self, img: &Mat, index: u64) -> anyhow::Result<()> {
+    pub fn write(&mut self, img: &Mat, index: u64, capture_ns: u64) -> anyhow::Result<()> {
+        if let Some(s) = &mut self.strip {
+            s.offer(img, capture_ns)?;
+        }
         if let (Some(p), None) = (&self.video_path, &self.video) {
             let fourcc = opencv::videoio::VideoWriter::fourcc('M', 'J', 'P', 'G')?;
             let size = opencv::core::Size::new(img.cols(), img.rows());
@@ -414,5 +426,13 @@ impl OverlaySink {
             opencv::highgui::wait_key(1)?;
         }
         Ok(())
+    }
+
+    /// At exit: writes the strip.
+    pub fn finish(&self) -> anyhow::Result<()> {
+        match &self.strip {
+            Some(s) => s.write(),
+            None => Ok(()),
+        }
     }
 }

@@ -1,20 +1,22 @@
 //! Frame sources: V4L2 camera and video files (VideoCapture), image folders, and the synthetic
-//! camera (renderer + breathing phantom). Each frame carries its capture timestamp
-//! (`CLOCK_MONOTONIC`, the clock of trocar-shared) taken right after the grab.
+//! camera (renderer + breathing phantom, or following a simulated world: [`crate::world`]).
+//! Each frame carries its capture timestamp (`CLOCK_MONOTONIC`, the clock of trocar-shared)
+//! taken right after the grab.
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Point3};
 use opencv::core::Mat;
 use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
 
 use crate::board::Board;
 use crate::config::SourceConfig;
-use crate::dataset::View;
 use crate::intrinsics::Intrinsics;
 use crate::phantom::Breathing;
 use crate::render::{Effects, Renderer};
+use crate::trocar::FrameChain;
+use crate::world::World;
 
 /// One image and when it was taken.
 pub struct Frame {
@@ -23,6 +25,8 @@ pub struct Frame {
     pub index: u64,
     /// Synthetic frames: the true T_cam_board.
     pub truth: Option<Isometry3<f64>>,
+    /// Synthetic frames: the true trocar, robot base frame (for the run statistics).
+    pub truth_trocar_base: Option<Point3<f64>>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -34,6 +38,8 @@ pub enum SourceError {
     Unreadable { path: String },
     #[error("source: {0}")]
     Other(String),
+    #[error("source.world: {0}")]
+    World(String),
     #[error("source: OpenCV: {0}")]
     OpenCv(#[from] opencv::Error),
 }
@@ -104,6 +110,7 @@ impl FrameSource for CaptureSource {
             capture_ns: trocar_shared::clock::monotonic_ns(),
             index: self.index,
             truth: None,
+            truth_trocar_base: None,
         };
         self.index += 1;
         Ok(Some(f))
@@ -153,15 +160,24 @@ impl FrameSource for FolderSource {
             capture_ns: trocar_shared::clock::monotonic_ns(),
             index: self.next as u64 - 1,
             truth: None,
+            truth_trocar_base: None,
         }))
     }
 }
 
-/// The synthetic camera: renders the board on a breathing phantom at `fps`.
+/// What moves the synthetic board.
+pub enum Motion {
+    /// The breathing phantom around a rest pose (T_cam_board).
+    Phantom { rest: Isometry3<f64>, breathing: Breathing },
+    /// The newest sample of a simulated world (boxed: the subscriber holds a frame buffer).
+    World(Box<World>),
+}
+
+/// The synthetic camera: renders the board, moved by [`Motion`], at `fps`.
 pub struct SyntheticSource {
     renderer: Renderer,
-    rest: Isometry3<f64>,
-    breathing: Breathing,
+    chain: FrameChain,
+    motion: Motion,
     effects: Effects,
     fps: f64,
     frames: u64,
@@ -171,12 +187,13 @@ pub struct SyntheticSource {
 }
 
 impl SyntheticSource {
+    /// `chain` gives the true trocar of each frame (and the world mode's camera pose).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         intr: &Intrinsics,
         board: &Board,
-        rest: &View,
-        breathing: Breathing,
+        chain: FrameChain,
+        motion: Motion,
         effects: Effects,
         fps: f64,
         frames: u64,
@@ -186,8 +203,8 @@ impl SyntheticSource {
         let tex = board.texture(None).map_err(|e| SourceError::Other(e.to_string()))?;
         Ok(SyntheticSource {
             renderer: Renderer::new(intr.clone(), tex, supersample),
-            rest: rest.pose(board),
-            breathing,
+            chain,
+            motion,
             effects,
             fps,
             frames,
@@ -204,15 +221,25 @@ impl FrameSource for SyntheticSource {
             return Ok(None);
         }
         let t = self.index as f64 / self.fps;
-        let capture_ns = self.start_ns + (t * 1e9) as u64;
+        let scheduled_ns = self.start_ns + (t * 1e9) as u64;
         if self.realtime {
             let now = trocar_shared::clock::monotonic_ns();
-            if capture_ns > now {
+            if scheduled_ns > now {
                 // Pacing a simulated camera, not synchronisation.
-                std::thread::sleep(std::time::Duration::from_nanos(capture_ns - now));
+                std::thread::sleep(std::time::Duration::from_nanos(scheduled_ns - now));
             }
         }
-        let truth = self.breathing.pose_at(&self.rest, t);
+        let (truth, capture_ns, trocar) = match &mut self.motion {
+            Motion::Phantom { rest, breathing } => {
+                let pose = breathing.pose_at(rest, t);
+                (pose, scheduled_ns, self.chain.trocar_in_base(&pose))
+            }
+            // The world runs in real time: the frame shows it as it was when read.
+            Motion::World(w) => {
+                let s = w.sample()?;
+                (s.t_cam_board, s.read_ns, s.trocar_base)
+            }
+        };
         let effects = Effects {
             seed: self.effects.seed.wrapping_add(self.index),
             ..self.effects.clone()
@@ -223,14 +250,20 @@ impl FrameSource for SyntheticSource {
             capture_ns,
             index: self.index,
             truth: Some(truth),
+            truth_trocar_base: Some(trocar),
         };
         self.index += 1;
         Ok(Some(f))
     }
 }
 
-/// Opens the configured source.
-pub fn open(cfg: &SourceConfig, intr: &Intrinsics, board: &Board) -> Result<Box<dyn FrameSource>, SourceError> {
+/// Opens the configured source; `chain` is the configured frame chain (synthetic truth).
+pub fn open(
+    cfg: &SourceConfig,
+    intr: &Intrinsics,
+    board: &Board,
+    chain: &FrameChain,
+) -> Result<Box<dyn FrameSource>, SourceError> {
     Ok(match cfg {
         SourceConfig::Camera { device, width, height } => Box::new(CaptureSource::camera(*device, *width, *height)?),
         SourceConfig::Video { path } => Box::new(CaptureSource::video(path)?),
@@ -243,11 +276,18 @@ pub fn open(cfg: &SourceConfig, intr: &Intrinsics, board: &Board) -> Result<Box<
             effects,
             supersample,
             realtime,
+            world,
         } => Box::new(SyntheticSource::new(
             intr,
             board,
-            rest,
-            *breathing,
+            *chain,
+            match world {
+                Some(w) => Motion::World(Box::new(World::connect(w, *chain)?)),
+                None => Motion::Phantom {
+                    rest: rest.pose(board),
+                    breathing: *breathing,
+                },
+            },
             effects.clone(),
             *fps,
             *frames,

@@ -174,3 +174,61 @@ fn crosscheck_against_opencv_contrib_python_same_ids_and_poses() {
     );
     assert!(stdout.contains("\"same_ids\": true"));
 }
+
+#[test]
+fn run_writes_stats_json_with_tracking_and_sub_half_millimetre_trocar_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let intr = trocar_vision::intrinsics::Intrinsics::pinhole(800, 600, 800.0);
+    std::fs::write(dir.path().join("cam.yaml"), intr.to_ros_yaml("cam")).unwrap();
+    let prefix = format!("trocar-vision-test-{}-stats", std::process::id());
+    std::fs::write(
+        dir.path().join("transport.toml"),
+        format!("[iceoryx2]\nservice_prefix = \"{prefix}\"\n"),
+    )
+    .unwrap();
+    let cfg = dir.path().join("vision.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "intrinsics = \"cam.yaml\"\ntransport = \"transport.toml\"\n[source]\nkind = \"synthetic\"\nframes = 30\n\
+             realtime = false\nsupersample = 2\n[board]\n{}\n[overlay]\nwindow = \"off\"\n",
+            BoardSpec::default_grid().to_toml()
+        ),
+    )
+    .unwrap();
+    let stats_path = dir.path().join("stats.json");
+    let out = Command::new(BIN)
+        .args(["run", "--config"])
+        .arg(&cfg)
+        .arg("--stats")
+        .arg(&stats_path)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(stderr.contains("vision: 30 frames in"), "one-line summary: {stderr}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&stats_path).unwrap()).unwrap();
+    for k in [
+        "frames",
+        "tracking",
+        "lost",
+        "errors",
+        "duration_s",
+        "fps",
+        "processing_ms",
+        "trocar_error_mm",
+    ] {
+        assert!(v.get(k).is_some(), "stats.json lacks `{k}`: {v}");
+    }
+    for k in ["p50", "p99", "max"] {
+        assert!(v["processing_ms"][k].is_number(), "processing_ms.{k}: {v}");
+    }
+    for k in ["p50", "p95", "max", "n"] {
+        assert!(v["trocar_error_mm"][k].is_number(), "trocar_error_mm.{k}: {v}");
+    }
+    assert_eq!(v["frames"], 30);
+    assert!(v["tracking"].as_u64().unwrap() > 0, "{v}");
+    let p50 = v["trocar_error_mm"]["p50"].as_f64().unwrap();
+    eprintln!("stats: {v}");
+    assert!(p50 < 0.5, "trocar error p50 {p50} mm");
+}

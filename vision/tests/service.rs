@@ -1,10 +1,12 @@
 //! The per-frame pipeline and the service loop on rendered input: breathing tracking, lost
-//! status on bad frames, and a service run over a folder with broken images.
+//! status on bad frames, a service run over a folder with broken images, the report strip and
+//! the path republish threshold.
 
 use std::sync::atomic::AtomicBool;
 
 use nalgebra::{Isometry3, Point3};
-use opencv::core::Mat;
+use opencv::core::{Mat, Rect};
+use opencv::prelude::*;
 use trocar_shared::{ControlTelemetry, EstimateStatus, TaskPath, TrocarEstimate};
 use trocar_vision::board::{Board, BoardSpec};
 use trocar_vision::config::VisionConfig;
@@ -198,4 +200,66 @@ fn service_over_a_folder_with_broken_images_keeps_running_and_reports_lost() {
     assert_eq!(stats.errors, 2);
     assert!(!rec.paths.is_empty() && rec.paths[0].point_count == 41);
     assert!(dir.path().join("overlay").join("overlay_00000.png").is_file());
+}
+
+/// A synthetic phantom config (800 × 600, non-real-time) with `extra` appended.
+fn synthetic_config(dir: &std::path::Path, frames: u64, top: &str, extra: &str) -> VisionConfig {
+    std::fs::write(dir.join("cam.yaml"), small_camera().to_ros_yaml("cam")).unwrap();
+    let text = format!(
+        "{top}intrinsics = \"cam.yaml\"\n[source]\nkind = \"synthetic\"\nframes = {frames}\nrealtime = false\n\
+         supersample = 2\n[board]\n{}\n[[paths]]\nname = \"sine\"\nshape = \"sine\"\nlength_m = 0.15\n\
+         amplitude_m = 0.04\nperiods = 1.0\n[overlay]\nwindow = \"off\"\n{extra}",
+        BoardSpec::default_grid().to_toml()
+    );
+    let path = dir.join("vision.toml");
+    std::fs::write(&path, text).unwrap();
+    VisionConfig::load(&path).unwrap()
+}
+
+#[test]
+fn strip_keeps_one_overlay_frame_per_interval_tiled_in_two_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    // 30 fps, a frame every 0.1 s: 5 tiles within 20 frames → 3 columns × 2 rows.
+    let cfg = synthetic_config(
+        dir.path(),
+        20,
+        "",
+        "strip = \"out/strip.png\"\nstrip_frames = 5\nstrip_every_s = 0.1\n",
+    );
+    std::fs::create_dir_all(dir.path().join("out")).unwrap();
+    let stats = run(&cfg, &mut Recorder::default(), &AtomicBool::new(false)).unwrap();
+    assert!(stats.tracking > 0);
+    let img = opencv::imgcodecs::imread_def(dir.path().join("out/strip.png")).unwrap();
+    let (cols, rows) = trocar_vision::strip::tiling(5);
+    let tile_h = 600 * trocar_vision::strip::TILE_WIDTH_PX / 800;
+    assert_eq!((cols, rows), (3, 2));
+    assert_eq!(
+        (img.cols(), img.rows()),
+        (cols as i32 * trocar_vision::strip::TILE_WIDTH_PX, rows as i32 * tile_h)
+    );
+    // The overlay was drawn (the HUD's black box sits in each tile's top-left corner), the
+    // tiles hold the image, and the sixth cell (no frame) stays black.
+    let w = trocar_vision::strip::TILE_WIDTH_PX;
+    let mean = |r: Rect| opencv::core::mean_def(&img.roi(r).unwrap()).unwrap()[1];
+    assert_eq!(mean(Rect::new(w, 0, 300, 3)), 0.0, "HUD box (above its text) in tile 1");
+    assert!(mean(Rect::new(0, 60, w, tile_h - 60)) > 30.0, "tile 0 shows the board");
+    assert_eq!(mean(Rect::new(2 * w, tile_h, w, tile_h)), 0.0, "empty sixth cell");
+}
+
+#[test]
+fn path_republish_threshold_is_configurable() {
+    let dir = tempfile::tempdir().unwrap();
+    let count = |top: &str| {
+        let cfg = synthetic_config(dir.path(), 30, top, "");
+        let mut rec = Recorder::default();
+        run(&cfg, &mut rec, &AtomicBool::new(false)).unwrap();
+        rec.paths.len()
+    };
+    // The default phantom breathes 5 mm at 0.25 Hz: in 1 s the board moves ~5 mm.
+    let (fine, coarse) = (count("path_republish_mm = 0.1\n"), count("path_republish_mm = 50.0\n"));
+    assert!(coarse >= 1, "the first pose always publishes the paths");
+    assert!(
+        fine > coarse,
+        "0.1 mm republishes more often than 50 mm: {fine} vs {coarse}"
+    );
 }

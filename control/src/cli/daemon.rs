@@ -1,10 +1,10 @@
 //! `trocar-control daemon`: the control daemon (docs/operations.md).
 
+use crate::daemon::{config::Backend, run_daemon, DaemonConfig};
 use anyhow::Result;
 use clap::Args;
 use std::io::Write;
 use std::path::PathBuf;
-use trocar_control::daemon::{config::Backend, run_daemon, DaemonConfig};
 
 #[derive(Args, Debug)]
 pub struct DaemonArgs {

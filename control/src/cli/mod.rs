@@ -1,4 +1,6 @@
-//! Subcommands of `trocar-control`, one module each.
+//! `trocar-control`: the control-side command line — robot model tools, the simulator, the
+//! papers' reproductions, the FRI daemon and its robot emulator; one module per subcommand.
+//! In the library so that the cross-process tests (`tests/`) can build the same program.
 pub mod ctl;
 pub mod daemon;
 pub mod demo;
@@ -6,3 +8,57 @@ pub mod model;
 pub mod reproduce;
 pub mod sim;
 pub mod sim_robot;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "trocar-control", version, about = "trocar control side: robot model, simulator and control daemon for a KUKA LWR4+ holding a laparoscopic tool through a trocar", long_about = None)]
+struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Inspect and evaluate a robot model (URDF → kinematics and dynamics).
+    Model {
+        #[command(subcommand)]
+        command: model::ModelCommand,
+    },
+    /// Run a simulator scenario headlessly: `sim scenarios/demo.toml --out runs/demo`.
+    Sim(sim::SimArgs),
+    /// The control daemon: drive the LWR4+ over FRI (or the in-process simulator).
+    Daemon(daemon::DaemonArgs),
+    /// The KRC side of FRI over UDP, serving the simulator plant (for tests without hardware).
+    SimRobot(sim_robot::SimRobotArgs),
+    /// Send a command to a running daemon (hands-on, register-trocar, teleop, stop, status).
+    Ctl(ctl::CtlArgs),
+    /// Test helper: publish a constant TrocarEstimate like a vision process.
+    #[command(hide = true)]
+    VisionStub(sim_robot::VisionStubArgs),
+    /// Run every paper's experiment and write a Markdown report with figures.
+    Reproduce(reproduce::ReproduceArgs),
+    /// The demo: sim-robot + daemon + vision on a synthetic camera (breathing trocar, nurse push,
+    /// AR path), ~30 s, then a report against the goals in a run folder.
+    Demo(demo::DemoArgs),
+}
+
+/// Parses the command line and runs the subcommand; exits with status 1 on error.
+pub fn main() {
+    let args = Args::parse();
+    let result: Result<()> = match args.command {
+        Command::Model { command } => model::run(command),
+        Command::Sim(args) => sim::run(args),
+        Command::Daemon(args) => daemon::run(args),
+        Command::SimRobot(args) => sim_robot::run(args),
+        Command::Ctl(args) => ctl::run(args),
+        Command::VisionStub(args) => sim_robot::run_vision_stub(args),
+        Command::Reproduce(args) => reproduce::run(args),
+        Command::Demo(args) => demo::run(args),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}

@@ -1,9 +1,9 @@
 //! `trocar-control model show|eval`.
 
+use crate::model::{eval, Chain, LoadOptions, LWR4PLUS_BASE, LWR4PLUS_TIP, LWR4PLUS_URDF};
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
-use trocar_control::model::{eval, Chain, LoadOptions, LWR4PLUS_BASE, LWR4PLUS_TIP, LWR4PLUS_URDF};
 
 /// Which chain of which URDF (shared by `show` and `eval`).
 #[derive(Args)]
@@ -116,7 +116,7 @@ fn print_chain(chain: &Chain) {
     for j in &chain.joints {
         let kind = if j.continuous {
             "continuous"
-        } else if j.kind == trocar_control::model::JointKind::Prismatic {
+        } else if j.kind == crate::model::JointKind::Prismatic {
             "prismatic"
         } else {
             "revolute"

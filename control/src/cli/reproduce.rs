@@ -1,10 +1,10 @@
 //! `trocar-control reproduce --out DIR`: every paper's experiment, one Markdown report.
 
+use crate::reproduce::{render, run_experiment, EXPERIMENTS};
+use crate::sim::RunOptions;
 use anyhow::{Context, Result};
 use clap::Args;
 use std::path::PathBuf;
-use trocar_control::reproduce::{render, run_experiment, EXPERIMENTS};
-use trocar_control::sim::RunOptions;
 
 #[derive(Args)]
 pub struct ReproduceArgs {

@@ -1,11 +1,11 @@
 //! `trocar-control sim SCENARIO.toml --out DIR`: run a scenario headlessly and write its metrics,
 //! time series, plots and scenario snapshot.
 
+use crate::sim::{run_scenario, write_run, RunOptions, Scenario};
 use anyhow::{Context, Result};
 use clap::Args;
 use std::io::IsTerminal;
 use std::path::PathBuf;
-use trocar_control::sim::{run_scenario, write_run, RunOptions, Scenario};
 
 #[derive(Args)]
 pub struct SimArgs {

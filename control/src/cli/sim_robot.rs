@@ -1,14 +1,14 @@
 //! `trocar-control sim-robot`: the KRC side of FRI over UDP serving the simulator plant, and
 //! `trocar-control vision-stub`: a stand-in vision process publishing `TrocarEstimate`.
 
+use crate::daemon::run::{install_signal_handlers, stop_requested};
+use crate::fri::emulator::{run_emulator, CycleTruth, EmulatorConfig, Faults};
+use crate::sim::Scenario;
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
 use std::io::Write;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use trocar_control::daemon::run::{install_signal_handlers, stop_requested};
-use trocar_control::fri::emulator::{run_emulator, EmulatorConfig, Faults};
-use trocar_control::sim::Scenario;
 use trocar_shared::{clock::monotonic_ns, EstimateStatus, Publisher, Transport, TrocarEstimate};
 
 #[derive(Args, Debug)]
@@ -21,14 +21,24 @@ pub struct SimRobotArgs {
     pub remote: SocketAddr,
     #[arg(long)]
     pub duration_s: Option<f64>,
+    /// Stay in monitor mode (the KRC holds the arm) this long before switching to command mode.
+    #[arg(long, default_value_t = 0.0)]
+    pub command_after_s: f64,
     /// Missing answers in a row before falling back to monitor mode.
     #[arg(long, default_value_t = 100)]
     pub fallback_misses: u32,
-    /// Also act as vision: publish the true trocar at this rate over iceoryx2 (0: off).
+    /// Publish the true trocar (as TrocarEstimate) at this rate over iceoryx2 (0: off): a vision
+    /// stand-in on the daemon's prefix, or the world a synthetic camera renders
+    /// (`--iox-prefix trocar-world`, vision's `[source.world]`).
     #[arg(long, default_value_t = 0.0)]
     pub publish_trocar_hz: f64,
+    /// iceoryx2 service prefix of the published true trocar.
     #[arg(long, default_value = "trocar")]
     pub iox_prefix: String,
+    /// Write the ground truth (true trocar, tip, RCM error, wall and hand force) at 100 Hz to this
+    /// CSV at exit; `mono_ns` is CLOCK_MONOTONIC, to align it with the daemon's log.
+    #[arg(long)]
+    pub truth_csv: Option<PathBuf>,
     /// Fault injection: MSR drop probability.
     #[arg(long, default_value_t = 0.0)]
     pub drop_rate: f64,
@@ -75,6 +85,31 @@ fn estimate(position: [f64; 3], velocity: [f64; 3]) -> TrocarEstimate {
     }
 }
 
+/// Columns of `--truth-csv`.
+pub const TRUTH_HEADER: &str =
+    "mono_ns,sim_time_s,commanding,trocar_x,trocar_y,trocar_z,tip_x,tip_y,tip_z,rcm_error_m,wall_force_n,hand_force_n\n";
+
+fn truth_row(out: &mut String, c: &CycleTruth) {
+    use std::fmt::Write as _;
+    let (p, t) = (c.trocar.position, c.truth);
+    let _ = writeln!(
+        out,
+        "{},{:.4},{},{:.7},{:.7},{:.7},{:.7},{:.7},{:.7},{:.8},{:.5},{:.5}",
+        monotonic_ns(),
+        t.time,
+        u8::from(c.commanding),
+        p.x,
+        p.y,
+        p.z,
+        t.tip.x,
+        t.tip.y,
+        t.tip.z,
+        t.rcm_error,
+        t.wall_force.norm(),
+        t.hand_force.norm()
+    );
+}
+
 pub fn run(args: SimRobotArgs) -> Result<()> {
     let scenario = Scenario::from_file(&args.scenario).map_err(|e| anyhow!("{}: {e}", args.scenario.display()))?;
     let every = if args.publish_trocar_hz > 0.0 {
@@ -97,7 +132,7 @@ pub fn run(args: SimRobotArgs) -> Result<()> {
         remote: args.remote,
         duration_s: args.duration_s,
         fallback_misses: args.fallback_misses,
-        trocar_every: every,
+        command_after_s: args.command_after_s,
         faults: Faults {
             drop_rate: args.drop_rate,
             duplicate_rate: args.duplicate_rate,
@@ -110,6 +145,11 @@ pub fn run(args: SimRobotArgs) -> Result<()> {
         },
     };
     install_signal_handlers();
+    let truth_every = (scenario.spec.rates.control_hz / 100.0).round().max(1.0) as u64;
+    let mut truth_rows = String::new();
+    if args.truth_csv.is_some() {
+        truth_rows.push_str(TRUTH_HEADER);
+    }
     let report = run_emulator(
         &scenario,
         &config,
@@ -118,13 +158,21 @@ pub fn run(args: SimRobotArgs) -> Result<()> {
             let _ = writeln!(out, "ready krc_addr={addr}");
             let _ = out.flush();
         },
-        |t| {
-            if let Some(p) = publisher.as_mut() {
-                let _ = p.publish(&estimate(t.position.into(), t.velocity.into()));
+        |c: &CycleTruth| {
+            if every > 0 && c.cycle % u64::from(every) == 0 {
+                if let Some(p) = publisher.as_mut() {
+                    let _ = p.publish(&estimate(c.trocar.position.into(), c.trocar.velocity.into()));
+                }
+            }
+            if args.truth_csv.is_some() && c.cycle % truth_every == 0 {
+                truth_row(&mut truth_rows, c);
             }
         },
         stop_requested,
     )?;
+    if let Some(path) = &args.truth_csv {
+        std::fs::write(path, &truth_rows).with_context(|| format!("write {}", path.display()))?;
+    }
     let json = serde_json::to_string_pretty(&report)?;
     if let Some(path) = args.report {
         std::fs::write(&path, &json).with_context(|| format!("write {}", path.display()))?;
@@ -151,7 +199,7 @@ pub fn run_vision_stub(args: VisionStubArgs) -> Result<()> {
     let transport = Transport::new(&iox_config(&args.iox_prefix))?;
     let mut publisher = transport.publisher::<TrocarEstimate>()?;
     let period_ns = (1e9 / args.hz) as u64;
-    let mut clock = trocar_control::daemon::timing::DeadlineClock::new(period_ns);
+    let mut clock = crate::daemon::timing::DeadlineClock::new(period_ns);
     install_signal_handlers();
     let mut ready = false;
     while !stop_requested() {

@@ -67,6 +67,8 @@ pub enum OperatorSource {
     Scripted,
     /// `MasterState` over the transport (clutch-relative, scaled by `operator.scale`).
     Master,
+    /// Trace the AR task path the vision service publishes (`TaskPath`, `operator.path_id`).
+    VisionPath,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -131,6 +133,12 @@ pub struct OperatorConfig {
     pub scale: f64,
     /// Master older than this: HoldPose (ms).
     pub master_max_age_ms: f64,
+    /// `vision-path`: which published path (0: the first that arrives).
+    pub path_id: u32,
+    /// `vision-path`: seconds per pass along the path (there and back).
+    pub path_period_s: f64,
+    /// `vision-path`: k₀ of the 001 eq. 15 interpolation (1/s).
+    pub k0: f64,
 }
 
 impl Default for OperatorConfig {
@@ -139,6 +147,9 @@ impl Default for OperatorConfig {
             source: OperatorSource::Scripted,
             scale: 0.5,
             master_max_age_ms: 30.0,
+            path_id: 0,
+            path_period_s: 10.0,
+            k0: 20.0,
         }
     }
 }
@@ -153,6 +164,9 @@ pub struct TrocarConfig {
     pub max_age_ms: f64,
     /// Older than this: SafeStop (ms).
     pub stop_age_ms: f64,
+    /// Extrapolate a fresh vision estimate to now with its velocity (p + v·(now − capture)):
+    /// compensates the camera-to-torque latency of a moving (breathing) trocar.
+    pub predict: bool,
 }
 
 impl Default for TrocarConfig {
@@ -162,6 +176,7 @@ impl Default for TrocarConfig {
             fixed_m: None,
             max_age_ms: 100.0,
             stop_age_ms: 500.0,
+            predict: true,
         }
     }
 }
@@ -377,6 +392,8 @@ impl DaemonConfig {
         }
         positive("operator.scale", self.operator.scale)?;
         positive("operator.master_max_age_ms", self.operator.master_max_age_ms)?;
+        positive("operator.path_period_s", self.operator.path_period_s)?;
+        positive("operator.k0", self.operator.k0)?;
         let t = &self.trocar;
         positive("trocar.max_age_ms", t.max_age_ms)?;
         if !(t.stop_age_ms.is_finite() && t.stop_age_ms >= t.max_age_ms) {
@@ -390,7 +407,7 @@ impl DaemonConfig {
                 return fail("trocar.fixed_m", "must be 3 finite numbers within ±3 m");
             }
         }
-        let needs_transport = t.source == TrocarSource::Transport || self.operator.source == OperatorSource::Master;
+        let needs_transport = t.source == TrocarSource::Transport || self.operator.source != OperatorSource::Scripted;
         if needs_transport && !self.run.transport {
             return fail(
                 "run.transport",

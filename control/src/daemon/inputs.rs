@@ -3,10 +3,14 @@
 //! the transport ports. Everything here is read without blocking: `receive()` drains what
 //! arrived and keeps the newest valid sample.
 
+use super::path_follower::PathFollower;
 use crate::sim::teleoperator::{TaskPath, Teleoperator};
 use anyhow::{Context, Result};
 use nalgebra::{Matrix3, Vector3};
-use trocar_shared::{Command, ControlTelemetry, MasterState, Publisher, Reply, Subscriber, Transport, TrocarEstimate};
+use trocar_shared::{
+    Command, ControlTelemetry, MasterState, Publisher, Reply, Subscriber, TaskPath as PublishedPath, Transport,
+    TrocarEstimate,
+};
 
 /// A message the loop hands to the publisher thread.
 #[derive(Clone, Copy, Debug)]
@@ -24,6 +28,8 @@ pub struct TransportIo {
     pub trocar: Subscriber<TrocarEstimate>,
     pub master: Subscriber<MasterState>,
     pub command: Subscriber<Command>,
+    /// The AR task paths vision publishes (followed by `operator.source = "vision-path"`).
+    pub paths: Subscriber<PublishedPath>,
     outbox: rtrb::Producer<Outgoing>,
     /// Messages dropped because the outbox was full.
     pub outbox_dropped: u64,
@@ -44,9 +50,28 @@ impl TransportIo {
             trocar: transport.subscriber().context("trocar_estimate subscriber")?,
             master: transport.subscriber().context("master_state subscriber")?,
             command: transport.subscriber().context("command subscriber")?,
+            paths: transport.subscriber().context("task_path subscriber")?,
             outbox,
             outbox_dropped: 0,
             _transport: transport,
+        })
+    }
+
+    /// Messages each subscriber dropped (malformed, unauthenticated, replayed …), by reason.
+    pub fn drops_json(&self) -> serde_json::Value {
+        let counts = |d: &trocar_shared::drops::DropCounters| -> serde_json::Value {
+            trocar_shared::drops::DropReason::ALL
+                .iter()
+                .filter(|r| d.count(**r) > 0)
+                .map(|r| (r.name().to_string(), serde_json::json!(d.count(*r))))
+                .collect::<serde_json::Map<_, _>>()
+                .into()
+        };
+        serde_json::json!({
+            "trocar_estimate": counts(self.trocar.drops()),
+            "task_path": counts(self.paths.drops()),
+            "master_state": counts(self.master.drops()),
+            "command": counts(self.command.drops()),
         })
     }
 
@@ -124,30 +149,55 @@ pub struct TrocarCandidate {
     pub position: Vector3<f64>,
     pub velocity: Vector3<f64>,
     pub stamp_ns: u64,
+    /// When the position was true (a camera frame's capture; `stamp_ns` for other sources).
+    pub capture_ns: u64,
+    /// When the sender published it (its header stamp; `stamp_ns` for other sources).
+    pub published_ns: u64,
     /// Vision says the track is lost (its position must not be followed).
     pub lost: bool,
 }
 
-/// Keeps the last good trocar and freezes at it when the input goes stale.
+/// The last good trocar sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Good {
+    position: Vector3<f64>,
+    velocity: Vector3<f64>,
+    stamp_ns: u64,
+    capture_ns: u64,
+}
+
+/// Keeps the last good trocar and freezes at it when the input goes stale; optionally
+/// extrapolates a fresh sample to now with its velocity (latency compensation).
 #[derive(Clone, Debug)]
 pub struct TrocarTracker {
-    good: Option<(Vector3<f64>, Vector3<f64>, u64)>,
+    good: Option<Good>,
     max_age_ns: u64,
     stop_age_ns: u64,
+    predict: bool,
+    /// Set when an update accepted a new sample: (capture_ns, published_ns), taken by the loop
+    /// to measure the capture-to-torque latency.
+    pub new_sample: Option<(u64, u64)>,
 }
 
 impl TrocarTracker {
-    pub fn new(max_age_ms: f64, stop_age_ms: f64) -> Self {
+    pub fn new(max_age_ms: f64, stop_age_ms: f64, predict: bool) -> Self {
         Self {
             good: None,
             max_age_ns: (max_age_ms * 1e6) as u64,
             stop_age_ns: (stop_age_ms * 1e6) as u64,
+            predict,
+            new_sample: None,
         }
     }
 
     /// Seed with a known-good value (fixed or registered trocar, or the start of a run).
     pub fn seed(&mut self, position: Vector3<f64>, now_ns: u64) {
-        self.good = Some((position, Vector3::zeros(), now_ns));
+        self.good = Some(Good {
+            position,
+            velocity: Vector3::zeros(),
+            stamp_ns: now_ns,
+            capture_ns: now_ns,
+        });
     }
 
     /// The trocar to use this tick (position, velocity) and its status.
@@ -160,12 +210,24 @@ impl TrocarTracker {
         if let Some(c) = candidate {
             let finite = c.position.iter().chain(c.velocity.iter()).all(|x| x.is_finite());
             non_finite = !finite;
-            let newer = self.good.is_none_or(|(_, _, s)| c.stamp_ns > s);
+            let newer = self.good.is_none_or(|g| c.stamp_ns > g.stamp_ns);
             if finite && !c.lost && newer {
-                self.good = Some((c.position, c.velocity, c.stamp_ns));
+                self.good = Some(Good {
+                    position: c.position,
+                    velocity: c.velocity,
+                    stamp_ns: c.stamp_ns,
+                    capture_ns: c.capture_ns,
+                });
+                self.new_sample = Some((c.capture_ns, c.published_ns));
             }
         }
-        let Some((p, v, stamp)) = self.good else {
+        let Some(Good {
+            position: p,
+            velocity: v,
+            stamp_ns: stamp,
+            capture_ns,
+        }) = self.good
+        else {
             return (
                 Vector3::zeros(),
                 Vector3::zeros(),
@@ -188,10 +250,16 @@ impl TrocarTracker {
             TrocarStatus::Fresh
         };
         // A frozen trocar does not move: its last velocity would extrapolate it away.
-        let v = if status == TrocarStatus::Fresh {
-            v
+        if status != TrocarStatus::Fresh {
+            return (p, Vector3::zeros(), status);
+        }
+        // Where the trocar is now, not where the camera saw it (bounded by max_age: a capture
+        // stamp from the future or far past is not extrapolated beyond it).
+        let p = if self.predict {
+            let horizon = now_ns.saturating_sub(capture_ns).min(self.max_age_ns) as f64 * 1e-9;
+            p + v * horizon
         } else {
-            Vector3::zeros()
+            p
         };
         (p, v, status)
     }
@@ -224,6 +292,7 @@ pub enum Operator {
         reference: Option<(Vector3<f64>, Vector3<f64>)>,
         desired: Vector3<f64>,
     },
+    VisionPath(PathFollower),
 }
 
 impl Operator {
@@ -250,18 +319,24 @@ impl Operator {
                 *reference = None;
                 *desired = *tip;
             }
+            Operator::VisionPath(f) => f.start(tip, now_s),
         }
     }
 
-    /// X_d, Ẋ_d this tick. `master`: the fresh master sample, or None when stale (→ hold).
+    /// X_d, Ẋ_d this tick. `master`: the fresh master sample, or None when stale (→ hold);
+    /// `board_velocity`: the trocar's, which a vision path moves with.
+    #[allow(clippy::too_many_arguments)]
     pub fn desired(
         &mut self,
         now_s: f64,
+        now_ns: u64,
         dt: f64,
         master: Option<&MasterState>,
+        board_velocity: &Vector3<f64>,
         hold: bool,
     ) -> (Vector3<f64>, Vector3<f64>) {
         match self {
+            Operator::VisionPath(f) => f.desired(now_s, now_ns, dt, board_velocity, hold),
             Operator::Scripted { teleop, started_s, .. } => match teleop.as_mut() {
                 Some(t) => {
                     let out = (t.desired, t.desired_velocity);

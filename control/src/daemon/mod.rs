@@ -18,6 +18,7 @@
 pub mod config;
 pub mod inputs;
 pub mod log;
+pub mod path_follower;
 pub mod robot;
 pub mod rt;
 pub mod run;

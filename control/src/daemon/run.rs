@@ -111,6 +111,7 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
                 let t1 = monotonic_ns();
                 tick.stats
                     .record(t1 - t0, sample.wakeup_late_ns, t1 > sample.deadline_ns);
+                tick.torque_written(t1);
                 if let Err(e) = write {
                     eprintln!("warning: torque write failed: {e}");
                 }
@@ -127,6 +128,7 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
         "wakeup_jitter_us": tick.stats.wakeup.summary(),
         "missed_deadlines": tick.stats.missed_deadlines,
         "ticks": tick.stats.ticks,
+        "vision_latency": tick.stats.vision.json(),
     });
     let torque_json = json!({
         "peak_abs_nm": tick.shaper().peak_abs,
@@ -134,12 +136,13 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
         "rate_limit_step_nm": tick.shaper().limits.step,
     });
     let counters = tick.counters;
+    let transport_drops = tick.io.as_ref().map(|io| io.drops_json());
     let final_mode = tick.mode;
     let log_dropped = tick.log.dropped;
     drop(tick); // closes the ring: the writer drains and finishes
     let out = writer.join().map_err(|_| anyhow!("log writer panicked"))??;
 
-    let metrics = metrics_json(
+    let mut metrics = metrics_json(
         config,
         &out,
         wall_s,
@@ -150,6 +153,8 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
         log_dropped,
         &rt,
     );
+    metrics["transport_drops"] = transport_drops.unwrap_or_default();
+    write_cycles_csv(&out, &dir.join("cycles.csv"))?;
     std::fs::write(dir.join("metrics.json"), serde_json::to_string_pretty(&metrics)?)?;
     if config.run.plots && !out.cycles.is_empty() {
         if let Err(e) = write_plots(&out, &dir) {
@@ -174,9 +179,14 @@ fn metrics_json(
     let teleop: Vec<_> = out.cycles.iter().filter(|c| c.mode == Mode::Teleop.code()).collect();
     let tip: Vec<f64> = teleop.iter().map(|c| c.tip_error_m).collect();
     let rcm: Vec<f64> = teleop.iter().map(|c| c.rcm_error_m).collect();
-    let teleop_s = match (teleop.first(), teleop.last()) {
-        (Some(a), Some(b)) => b.time_s - a.time_s,
-        _ => 0.0,
+    let path: Vec<f64> = teleop
+        .iter()
+        .map(|c| c.path_deviation_m)
+        .filter(|d| d.is_finite())
+        .collect();
+    let (teleop_s, window) = match (teleop.first(), teleop.last()) {
+        (Some(a), Some(b)) => (b.time_s - a.time_s, json!([a.mono_ns, b.mono_ns])),
+        _ => (0.0, json!(null)),
     };
     let mut reasons: BTreeMap<String, u64> = BTreeMap::new();
     let mut reactions: BTreeMap<String, u64> = BTreeMap::new();
@@ -190,7 +200,13 @@ fn metrics_json(
         "backend": config.robot.backend,
         "wall_time_s": wall_s,
         "final_mode": mode_name(final_mode.code()),
-        "teleop": {"duration_s": teleop_s, "tip_error_m": Stats::of(&tip), "rcm_error_m": Stats::of(&rcm)},
+        "teleop": {
+            "duration_s": teleop_s,
+            "mono_ns": window,
+            "tip_error_m": Stats::of(&tip),
+            "rcm_error_m": Stats::of(&rcm),
+            "path_deviation_m": if path.is_empty() { json!(null) } else { json!(Stats::of(&path)) },
+        },
         "loop": loop_json,
         "torque": torque_json,
         "link": counters,
@@ -207,6 +223,35 @@ fn metrics_json(
         "stats": out.stats,
         "rt": rt,
     })
+}
+
+/// The logged cycles (every `run.log_every`-th) as CSV, for analysis beside the MCAP log;
+/// `mono_ns` is CLOCK_MONOTONIC, to align with other processes' records.
+fn write_cycles_csv(out: &WriterOutput, path: &Path) -> Result<()> {
+    use std::fmt::Write as _;
+    let mut s = String::from(
+        "time_s,mono_ns,mode,safety,tip_x,tip_y,tip_z,tip_desired_x,tip_desired_y,tip_desired_z,trocar_x,trocar_y,\
+         trocar_z,tip_error_m,rcm_error_m,path_deviation_m,swivel_rad\n",
+    );
+    for c in &out.cycles {
+        let v = |a: &[f64; 3]| format!("{:.7},{:.7},{:.7}", a[0], a[1], a[2]);
+        let _ = writeln!(
+            s,
+            "{:.4},{},{},{},{},{},{},{:.8},{:.8},{:.8},{:.6}",
+            c.time_s,
+            c.mono_ns,
+            mode_name(c.mode),
+            super::writer::safety_name(c.safety),
+            v(&c.tip_m),
+            v(&c.tip_desired_m),
+            v(&c.trocar_m),
+            c.tip_error_m,
+            c.rcm_error_m,
+            c.path_deviation_m,
+            c.swivel_rad
+        );
+    }
+    std::fs::write(path, s).with_context(|| format!("write {}", path.display()))
 }
 
 /// errors.png, path.png, swivel.png via the simulator's plotter (same look as `sim` runs).

@@ -121,6 +121,43 @@ pub struct LoopStats {
     pub missed_deadlines: u64,
     pub ticks: u64,
     pub last_compute_ns: u64,
+    /// Vision samples from camera capture to the torque that used them.
+    pub vision: VisionLatency,
+}
+
+/// The end-to-end latency of the vision path, split into its hops (all `CLOCK_MONOTONIC`, so
+/// valid when vision and control share a clock: one machine, or PTP-synchronised machines).
+#[derive(Clone, Debug, Default)]
+pub struct VisionLatency {
+    /// Frame capture → the torque that first used the estimate left for the robot.
+    pub capture_to_torque: Histogram,
+    /// Capture → published (detection, pose, filter).
+    pub capture_to_publish: Histogram,
+    /// Published → the tick that read it (transport and waiting for the next cycle).
+    pub publish_to_tick: Histogram,
+    /// Capture stamps ahead of this machine's clock (another clock domain): not counted.
+    pub future_stamps: u64,
+}
+
+impl VisionLatency {
+    pub fn record(&mut self, capture_ns: u64, stamp_ns: u64, tick_ns: u64, written_ns: u64) {
+        if capture_ns > written_ns || stamp_ns > tick_ns || capture_ns > stamp_ns {
+            self.future_stamps += 1;
+            return;
+        }
+        self.capture_to_torque.record(written_ns - capture_ns);
+        self.capture_to_publish.record(stamp_ns - capture_ns);
+        self.publish_to_tick.record(tick_ns - stamp_ns);
+    }
+
+    pub fn json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "capture_to_torque_us": self.capture_to_torque.summary(),
+            "capture_to_publish_us": self.capture_to_publish.summary(),
+            "publish_to_tick_us": self.publish_to_tick.summary(),
+            "future_stamps": self.future_stamps,
+        })
+    }
 }
 
 impl LoopStats {

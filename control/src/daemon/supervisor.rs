@@ -249,6 +249,10 @@ pub struct CycleRecord {
     pub tip_error_m: f64,
     pub rcm_error_m: f64,
     pub swivel_rad: f64,
+    /// CLOCK_MONOTONIC at the tick's start (aligns the log with other processes).
+    pub mono_ns: u64,
+    /// Distance from the tip to the followed vision path (m; NaN without one).
+    pub path_deviation_m: f64,
 }
 
 /// The last N cycles, dumped on every safety stop (libfranka's "last N states" with a reflex).

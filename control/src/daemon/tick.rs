@@ -5,6 +5,7 @@
 use super::config::{DaemonConfig, OperatorSource, StartMode, TrocarSource};
 use super::inputs::{Operator, Outgoing, ScriptedPath, TransportIo, TrocarCandidate, TrocarStatus, TrocarTracker};
 use super::log::{LogProducer, LogRecord, RegistrationRecord, StatsRecord};
+use super::path_follower::PathFollower;
 use super::robot::Sample;
 use super::state_machine::{decide, Recorder};
 use super::stats::LoopStats;
@@ -97,6 +98,10 @@ pub struct Tick {
     pub injected_trocar: Option<trocar_shared::TrocarEstimate>,
     pub last_record: CycleRecord,
     time_s: f64,
+    /// A new vision sample used this tick: (capture, publish stamp, tick start), ns.
+    pending_latency: Option<(u64, u64, u64)>,
+    /// The trocar was fresh last tick (gates the automatic teleop start).
+    trocar_fresh: bool,
 }
 
 fn reason_index(r: Reason) -> usize {
@@ -153,6 +158,11 @@ impl Tick {
                 reference: None,
                 desired: Vector3::zeros(),
             },
+            OperatorSource::VisionPath => Operator::VisionPath(PathFollower::new(
+                config.operator.path_id,
+                config.operator.path_period_s,
+                config.operator.k0,
+            )),
         };
         let g = &config.registration;
         let recorder = Recorder::new(
@@ -169,7 +179,11 @@ impl Tick {
             (Some(min), Some(max)) => Some(SwivelBand { min, max }),
             _ => None,
         };
-        let mut trocar = TrocarTracker::new(config.trocar.max_age_ms, config.trocar.stop_age_ms);
+        let mut trocar = TrocarTracker::new(
+            config.trocar.max_age_ms,
+            config.trocar.stop_age_ms,
+            config.trocar.predict,
+        );
         let fixed_trocar = config
             .trocar
             .fixed_m
@@ -237,6 +251,8 @@ impl Tick {
             injected_trocar: None,
             last_record: CycleRecord::default(),
             time_s: 0.0,
+            pending_latency: None,
+            trocar_fresh: false,
         })
     }
 
@@ -361,6 +377,8 @@ impl Tick {
                 position: Vector3::from(e.position_m),
                 velocity: Vector3::from(e.velocity_mps),
                 stamp_ns: now_ns,
+                capture_ns: now_ns,
+                published_ns: now_ns,
                 lost: e.status() == Some(trocar_shared::EstimateStatus::Lost),
             });
         }
@@ -374,6 +392,8 @@ impl Tick {
                     position: Vector3::from(e.position_m),
                     velocity: Vector3::from(e.velocity_mps),
                     stamp_ns: latest.stamp_ns()?,
+                    capture_ns: e.capture_ns,
+                    published_ns: e.header.stamp_ns,
                     lost: e.status() == Some(trocar_shared::EstimateStatus::Lost),
                 })
             }
@@ -381,12 +401,16 @@ impl Tick {
                 position: t.position,
                 velocity: t.velocity,
                 stamp_ns: now_ns,
+                capture_ns: now_ns,
+                published_ns: now_ns,
                 lost: false,
             }),
             TrocarSource::Fixed | TrocarSource::Registered => Some(TrocarCandidate {
                 position: self.fixed_trocar,
                 velocity: Vector3::zeros(),
                 stamp_ns: now_ns,
+                capture_ns: now_ns,
+                published_ns: now_ns,
                 lost: false,
             }),
         }
@@ -540,7 +564,10 @@ impl Tick {
 
         // Commands and automatic start.
         self.handle_commands(now_ns, link.commanding);
-        if !self.started && link.commanding && finite {
+        // An automatic teleop start waits (in monitor) for a fresh trocar: teleop without one
+        // would be an immediate TrocarTimeout stop.
+        let start_ready = self.start_mode != StartMode::Teleop || self.trocar_fresh;
+        if !self.started && link.commanding && finite && start_ready {
             self.started = true;
             // A start-up fault (joint limits) already stopped: no automatic start then.
             if self.mode == Mode::Monitor {
@@ -555,6 +582,7 @@ impl Tick {
         // Trocar.
         let candidate = self.trocar_candidate(sample, now_ns);
         let (trocar, trocar_velocity, trocar_status) = self.trocar.update(candidate, now_ns);
+        self.trocar_fresh = trocar_status == TrocarStatus::Fresh;
         let teleop = self.mode == Mode::Teleop;
         self.raise_edge(
             teleop && trocar_status == TrocarStatus::NonFinite,
@@ -616,11 +644,26 @@ impl Tick {
             );
         }
         let master_stale = matches!(self.operator, Operator::Master { .. }) && master.is_none();
+        if let (Operator::VisionPath(follower), Some(io)) = (&mut self.operator, self.io.as_mut()) {
+            if let Ok(Some(path)) = io.paths.receive() {
+                follower.set_path(path);
+            }
+        }
         let (tip_d, tip_d_velocity) = if self.mode == Mode::Teleop {
-            self.operator
-                .desired(self.time_s, self.dt, master.as_ref(), master_stale)
+            self.operator.desired(
+                self.time_s,
+                now_ns,
+                self.dt,
+                master.as_ref(),
+                &trocar_velocity,
+                master_stale,
+            )
         } else {
             (tip, Vector3::zeros())
+        };
+        let path_deviation = match &self.operator {
+            Operator::VisionPath(f) if teleop && f.on_path(self.time_s) => f.deviation(&tip),
+            _ => f64::NAN,
         };
 
         // Registration.
@@ -714,6 +757,14 @@ impl Tick {
             tau
         };
 
+        // Capture-to-torque latency of a vision sample, measured when a torque that used it
+        // leaves (`torque_written`).
+        if let Some((capture_ns, published_ns)) = self.trocar.new_sample.take() {
+            if teleop && link.commanding && self.trocar_source == TrocarSource::Transport {
+                self.pending_latency = Some((capture_ns, published_ns, now_ns));
+            }
+        }
+
         // Safety state for telemetry.
         self.safety = match self.mode {
             Mode::SafeStop if self.stop_style == StopStyle::Gravity => SafetyState::GravityHold,
@@ -739,6 +790,8 @@ impl Tick {
             tip_error_m: tip_error,
             rcm_error_m: rcm,
             swivel_rad: swivel,
+            mono_ns: now_ns,
+            path_deviation_m: path_deviation,
         };
         self.blackbox.push(&record);
         self.last_record = record;
@@ -798,6 +851,13 @@ impl Tick {
         }
         self.cycle += 1;
         tau
+    }
+
+    /// The torque of the last tick left at `written_ns`: closes a pending vision latency.
+    pub fn torque_written(&mut self, written_ns: u64) {
+        if let Some((capture, stamp, tick_start)) = self.pending_latency.take() {
+            self.stats.vision.record(capture, stamp, tick_start, written_ns);
+        }
     }
 
     fn last_q(&self) -> Joints {

@@ -54,9 +54,23 @@ pub struct EmulatorConfig {
     pub duration_s: Option<f64>,
     /// Consecutive missing answers before the fallback to MON.
     pub fallback_misses: u32,
+    /// Stay in monitor mode (the KRC holding the arm with its joint impedance) until this
+    /// simulated time, like an operator who calls `friStart` once vision is up (s).
+    pub command_after_s: f64,
     pub faults: Faults,
-    /// Publish the true trocar every this many cycles (0: never) through the callback.
-    pub trocar_every: u32,
+}
+
+/// One emulator cycle as the simulated world saw it (after the plant advanced): what the
+/// `on_cycle` callback gets, e.g. to publish the true trocar or record ground truth.
+#[derive(Clone, Copy, Debug)]
+pub struct CycleTruth<'a> {
+    pub cycle: u64,
+    /// The KRC is in command mode and the daemon's torque was applied this cycle.
+    pub commanding: bool,
+    /// The true trocar (wall) position and velocity, base frame, after this cycle.
+    pub trocar: TrocarEstimate,
+    /// Ground truth measured at the start of this cycle (tip, RCM error, forces).
+    pub truth: &'a crate::sim::Truth,
 }
 
 /// What the emulator saw, written as JSON at exit.
@@ -89,12 +103,12 @@ fn f32s<const N: usize>(v: &Joints) -> [f32; N] {
 }
 
 /// Run the KRC side until `duration_s` or `stop()` returns true. `on_ready` gets the local
-/// address; `publish_trocar` gets the true trocar every `trocar_every` cycles.
+/// address; `on_cycle` gets every cycle's ground truth.
 pub fn run_emulator(
     scenario: &Scenario,
     config: &EmulatorConfig,
     on_ready: impl FnOnce(SocketAddr),
-    mut publish_trocar: impl FnMut(&TrocarEstimate),
+    mut on_cycle: impl FnMut(&CycleTruth),
     stop: impl Fn() -> bool,
 ) -> io::Result<EmulatorReport> {
     let mut world = World::new(scenario).map_err(|e| io::Error::new(ErrorKind::InvalidInput, e.to_string()))?;
@@ -157,7 +171,12 @@ pub fn run_emulator(
                 quality = FriQuality::Bad;
             }
         }
-        if state == FriState::Monitor && quality == FriQuality::Perfect && k >= 20 && misses_in_row == 0 {
+        if state == FriState::Monitor
+            && quality == FriQuality::Perfect
+            && k >= 20
+            && misses_in_row == 0
+            && world.time() >= config.command_after_s
+        {
             state = FriState::Command;
             cmd_since_s = Some(world.time());
             hold.reset();
@@ -326,12 +345,15 @@ pub fn run_emulator(
             _ => hold.step(&robot, &inputs),
         };
         world.advance(&tau);
-        if config.trocar_every > 0 && k % u64::from(config.trocar_every) == 0 {
-            publish_trocar(&TrocarEstimate {
+        on_cycle(&CycleTruth {
+            cycle: k,
+            commanding: state == FriState::Command && last_cmd.is_some(),
+            trocar: TrocarEstimate {
                 position: world.wall.position,
                 velocity: world.wall.velocity,
-            });
-        }
+            },
+            truth: &truth,
+        });
         let _ = CMD_SIZE;
     }
     report.rcm_error_rms_m = (rcm_sq / report.cmd_cycles.max(1) as f64).sqrt();

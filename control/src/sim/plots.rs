@@ -173,3 +173,21 @@ pub fn write_plots(rows: &[Row], band: (f64, f64), dir: &Path) -> PlotResult<()>
     std::fs::write(dir.join("plots.txt"), legend)?;
     Ok(())
 }
+
+/// One PNG of stacked time-series panels (one series each, colours in order: red, blue, black,
+/// green, orange); returns each panel's y range for the caption (the plots carry no text).
+pub fn write_stacked(path: &Path, panels: &[&[(f64, f64)]]) -> PlotResult<Vec<(f64, f64)>> {
+    const COLOURS: [RGBColor; 5] = [RED, BLUE, BLACK, RGBColor(0, 150, 0), RGBColor(255, 140, 0)];
+    let root = BitMapBackend::new(path, (1200, 300 * panels.len().max(1) as u32)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let areas = root.split_evenly((panels.len().max(1), 1));
+    let t = range(panels.iter().flat_map(|p| p.iter().map(|q| q.0)));
+    let mut ranges = Vec::with_capacity(panels.len());
+    for (k, (series, area)) in panels.iter().zip(&areas).enumerate() {
+        let y = range(series.iter().map(|p| p.1).chain([0.0]));
+        panel(area, t, y, &[(series, COLOURS[k % COLOURS.len()])], None)?;
+        ranges.push(y);
+    }
+    root.present()?;
+    Ok(ranges)
+}

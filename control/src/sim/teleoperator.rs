@@ -61,7 +61,7 @@ pub enum TaskPath {
 }
 
 /// Smooth there-and-back progress s ∈ [0, 1] with period T per pass, and ds/dt.
-fn ping_pong(t: f64, period: f64) -> (f64, f64) {
+pub(crate) fn ping_pong(t: f64, period: f64) -> (f64, f64) {
     let phase = (t / period).max(0.0);
     let pass = phase.floor();
     let f = phase - pass;

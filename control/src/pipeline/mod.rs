@@ -1,0 +1,150 @@
+//! The whole system as separate processes (docs/architecture.md "pipeline"): `sim-robot` (the
+//! simulated LWR4+ behind FRI on loopback, and the world the synthetic camera sees), the control
+//! daemon, and the vision service, wired over iceoryx2 or authenticated UDP. Used by
+//! `trocar-control demo` and by the cross-process tests in `tests/`.
+//!
+//! | file | concept |
+//! |---|---|
+//! | `process` | a child process: ready line, SIGINT stop, kill on drop |
+//! | `rig` | the simulated operating room: board, camera and task path from the scenario |
+//! | `setup` | the run folder: every config the three processes read |
+//! | `report` | ground truth against the goals, plots, `report.md` |
+
+pub mod process;
+pub mod report;
+pub mod rig;
+pub mod setup;
+
+use anyhow::{bail, Context, Result};
+use process::NodeProcess;
+use setup::RunFolder;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+pub use setup::{PipelineOptions, TransportChoice};
+
+/// Where the two programs are.
+#[derive(Clone, Debug)]
+pub struct Programs {
+    pub control: PathBuf,
+    pub vision: PathBuf,
+}
+
+impl Programs {
+    /// `trocar-control` is this program; `trocar-vision` is expected next to it (both are
+    /// built into the same `target/<profile>/`), unless `vision` is given.
+    pub fn beside_current_exe(vision: Option<PathBuf>) -> Result<Self> {
+        let control = std::env::current_exe().context("path of this program")?;
+        let vision = match vision {
+            Some(v) => v,
+            None => control.with_file_name("trocar-vision"),
+        };
+        if !vision.is_file() {
+            bail!(
+                "the vision service {} does not exist: build it (`cargo build --release -p trocar-vision`) or pass \
+                 --vision-bin",
+                vision.display()
+            );
+        }
+        Ok(Programs { control, vision })
+    }
+}
+
+/// The three running processes.
+pub struct Pipeline {
+    pub folder: RunFolder,
+    pub programs: Programs,
+    pub daemon: NodeProcess,
+    pub sim_robot: NodeProcess,
+    pub vision: Option<NodeProcess>,
+    vision_starts: u32,
+}
+
+const READY_TIMEOUT: Duration = Duration::from_secs(60);
+
+impl Pipeline {
+    /// Writes the run folder and starts daemon → sim-robot → vision.
+    pub fn start(options: &PipelineOptions, programs: Programs) -> Result<Self> {
+        let folder = RunFolder::create(options)?;
+        let dir = folder.dir.clone();
+        let mut daemon = NodeProcess::spawn(
+            "daemon",
+            &programs.control,
+            &["daemon".into(), "--config".into(), path_arg(&folder.daemon_toml)],
+            &dir,
+        )?;
+        let ready = daemon.wait_for("ready fri_port=", READY_TIMEOUT)?;
+        let port: u16 = ready
+            .split_whitespace()
+            .find_map(|w| w.strip_prefix("fri_port="))
+            .and_then(|p| p.parse().ok())
+            .with_context(|| format!("daemon ready line without a port: {ready}"))?;
+        let mut sim_robot = NodeProcess::spawn("sim-robot", &programs.control, &folder.sim_robot_args(port), &dir)?;
+        sim_robot.wait_for("ready krc_addr=", READY_TIMEOUT)?;
+        let mut pipeline = Pipeline {
+            folder,
+            programs,
+            daemon,
+            sim_robot,
+            vision: None,
+            vision_starts: 0,
+        };
+        pipeline.start_vision()?;
+        Ok(pipeline)
+    }
+
+    /// (Re)starts the vision service and waits for its first published estimate.
+    pub fn start_vision(&mut self) -> Result<()> {
+        self.vision_starts += 1;
+        let name = if self.vision_starts == 1 {
+            "vision".to_string()
+        } else {
+            format!("vision-{}", self.vision_starts)
+        };
+        let mut args = vec!["run".into(), "--config".into(), path_arg(&self.folder.vision_toml)];
+        if self.vision_starts == 1 {
+            args.extend(["--stats".into(), path_arg(&self.folder.dir.join("vision-stats.json"))]);
+        }
+        let mut vision = NodeProcess::spawn(&name, &self.programs.vision, &args, &self.folder.dir)?;
+        vision.wait_for("ready vision", READY_TIMEOUT)?;
+        self.vision = Some(vision);
+        Ok(())
+    }
+
+    /// SIGKILL the vision service (a crash).
+    pub fn kill_vision(&mut self) -> Result<()> {
+        if let Some(mut v) = self.vision.take() {
+            v.kill()?;
+        }
+        Ok(())
+    }
+
+    /// Waits for the daemon to end its run (`run.duration_s`), then stops sim-robot and vision
+    /// with SIGINT so they write their reports.
+    pub fn finish(mut self) -> Result<RunFolder> {
+        let limit = Duration::from_secs_f64(self.folder.options.duration_s + 60.0);
+        let status = self
+            .daemon
+            .wait_exit(limit)?
+            .with_context(|| format!("the daemon did not finish within {:.0} s", limit.as_secs_f64()))?;
+        if !status.success() {
+            bail!("the daemon failed ({status}):\n{}", self.daemon.stderr_tail());
+        }
+        let grace = Duration::from_secs(20);
+        if let Some(mut v) = self.vision.take() {
+            let s = v.stop(grace)?;
+            if !s.success() {
+                bail!("the vision service failed ({s}):\n{}", v.stderr_tail());
+            }
+        }
+        let s = self.sim_robot.stop(grace)?;
+        if !s.success() {
+            bail!("sim-robot failed ({s}):\n{}", self.sim_robot.stderr_tail());
+        }
+        Ok(self.folder)
+    }
+}
+
+fn path_arg(p: &Path) -> String {
+    p.display().to_string()
+}

@@ -1,0 +1,50 @@
+//! (a) Vision → control over iceoryx2 with rendered boards: three real processes (sim-robot,
+//! daemon, vision on the synthetic camera of the breathing board). The daemon's trocar follows
+//! the rendered breathing motion and the true RCM error stays within the controllers issue's
+//! goals; the latency from capture to torque is measured.
+
+use trocar_pipeline_tests::*;
+
+#[test]
+fn vision_over_iceoryx2_tracks_the_breathing_trocar_and_keeps_the_rcm_within_the_goals() {
+    let options = options(
+        env!("CARGO_TARGET_TMPDIR"),
+        "pipeline-iceoryx2",
+        TransportChoice::Iceoryx2,
+        15.0,
+    );
+    let pipeline = Pipeline::start(&options, programs!()).expect("start the pipeline");
+    let folder = pipeline.finish().expect("run the pipeline");
+    let run = Finished::read(&folder).expect("read the run");
+    let s = &run.summary;
+    assert_eq!(s.final_mode, "teleop", "{}", run.brief());
+    assert!(s.teleop_s > 10.0, "{}", run.brief());
+
+    // The daemon's trocar follows the rendered breathing (10 mm Lujan, 4 s).
+    let (true_ptp, slope, corr) = run.breathing_followed();
+    assert!(true_ptp > 0.008, "the simulated trocar moved only {true_ptp} m");
+    assert!(
+        (0.9..1.1).contains(&slope),
+        "daemon trocar / true trocar height slope {slope}"
+    );
+    assert!(corr > 0.98, "daemon trocar vs true trocar correlation {corr}");
+    assert!(s.trocar_estimate_error_mm.rmse < 1.0, "{}", run.brief());
+
+    // The goals, against the true trocar.
+    assert!(s.rcm_true_mm.rmse <= report::GOAL_RCM_RMSE_MM, "{}", run.brief());
+    assert!(s.rcm_true_mm.max <= report::GOAL_RCM_MAX_MM, "{}", run.brief());
+    assert!(s.wall_force_n.rmse <= report::GOAL_FORCE_RMS_N, "{}", run.brief());
+    let path = s.path_deviation_mm.as_ref().expect("the daemon received the AR path");
+    assert!(path.rmse <= report::GOAL_TIP_RMSE_MM, "{}", run.brief());
+
+    // Latency, measured by the daemon for every estimate it used.
+    let n = s.latency_capture_to_torque_us["count"].as_u64().unwrap();
+    assert!(n > 200, "only {n} estimates measured");
+    let p50 = s.latency_capture_to_torque_us["p50_us"].as_f64().unwrap();
+    let hop = s.latency_capture_to_publish_us["p50_us"].as_f64().unwrap();
+    assert!(
+        p50 >= hop && p50 < 100_000.0,
+        "capture→torque p50 {p50} µs, capture→publish {hop} µs"
+    );
+    assert!(run.dir.join("report.md").is_file() && run.dir.join("truth.png").is_file());
+}
