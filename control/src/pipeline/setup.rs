@@ -261,3 +261,16 @@ fn daemon_config(
     c.validate().map_err(|e| anyhow::anyhow!("daemon config: {e}"))?;
     Ok(c)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_demo_runs_the_stiff_ihrcc_of_the_results() {
+        let scenario = Scenario::from_toml_str(PIPELINE_SCENARIO, Path::new(".")).unwrap();
+        let stiff: toml::Table = crate::reproduce::IHRCC_STIFF.parse().unwrap();
+        assert_eq!(scenario.spec.controller.name, "ihrcc");
+        assert_eq!(scenario.spec.controller.gains, stiff);
+    }
+}
