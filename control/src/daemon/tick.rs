@@ -829,7 +829,12 @@ impl Tick {
                     tip_actual_m: clamp3(tip),
                     tip_desired_m: clamp3(tip_d),
                     trocar_used_m: clamp3(trocar),
-                    rcm_error_m: if rcm.is_finite() { rcm.clamp(0.0, 3.0) } else { 0.0 },
+                    // No trocar yet: there is no RCM error to show (not the distance to the origin).
+                    rcm_error_m: if rcm.is_finite() && trocar_status != TrocarStatus::Missing {
+                        rcm.clamp(0.0, 3.0)
+                    } else {
+                        0.0
+                    },
                     swivel_angle_rad: if swivel.is_finite() { swivel } else { 0.0 },
                     controller: if teleop {
                         self.controller_kind.code()

@@ -276,8 +276,16 @@ pub fn write_report(folder: &RunFolder) -> Result<Summary> {
     let z0 = truth.first().map_or(0.0, |r| r.trocar[2]);
     let trocar_z: Vec<(f64, f64)> = truth.iter().map(|r| (t(r), (r.trocar[2] - z0) * 1e3)).collect();
     let hand: Vec<(f64, f64)> = truth.iter().map(|r| (t(r), r.hand_force_n)).collect();
-    let ranges = crate::sim::plots::write_stacked(&dir.join("truth.png"), &[&rcm, &force, &trocar_z, &hand])
-        .map_err(|e| anyhow!("truth.png: {e}"))?;
+    let ranges = crate::sim::plots::write_stacked(
+        &dir.join("truth.png"),
+        &[
+            (&rcm, "RCM error against the true trocar", "mm"),
+            (&force, "wall force on the shaft", "N"),
+            (&trocar_z, "true trocar height from its start (breathing)", "mm"),
+            (&hand, "nurse's hand force on the elbow", "N"),
+        ],
+    )
+    .map_err(|e| anyhow!("truth.png: {e}"))?;
 
     let mut r = String::new();
     let o = &folder.options;
@@ -363,11 +371,43 @@ pub fn write_report(folder: &RunFolder) -> Result<Summary> {
     lat_row(&mut r, "capture → published (vision)", &s.latency_capture_to_publish_us);
     lat_row(&mut r, "published → read by the loop", &s.latency_publish_to_tick_us);
     let c = &s.loop_timing;
+    let num = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
     let _ = writeln!(
         r,
-        "\nControl loop compute p50 {} µs, p99 {} µs, max {} µs. Safety events by reason: `{}`. Vision: `{}`.\n",
-        c["p50_us"], c["p99_us"], c["max_us"], s.events, s.vision
+        "\nControl loop compute p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs (sharing the cores with vision and the \
+         simulator; no SCHED_FIFO in the demo). Safety events by reason: {}.\n",
+        num(c, "p50_us"),
+        num(c, "p99_us"),
+        num(c, "max_us"),
+        s.events
+            .as_object()
+            .map(|m| m
+                .iter()
+                .map(|(k, v)| format!("`{k}` × {v}"))
+                .collect::<Vec<_>>()
+                .join(", "))
+            .filter(|t| !t.is_empty())
+            .unwrap_or_else(|| "none".into())
     );
+    let v = &s.vision;
+    if !v.is_null() {
+        let p = &v["processing_ms"];
+        let e = &v["trocar_error_mm"];
+        let _ = writeln!(
+            r,
+            "Vision: {} frames at {:.1} fps, {} tracking, {} lost; capture → published p50 {:.1} ms, p99 {:.1} ms; \
+             trocar estimate against the true trocar per frame p50 {:.3} mm, p95 {:.3} mm, max {:.3} mm.\n",
+            v["frames"],
+            num(v, "fps"),
+            v["tracking"],
+            v["lost"],
+            num(p, "p50"),
+            num(p, "p99"),
+            num(e, "p50"),
+            num(e, "p95"),
+            num(e, "max")
+        );
+    }
     let _ = writeln!(
         r,
         "## Figures\n\n![ground truth](truth.png)\n\n`truth.png` (time on x, {:.1} s): true RCM error \

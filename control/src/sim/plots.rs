@@ -1,7 +1,7 @@
-//! PNG plots of a run (plotters, bitmap backend). Plotters draws text only through system fonts
-//! (`ttf`) or an embedded font (`ab_glyph`); CI machines have none, so the plots carry **no
-//! text**: each panel is a framed chart whose axis ranges are written to `plots.txt` beside the
-//! images (docs/simulator.md §Outputs explains the colours).
+//! PNG plots of a run (plotters, bitmap backend). Text is drawn with DejaVu Sans embedded in the
+//! binary (the `dejavu` crate through plotters' `ab_glyph` backend): CI machines have no system
+//! fonts. Every panel has a title with its series and units and labelled axes; `plots.txt`
+//! beside the images still lists the axis ranges (docs/simulator.md §Outputs).
 //!
 //! - `errors.png`: three stacked panels over time: tip error ‖E_X‖ (mm, red), RCM error d (mm,
 //!   blue), wall force ‖F_e‖ (N, black) with the hand force (N, orange).
@@ -31,16 +31,47 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// Registers the embedded font once per process (plotters keeps a global font table).
+fn ensure_font() {
+    static FONT: std::sync::Once = std::sync::Once::new();
+    FONT.call_once(|| {
+        if plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular()).is_err() {
+            eprintln!("warning: the embedded plot font did not load; plots have no text");
+        }
+    });
+}
+
+/// What a panel says about itself.
+#[derive(Clone, Copy)]
+struct Labels<'a> {
+    title: &'a str,
+    x: &'a str,
+    y: &'a str,
+}
+
 fn panel(
     area: &Area,
     x: (f64, f64),
     y: (f64, f64),
     series: &[(&[(f64, f64)], RGBColor)],
     band: Option<(f64, f64)>,
+    labels: Labels,
 ) -> PlotResult<()> {
+    ensure_font();
     let mut chart = ChartBuilder::on(area)
         .margin(12)
+        .caption(labels.title, ("sans-serif", 20))
+        .x_label_area_size(40)
+        .y_label_area_size(70)
         .build_cartesian_2d(x.0..x.1, y.0..y.1)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(labels.x)
+        .y_desc(labels.y)
+        .label_style(("sans-serif", 14))
+        .axis_desc_style(("sans-serif", 15))
+        .draw()?;
     if let Some((lo, hi)) = band {
         chart.draw_series(std::iter::once(Rectangle::new(
             [(x.0, lo.max(y.0)), (x.1, hi.min(y.1))],
@@ -51,11 +82,9 @@ fn panel(
         chart.draw_series(LineSeries::new([(x.0, 0.0), (x.1, 0.0)], RGBColor(190, 190, 190)))?;
     }
     for (points, color) in series {
-        chart.draw_series(LineSeries::new(points.iter().copied(), color.stroke_width(2)))?;
+        // Width 1: thicker polylines get miter spikes on noisy series that overshoot the panel.
+        chart.draw_series(LineSeries::new(points.iter().copied(), color.stroke_width(1)))?;
     }
-    chart
-        .plotting_area()
-        .draw(&Rectangle::new([(x.0, y.0), (x.1, y.1)], BLACK.stroke_width(1)))?;
     Ok(())
 }
 
@@ -79,14 +108,34 @@ pub fn write_plots(rows: &[Row], band: (f64, f64), dir: &Path) -> PlotResult<()>
         let y_tip = range(tip.iter().map(|p| p.1).chain([0.0]));
         let y_rcm = range(rcm.iter().map(|p| p.1).chain([0.0]));
         let y_f = range(wall.iter().chain(hand.iter()).map(|p| p.1).chain([0.0]));
-        panel(&panels[0], t_range, y_tip, &[(&tip, RED)], None)?;
-        panel(&panels[1], t_range, y_rcm, &[(&rcm, BLUE)], None)?;
+        let time = |title, y| Labels {
+            title,
+            x: "time [s]",
+            y,
+        };
+        panel(
+            &panels[0],
+            t_range,
+            y_tip,
+            &[(&tip, RED)],
+            None,
+            time("tip error |E_X| (red)", "mm"),
+        )?;
+        panel(
+            &panels[1],
+            t_range,
+            y_rcm,
+            &[(&rcm, BLUE)],
+            None,
+            time("RCM error d (blue)", "mm"),
+        )?;
         panel(
             &panels[2],
             t_range,
             y_f,
             &[(&wall, BLACK), (&hand, RGBColor(255, 140, 0))],
             None,
+            time("wall force |F_e| (black), hand force (orange)", "N"),
         )?;
         root.present()?;
         let _ = writeln!(
@@ -141,6 +190,15 @@ pub fn write_plots(rows: &[Row], band: (f64, f64), dir: &Path) -> PlotResult<()>
                 yr,
                 &[(&desired, BLUE), (&actual, RED), (&trocar, GREEN)],
                 None,
+                Labels {
+                    title: if k == 0 {
+                        "top view: desired X_d (blue), tip (red), trocar (green)"
+                    } else {
+                        "side view: desired X_d (blue), tip (red), trocar (green)"
+                    },
+                    x: "x [m]",
+                    y: if k == 0 { "y [m]" } else { "z [m]" },
+                },
             )?;
             let _ = writeln!(
                 legend,
@@ -162,7 +220,18 @@ pub fn write_plots(rows: &[Row], band: (f64, f64), dir: &Path) -> PlotResult<()>
         root.fill(&WHITE)?;
         let psi = pair(&|r| r.truth.swivel);
         let y = range(psi.iter().map(|p| p.1).chain([band.0, band.1]));
-        panel(&root, t_range, y, &[(&psi, BLACK)], Some(band))?;
+        panel(
+            &root,
+            t_range,
+            y,
+            &[(&psi, BLACK)],
+            Some(band),
+            Labels {
+                title: "swivel angle psi (black), safe band (green)",
+                x: "time [s]",
+                y: "rad",
+            },
+        )?;
         root.present()?;
         let _ = writeln!(
             legend,
@@ -174,18 +243,26 @@ pub fn write_plots(rows: &[Row], band: (f64, f64), dir: &Path) -> PlotResult<()>
     Ok(())
 }
 
+/// One panel of [`write_stacked`]: (time, value) points, its title and the value's unit.
+pub type TimeSeries<'a> = (&'a [(f64, f64)], &'a str, &'a str);
+
 /// One PNG of stacked time-series panels (one series each, colours in order: red, blue, black,
-/// green, orange); returns each panel's y range for the caption (the plots carry no text).
-pub fn write_stacked(path: &Path, panels: &[&[(f64, f64)]]) -> PlotResult<Vec<(f64, f64)>> {
+/// green, orange), each titled; returns each panel's y range.
+pub fn write_stacked(path: &Path, panels: &[TimeSeries]) -> PlotResult<Vec<(f64, f64)>> {
     const COLOURS: [RGBColor; 5] = [RED, BLUE, BLACK, RGBColor(0, 150, 0), RGBColor(255, 140, 0)];
     let root = BitMapBackend::new(path, (1200, 300 * panels.len().max(1) as u32)).into_drawing_area();
     root.fill(&WHITE)?;
     let areas = root.split_evenly((panels.len().max(1), 1));
-    let t = range(panels.iter().flat_map(|p| p.iter().map(|q| q.0)));
+    let t = range(panels.iter().flat_map(|p| p.0.iter().map(|q| q.0)));
     let mut ranges = Vec::with_capacity(panels.len());
-    for (k, (series, area)) in panels.iter().zip(&areas).enumerate() {
+    for (k, ((series, title, unit), area)) in panels.iter().zip(&areas).enumerate() {
         let y = range(series.iter().map(|p| p.1).chain([0.0]));
-        panel(area, t, y, &[(series, COLOURS[k % COLOURS.len()])], None)?;
+        let labels = Labels {
+            title,
+            x: "time [s]",
+            y: unit,
+        };
+        panel(area, t, y, &[(series, COLOURS[k % COLOURS.len()])], None, labels)?;
         ranges.push(y);
     }
     root.present()?;
