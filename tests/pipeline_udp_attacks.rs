@@ -150,7 +150,9 @@ fn forged_and_replayed_udp_datagrams_never_move_the_trocar() {
     );
     assert!(count("missing_tag") >= EACH as u64, "untagged not all dropped: {drops}");
 
-    // The trocar never left the true one (a forged estimate would have put it 5 cm away).
+    // The trocar never left the true one: a forged estimate would have put it 5 cm away. (The
+    // genuine estimate's own worst case is 1.5–3.7 mm, at the sharp inhale; replays are
+    // checked by the counts above: every one was dropped.)
     assert_eq!(run.summary.final_mode, "teleop", "{}", run.brief());
     let errors = report::trocar_errors(&run.cycles, &run.truth);
     let worst = errors.iter().cloned().fold(0.0, f64::max);

@@ -3,7 +3,7 @@
 //! vision service watching a synthetic camera — for about 30 s, then a run folder with a report
 //! against the goals (`crate::pipeline`). `--single-process` runs the older in-process demo.
 
-use crate::pipeline::{report, Pipeline, PipelineOptions, Programs, TransportChoice};
+use crate::pipeline::{report, PathSpec, Pipeline, PipelineOptions, Programs, TransportChoice};
 use crate::sim::{run_scenario, write_run, RunOptions, Scenario};
 use anyhow::{bail, Result};
 use clap::Args;
@@ -25,6 +25,9 @@ pub struct DemoArgs {
     /// Length of the teleoperated run (s).
     #[arg(long, default_value_t = 30.0)]
     pub duration_s: f64,
+    /// The AR task path (002's teleoperation tasks, 60 × 30 mm).
+    #[arg(long, value_enum, default_value_t = PathSpec::HalfEllipse)]
+    pub task: PathSpec,
     /// Teleop controller (default: scenarios/pipeline.toml's `ihrcc` with its gains); any
     /// other name runs with the paper's gains.
     #[arg(long)]
@@ -51,6 +54,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let mut options = PipelineOptions::new(args.out.clone(), args.transport);
     options.duration_s = args.duration_s;
     options.controller = args.controller.clone();
+    options.task = args.task;
     println!(
         "trocar demo: sim-robot + daemon + vision over {:?}, {:.0} s; run folder {}",
         args.transport,

@@ -21,6 +21,7 @@ use setup::RunFolder;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+pub use rig::PathSpec;
 pub use setup::{PipelineOptions, TransportChoice};
 
 /// Where the two programs are.

@@ -295,9 +295,13 @@ pub fn write_report(folder: &RunFolder) -> Result<Summary> {
         "Three processes on this machine: `sim-robot` (the simulated LWR4+ behind FRI on loopback, and the \
          breathing patient), the control daemon (`{}`), and the vision service watching a synthetic {:.0} fps \
          camera of the ArUco board on the breathing abdomen; vision → control over **{}**. The scripted operator \
-         traces the AR task path vision publishes; the daemon keeps the tool through the trocar vision tracks. \
+         traces the AR task path vision publishes (002's `{}`); the daemon keeps the tool through the trocar \
+         vision tracks. \
          Errors marked *true* are measured by the simulator against the true trocar, not the estimate.\n",
-        s.controller, o.camera_fps, s.transport
+        s.controller,
+        o.camera_fps,
+        s.transport,
+        o.task.name()
     );
     let _ = writeln!(
         r,

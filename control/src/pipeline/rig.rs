@@ -143,9 +143,7 @@ matrix = [{r0}, {r1}, {r2}, {r3}]
 
 [[paths]]
 name = "{name}"
-shape = "half_ellipse"
-width_m = {width}
-height_m = {height}
+{shape}
 origin_m = {origin}
 u_axis = {u}
 v_axis = {vv}
@@ -170,9 +168,8 @@ strip_every_s = {strip_every_s}
             r1 = row(1),
             r2 = row(2),
             r3 = row(3),
-            name = path.name,
-            width = path.width_m,
-            height = path.height_m,
+            name = path.name(),
+            shape = path.toml(),
             origin = v(&self.path_origin_board.coords),
             u = v(&self.path_u_board),
             vv = v(&self.path_v_board),
@@ -180,12 +177,33 @@ strip_every_s = {strip_every_s}
     }
 }
 
-/// The AR task path of the demo: 002's half ellipse.
-#[derive(Clone, Debug)]
-pub struct PathSpec {
-    pub name: String,
-    pub width_m: f64,
-    pub height_m: f64,
+/// The AR task path of the demo: one of 002's three teleoperation tasks (Sec. IV, Fig. 8), at
+/// 60 × 30 mm so the tool stays well inside the abdomen.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PathSpec {
+    HalfEllipse,
+    Sine,
+    Triangle,
+}
+
+impl PathSpec {
+    pub fn name(&self) -> &'static str {
+        match self {
+            PathSpec::HalfEllipse => "half_ellipse",
+            PathSpec::Sine => "sine",
+            PathSpec::Triangle => "triangle",
+        }
+    }
+
+    /// The shape's keys in vision's `[[paths]]` (vision/src/paths.rs).
+    fn toml(&self) -> &'static str {
+        match self {
+            PathSpec::HalfEllipse => "shape = \"half_ellipse\"\nwidth_m = 0.06\nheight_m = 0.03",
+            PathSpec::Sine => "shape = \"sine\"\nlength_m = 0.06\namplitude_m = 0.015\nperiods = 1.5",
+            PathSpec::Triangle => "shape = \"triangle\"\nbase_m = 0.06\nheight_m = 0.03",
+        }
+    }
 }
 
 /// A 640 × 480 pinhole camera (ROS camera_info YAML), no distortion.

@@ -36,6 +36,8 @@ pub struct PipelineOptions {
     pub scenario_toml: String,
     /// Camera frame rate (fps).
     pub camera_fps: f64,
+    /// The AR task path vision publishes and the operator traces.
+    pub task: PathSpec,
     /// Seconds per pass along the AR path.
     pub path_period_s: f64,
     /// The simulated KRC switches to command mode after this long (s).
@@ -59,6 +61,7 @@ impl PipelineOptions {
             controller: None,
             scenario_toml: PIPELINE_SCENARIO.to_string(),
             camera_fps: 30.0,
+            task: PathSpec::HalfEllipse,
             path_period_s: 10.0,
             command_after_s: 2.0,
             iox_prefix: format!("trocar-demo-{}", std::process::id()),
@@ -114,11 +117,7 @@ impl RunFolder {
         // The world: where the board, camera and path are (rig.rs).
         let tip = initial_tip(&scenario);
         let rig = Rig::new(scenario.trocar_position(), tip, 0.5, 15.0);
-        let path = PathSpec {
-            name: "half_ellipse".into(),
-            width_m: 0.06,
-            height_m: 0.03,
-        };
+        let path = options.task;
         let vision_transport = match options.vision_trocar_port {
             Some(port) => {
                 let mut t = transport.clone();
