@@ -32,6 +32,10 @@ pub struct DemoArgs {
     /// other name runs with the paper's gains.
     #[arg(long)]
     pub controller: Option<String>,
+    /// Run the daemon's loop and the simulated KRC with SCHED_FIFO at this priority (1–99;
+    /// needs CAP_SYS_NICE or root, warns otherwise): less wake-up jitter on a busy machine.
+    #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
+    pub fifo_priority: Option<i32>,
     /// The `trocar-vision` program (default: next to this one).
     #[arg(long)]
     pub vision_bin: Option<PathBuf>,
@@ -55,6 +59,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     options.duration_s = args.duration_s;
     options.controller = args.controller.clone();
     options.task = args.task;
+    options.fifo_priority = args.fifo_priority;
     println!(
         "trocar demo: sim-robot + daemon + vision over {:?}, {:.0} s; run folder {}",
         args.transport,

@@ -60,6 +60,10 @@ pub struct SimRobotArgs {
     pub garbage_at_s: Option<f64>,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// SCHED_FIFO priority of the emulator loop (like the KRC's real-time side); warns if not
+    /// permitted.
+    #[arg(long)]
+    pub fifo_priority: Option<i32>,
     /// Write the emulator's report (JSON) here at exit.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -144,6 +148,13 @@ pub fn run(args: SimRobotArgs) -> Result<()> {
             seed: args.seed,
         },
     };
+    let rt = crate::daemon::rt::apply(&crate::daemon::config::RtConfig {
+        fifo_priority: args.fifo_priority,
+        ..Default::default()
+    });
+    for w in &rt.warnings {
+        eprintln!("sim-robot: warning: {w}");
+    }
     install_signal_handlers();
     let truth_every = (scenario.spec.rates.control_hz / 100.0).round().max(1.0) as u64;
     let mut truth_rows = String::new();

@@ -47,6 +47,9 @@ pub struct PipelineOptions {
     /// Trocar estimate older than this: FreezeTrocar; older than `trocar_stop_age_ms`: SafeStop.
     pub trocar_max_age_ms: f64,
     pub trocar_stop_age_ms: f64,
+    /// SCHED_FIFO priority for the daemon's loop and the simulated KRC (None: normal
+    /// scheduling); warned about, not fatal, where not permitted.
+    pub fifo_priority: Option<i32>,
     /// UDP only: vision sends its trocar estimates to this port instead of the daemon's (a
     /// test's relay in the middle, `tests/pipeline_udp_attacks.rs`).
     pub vision_trocar_port: Option<u16>,
@@ -68,6 +71,7 @@ impl PipelineOptions {
             trocar_max_age_ms: 100.0,
             trocar_stop_age_ms: 500.0,
             vision_trocar_port: None,
+            fifo_priority: None,
         }
     }
 }
@@ -162,7 +166,7 @@ impl RunFolder {
     /// `trocar-control sim-robot …` for a daemon listening on `fri_port`.
     pub fn sim_robot_args(&self, fri_port: u16) -> Vec<String> {
         let o = &self.options;
-        vec![
+        let mut args = vec![
             "sim-robot".into(),
             "--scenario".into(),
             path_str(&self.scenario),
@@ -179,7 +183,11 @@ impl RunFolder {
             path_str(&self.truth_csv),
             "--report".into(),
             path_str(&self.sim_robot_json),
-        ]
+        ];
+        if let Some(p) = o.fifo_priority {
+            args.extend(["--fifo-priority".into(), p.to_string()]);
+        }
+        args
     }
 }
 
@@ -254,6 +262,7 @@ fn daemon_config(
     c.trocar.max_age_ms = options.trocar_max_age_ms;
     c.trocar.stop_age_ms = options.trocar_stop_age_ms;
     c.start.mode = StartMode::Teleop;
+    c.rt.fifo_priority = options.fifo_priority;
     c.run.dir = run_dir.to_path_buf();
     c.run.duration_s = Some(options.duration_s);
     c.transport = transport.clone();
