@@ -20,14 +20,26 @@ pub struct CtlArgs {
     pub command: CtlCommand,
     #[arg(long, default_value = "trocar")]
     pub iox_prefix: String,
+    /// The daemon's transport config (e.g. a demo run folder's `transport.toml`, UDP with its
+    /// key); default: iceoryx2 with `--iox-prefix`.
+    #[arg(long)]
+    pub transport: Option<std::path::PathBuf>,
     /// Wait this long for the reply (s).
     #[arg(long, default_value_t = 2.0)]
     pub timeout_s: f64,
 }
 
 pub fn run(args: CtlArgs) -> Result<()> {
-    let mut config = trocar_shared::Config::default();
-    config.iceoryx2.service_prefix = args.iox_prefix.clone();
+    let config = match &args.transport {
+        Some(path) => {
+            trocar_shared::Config::load(path).map_err(|e| anyhow::anyhow!("--transport {}: {e}", path.display()))?
+        }
+        None => {
+            let mut c = trocar_shared::Config::default();
+            c.iceoryx2.service_prefix = args.iox_prefix.clone();
+            c
+        }
+    };
     let transport = Transport::new(&config)?;
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout_s);
     let kind = match args.command {
@@ -36,7 +48,12 @@ pub fn run(args: CtlArgs) -> Result<()> {
         CtlCommand::Teleop => CommandKind::Teleop,
         CtlCommand::Stop => CommandKind::Stop,
         CtlCommand::Status => {
-            let mut telemetry = transport.subscriber::<ControlTelemetry>()?;
+            let mut telemetry = transport.subscriber::<ControlTelemetry>().map_err(|e| {
+                anyhow::anyhow!(
+                    "{e}: `status` listens to the telemetry, whose UDP port belongs to its subscriber (vision); \
+                     ask there, or on the iceoryx2 side of a trocar-bridge"
+                )
+            })?;
             while Instant::now() < deadline {
                 if let Some(t) = telemetry.receive()? {
                     println!(
