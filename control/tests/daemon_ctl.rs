@@ -29,6 +29,19 @@ fn ctl_output(transport: &[&str], command: &str, timeout_s: &str) -> std::proces
         .unwrap()
 }
 
+/// The daemon of `dir/daemon.toml`, once it is ready.
+fn start_daemon(dir: &std::path::Path) -> std::process::Child {
+    let mut daemon = Command::new(BIN)
+        .args(["daemon", "--config"])
+        .arg(dir.join("daemon.toml"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::from(std::fs::File::create(dir.join("daemon.err")).unwrap()))
+        .spawn()
+        .unwrap();
+    wait_ready(&mut daemon, "daemon");
+    daemon
+}
+
 #[test]
 fn ctl_commands_change_modes_and_get_replies() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -54,14 +67,7 @@ service_prefix = "{prefix}"
         dir.join("run").display()
     );
     std::fs::write(dir.join("daemon.toml"), config).unwrap();
-    let mut daemon = Command::new(BIN)
-        .args(["daemon", "--config"])
-        .arg(dir.join("daemon.toml"))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::from(std::fs::File::create(dir.join("daemon.err")).unwrap()))
-        .spawn()
-        .unwrap();
-    wait_ready(&mut daemon, "daemon");
+    let mut daemon = start_daemon(&dir);
 
     assert!(
         ctl(&prefix, "register-trocar").contains("Rejected"),
@@ -131,14 +137,7 @@ fn ctl_reaches_a_daemon_over_authenticated_udp_and_a_wrong_key_does_not() {
         dir.join("run").display()
     );
     std::fs::write(dir.join("daemon.toml"), config).unwrap();
-    let mut daemon = Command::new(BIN)
-        .args(["daemon", "--config"])
-        .arg(dir.join("daemon.toml"))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::from(std::fs::File::create(dir.join("daemon.err")).unwrap()))
-        .spawn()
-        .unwrap();
-    wait_ready(&mut daemon, "daemon");
+    let mut daemon = start_daemon(&dir);
     let good = dir.join("transport.toml");
     let good = ["--transport", good.to_str().unwrap()];
     let wrong = dir.join("wrong.toml");
