@@ -270,7 +270,7 @@ pub struct RtConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RunConfig {
-    /// Run folder (created; a timestamped subfolder if it exists and is not empty).
+    /// Run folder (created if missing; the files of an earlier run in it are overwritten).
     pub dir: PathBuf,
     /// Stop after this long (s); `None`: until SIGINT/SIGTERM.
     pub duration_s: Option<f64>,
