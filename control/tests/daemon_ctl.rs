@@ -4,7 +4,7 @@
 
 mod daemon_common;
 use daemon_common::*;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
 
 fn ctl(prefix: &str, command: &str) -> String {
@@ -27,19 +27,6 @@ fn ctl_output(transport: &[&str], command: &str, timeout_s: &str) -> std::proces
         .args(transport)
         .output()
         .unwrap()
-}
-
-/// The daemon of `dir/daemon.toml`, once it is ready.
-fn start_daemon(dir: &std::path::Path) -> std::process::Child {
-    let mut daemon = Command::new(BIN)
-        .args(["daemon", "--config"])
-        .arg(dir.join("daemon.toml"))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::from(std::fs::File::create(dir.join("daemon.err")).unwrap()))
-        .spawn()
-        .unwrap();
-    wait_ready(&mut daemon, "daemon");
-    daemon
 }
 
 #[test]
@@ -67,7 +54,7 @@ service_prefix = "{prefix}"
         dir.join("run").display()
     );
     std::fs::write(dir.join("daemon.toml"), config).unwrap();
-    let mut daemon = start_daemon(&dir);
+    let mut daemon = start_sim_daemon(&dir);
 
     assert!(
         ctl(&prefix, "register-trocar").contains("Rejected"),
@@ -137,7 +124,7 @@ fn ctl_reaches_a_daemon_over_authenticated_udp_and_a_wrong_key_does_not() {
         dir.join("run").display()
     );
     std::fs::write(dir.join("daemon.toml"), config).unwrap();
-    let mut daemon = start_daemon(&dir);
+    let mut daemon = start_sim_daemon(&dir);
     let good = dir.join("transport.toml");
     let good = ["--transport", good.to_str().unwrap()];
     let wrong = dir.join("wrong.toml");

@@ -44,6 +44,19 @@ pub fn wait_ready(child: &mut Child, what: &str) -> String {
         .unwrap_or_else(|_| panic!("{what} never printed a ready line"))
 }
 
+/// A daemon on its own `dir/daemon.toml` (any backend), once it printed its ready line.
+pub fn start_sim_daemon(dir: &Path) -> Child {
+    let mut daemon = Command::new(BIN)
+        .args(["daemon", "--config"])
+        .arg(dir.join("daemon.toml"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::from(std::fs::File::create(dir.join("daemon.err")).unwrap()))
+        .spawn()
+        .unwrap();
+    wait_ready(&mut daemon, "daemon");
+    daemon
+}
+
 pub struct Daemon {
     pub child: Child,
     pub port: u16,
