@@ -137,6 +137,8 @@ pub struct Summary {
     pub transport: String,
     pub final_mode: String,
     pub teleop_s: f64,
+    /// The teleop window in seconds since sim-robot's first truth row.
+    pub teleop_window_s: Option<(f64, f64)>,
     /// Against the true (simulated) trocar, teleop window.
     pub rcm_true_mm: Stats,
     pub wall_force_n: Stats,
@@ -225,6 +227,13 @@ pub fn summarize(folder: &RunFolder) -> Result<Summary> {
         transport: format!("{:?}", folder.options.transport).to_lowercase(),
         final_mode: metrics["final_mode"].as_str().unwrap_or("?").to_string(),
         teleop_s: teleop["duration_s"].as_f64().unwrap_or(0.0),
+        teleop_window_s: match (window, truth.first()) {
+            (Some((a, b)), Some(first)) => Some((
+                a.saturating_sub(first.mono_ns) as f64 * 1e-9,
+                b.saturating_sub(first.mono_ns) as f64 * 1e-9,
+            )),
+            _ => None,
+        },
         rcm_true_mm,
         wall_force_n,
         nurse_force_max_n: in_window.iter().map(|r| r.hand_force_n).fold(0.0, f64::max),
@@ -276,7 +285,7 @@ pub fn write_report(folder: &RunFolder) -> Result<Summary> {
     let z0 = truth.first().map_or(0.0, |r| r.trocar[2]);
     let trocar_z: Vec<(f64, f64)> = truth.iter().map(|r| (t(r), (r.trocar[2] - z0) * 1e3)).collect();
     let hand: Vec<(f64, f64)> = truth.iter().map(|r| (t(r), r.hand_force_n)).collect();
-    let ranges = crate::sim::plots::write_stacked(
+    crate::sim::plots::write_stacked(
         &dir.join("truth.png"),
         &[
             (&rcm, "RCM error against the true trocar", "mm"),
@@ -414,18 +423,11 @@ pub fn write_report(folder: &RunFolder) -> Result<Summary> {
     }
     let _ = writeln!(
         r,
-        "## Figures\n\n![ground truth](truth.png)\n\n`truth.png` (time on x, {:.1} s): true RCM error \
-         (red, {:.2}–{:.2} mm), wall force (blue, {:.2}–{:.2} N), true trocar height from its start (black, {:.1}–{:.1} mm), \
-         nurse hand force (green, {:.1}–{:.1} N).\n",
-        rcm.last().map_or(0.0, |p| p.0),
-        ranges[0].0,
-        ranges[0].1,
-        ranges[1].0,
-        ranges[1].1,
-        ranges[2].0,
-        ranges[2].1,
-        ranges[3].0,
-        ranges[3].1
+        "## Figures\n\n![ground truth](truth.png)\n\n`truth.png`, from sim-robot's start: true RCM error, wall \
+         force, true trocar height from its start, nurse hand force. Teleop ran from {} (before it, the simulated \
+         KRC held the arm in monitor mode while the patient breathed).\n",
+        s.teleop_window_s
+            .map_or("–".to_string(), |(a, b)| format!("{a:.1} s to {b:.1} s"))
     );
     let _ = writeln!(
         r,
