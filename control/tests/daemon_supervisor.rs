@@ -92,6 +92,26 @@ fn nan_in_the_trocar_estimate_is_a_safe_stop_with_finite_torque() {
 }
 
 #[test]
+fn a_gap_in_the_krc_sequence_longer_than_the_comm_timeout_is_a_safe_stop() {
+    // The daemon may be descheduled through a whole link outage and never see a quiet socket;
+    // the gap in the KRC's sequence numbers afterwards is the evidence.
+    let s = scenario();
+    let mut config = config();
+    config.robot.comm_timeout_ms = 10.0;
+    let mut rig = Rig::new(&config, &s);
+    for _ in 0..300 {
+        rig.step(|_| {});
+    }
+    // A gap of 9 lost measurements (9 ms) is within the timeout: counted, no stop.
+    rig.step(|s| s.link.lost = 9);
+    assert_eq!(rig.tick.mode, Mode::Teleop, "{:?}", rig.events);
+    assert!(!rig.has("communication_timeout", "safe_stop"));
+    rig.step(|s| s.link.lost = 20);
+    assert!(rig.has("communication_timeout", "safe_stop"), "{:?}", rig.events);
+    assert_eq!(rig.tick.mode, Mode::SafeStop);
+}
+
+#[test]
 fn nan_in_the_robot_state_commands_zero_additional_torque() {
     let s = scenario();
     let mut rig = Rig::new(&config(), &s);

@@ -13,7 +13,7 @@
 //! | NaN/Inf in the robot state, an input or the controller's output | `SafeStop` with zero torque |
 //! | FRI quality below OK, drives off | `GravityCompHold` |
 //! | lost / duplicate / late packets, rejected datagrams | `Warn` |
-//! | silence longer than `robot.comm_timeout_ms` | `SafeStop` |
+//! | silence longer than `robot.comm_timeout_ms` (on our clock, or as a gap in the KRC's sequence) | `SafeStop` |
 //! | operator `stop` command | `SafeStop` |
 //!
 //! `SafeStop` holds the pose with a joint PD (or, if the state is not finite, commands zero

@@ -102,6 +102,8 @@ pub struct Tick {
     pending_latency: Option<(u64, u64, u64)>,
     /// The trocar was fresh last tick (gates the automatic teleop start).
     trocar_fresh: bool,
+    /// `robot.comm_timeout_ms`: a gap this long in the KRC's sequence is a communication loss.
+    comm_timeout_ms: f64,
 }
 
 fn reason_index(r: Reason) -> usize {
@@ -253,6 +255,7 @@ impl Tick {
             time_s: 0.0,
             pending_latency: None,
             trocar_fresh: false,
+            comm_timeout_ms: config.robot.comm_timeout_ms,
         })
     }
 
@@ -473,6 +476,20 @@ impl Tick {
             self.warn(Reason::PacketDuplicate, 1.0);
         }
         let period_ns = self.dt * 1e9;
+        // Consecutive measurements missing from the KRC's sequence are silence the KRC itself
+        // produced: a communication loss even when this process was not scheduled while it
+        // lasted (then `silence()` never sees the quiet socket, only this gap afterwards).
+        let gap_ms = link.lost as f64 * period_ns * 1e-6;
+        if self.commanding_prev && gap_ms > self.comm_timeout_ms {
+            self.raise_edge(
+                true,
+                Reason::CommunicationTimeout,
+                Reaction::SafeStop,
+                gap_ms,
+                self.comm_timeout_ms,
+                -1,
+            );
+        }
         if sample.wakeup_late_ns as f64 > 0.5 * period_ns && link.quality != crate::fri::FriQuality::Perfect {
             self.warn(Reason::PacketLate, sample.wakeup_late_ns as f64 * 1e-6);
         }
