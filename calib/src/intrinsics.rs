@@ -257,6 +257,14 @@ struct Solved {
     std_dev: Vec<f64>,
 }
 
+/// Every view's detected image points, as OpenCV wants them.
+fn image_points(views: &[ViewPoints]) -> Vector<Vector<Point2f>> {
+    views
+        .iter()
+        .map(|v| v.image.iter().map(|p| Point2f::new(p.x, p.y)).collect())
+        .collect()
+}
+
 fn solve(views: &[ViewPoints], target: &Target, size: Size, model: DistortionModel) -> Result<Solved, IntrinsicsError> {
     let mut k = Mat::default();
     let mut d = Mat::default();
@@ -272,10 +280,7 @@ fn solve(views: &[ViewPoints], target: &Target, size: Size, model: DistortionMod
         Target::Chessboard(_) => None,
     };
     let rms = if let Some(cv) = charuco.as_ref().and_then(|b| b.cv_charuco()) {
-        let corners: Vector<Vector<Point2f>> = views
-            .iter()
-            .map(|v| v.image.iter().map(|p| Point2f::new(p.x, p.y)).collect())
-            .collect();
+        let corners = image_points(views);
         let ids: Vector<Vector<i32>> = views.iter().map(|v| Vector::from_slice(&v.ids)).collect();
         opencv::aruco::calibrate_camera_charuco_extended(
             &corners,
@@ -302,10 +307,7 @@ fn solve(views: &[ViewPoints], target: &Target, size: Size, model: DistortionMod
                     .collect()
             })
             .collect();
-        let img: Vector<Vector<Point2f>> = views
-            .iter()
-            .map(|v| v.image.iter().map(|p| Point2f::new(p.x, p.y)).collect())
-            .collect();
+        let img = image_points(views);
         calib3d::calibrate_camera_extended(
             &obj,
             &img,

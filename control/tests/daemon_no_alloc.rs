@@ -90,3 +90,90 @@ fn ten_thousand_cycles_of_the_full_loop_body_allocate_nothing() {
         "{allocated} allocations in 10 000 cycles (robot read, tick, FRI encode, torque write: {stages:?})"
     );
 }
+
+#[test]
+fn the_vision_path_in_the_tick_allocates_nothing() {
+    // Vision in the loop: trocar estimates and the AR path arrive over iceoryx2 (published by
+    // this test between cycles, outside the counted region: `publish()` allocates), the operator
+    // traces the path, the latency of each new estimate is recorded.
+    assert_counter_sees_allocations();
+    let scenario =
+        Scenario::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/001_teleop.toml")).unwrap();
+    let mut config = DaemonConfig::in_process_teleop();
+    config.trocar.source = trocar_control::daemon::config::TrocarSource::Transport;
+    config.operator.source = trocar_control::daemon::config::OperatorSource::VisionPath;
+    config.transport.iceoryx2.service_prefix = format!("dtnoallocv{}", std::process::id());
+    let io = TransportIo::new(&config.transport).unwrap();
+    let (producer, mut consumer) = log_ring(1 << 15);
+    let mut robot = SimRobot::new(World::new(&scenario).unwrap(), false);
+    let mut tick = Tick::new(&config, &scenario, Some(io), producer, robot.period_s()).unwrap();
+    let vision = trocar_shared::Transport::new(&config.transport).unwrap();
+    let mut estimates = vision.publisher::<trocar_shared::TrocarEstimate>().unwrap();
+    let mut paths = vision.publisher::<trocar_shared::TaskPath>().unwrap();
+    let trocar: [f64; 3] = scenario.trocar_position().into();
+    let tip = trocar_control::pipeline::setup::initial_tip(&scenario);
+    let publish = |estimates: &mut trocar_shared::Publisher<_>, paths: &mut trocar_shared::Publisher<_>, k: u64| {
+        let now = trocar_shared::clock::monotonic_ns();
+        estimates
+            .publish(&trocar_shared::TrocarEstimate {
+                capture_ns: now,
+                frame_seq: k + 1,
+                position_m: trocar,
+                position_std_m: [0.0005; 3],
+                markers_used: 20,
+                status: trocar_shared::EstimateStatus::Tracking.code(),
+                ..Default::default()
+            })
+            .unwrap();
+        let p = |dx: f64, dy: f64| [tip.x + dx, tip.y + dy, tip.z];
+        paths
+            .publish(&trocar_shared::TaskPath::new(
+                1,
+                trocar_shared::PathKind::Custom,
+                now,
+                &[p(0.0, 0.0), p(0.02, 0.0), p(0.02, 0.02)],
+            ))
+            .unwrap();
+    };
+    let cycle = |tick: &mut Tick, robot: &mut SimRobot| -> usize {
+        let Wait::Sample(sample) = robot.wait_state().unwrap() else {
+            unreachable!()
+        };
+        let a0 = allocations();
+        let tau = tick.tick(&sample);
+        tick.torque_written(trocar_shared::clock::monotonic_ns());
+        let counted = allocations() - a0;
+        robot.write_torque(&tau).unwrap();
+        counted
+    };
+    for k in 0..500 {
+        if k % 10 == 0 {
+            publish(&mut estimates, &mut paths, k);
+        }
+        cycle(&mut tick, &mut robot);
+    }
+    while consumer.pop().is_ok() {}
+    let mut allocated = 0;
+    for k in 500..10_500 {
+        if k % 10 == 0 {
+            publish(&mut estimates, &mut paths, k);
+        }
+        allocated += cycle(&mut tick, &mut robot);
+        if k % 1000 == 0 {
+            while consumer.pop().is_ok() {}
+        }
+    }
+    assert_eq!(tick.mode, trocar_shared::Mode::Teleop, "teleop must have been running");
+    assert!(
+        tick.stats.vision.capture_to_torque.count() > 500,
+        "estimates were not used"
+    );
+    assert!(
+        tick.last_record.path_deviation_m.is_finite(),
+        "the operator was not on the vision path"
+    );
+    assert_eq!(
+        allocated, 0,
+        "{allocated} allocations in 10 000 ticks with vision in the loop"
+    );
+}

@@ -94,7 +94,6 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
 
     let start = monotonic_ns();
     let end = config.run.duration_s.map(|d| start + (d * 1e9) as u64);
-    let comm_timeout_ns = (config.robot.comm_timeout_ms * 1e6) as u64;
     let mut link = LinkStatus::default();
     while !STOP.load(Ordering::Relaxed) && end.is_none_or(|e| monotonic_ns() < e) {
         match robot.wait_state()? {
@@ -116,7 +115,7 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
                     eprintln!("warning: torque write failed: {e}");
                 }
             }
-            Wait::Silence { silence_ns, rejected } => tick.silence(silence_ns, rejected, comm_timeout_ns),
+            Wait::Silence { silence_ns, rejected } => tick.silence(silence_ns, rejected),
         }
     }
     let wall_s = (monotonic_ns() - start) as f64 * 1e-9;

@@ -420,20 +420,20 @@ impl Tick {
     }
 
     /// A cycle without a measurement (FRI receive timeout): supervise the silence.
-    pub fn silence(&mut self, silence_ns: u64, rejected: u64, comm_timeout_ns: u64) {
+    pub fn silence(&mut self, silence_ns: u64, rejected: u64) {
         self.events.clear();
         self.counters.silent_cycles += 1;
         if rejected > 0 {
             self.counters.datagrams_rejected += rejected;
             self.warn(Reason::DatagramRejected, rejected as f64);
         }
-        if self.commanding_prev && silence_ns > comm_timeout_ns {
+        if self.commanding_prev && silence_ns as f64 * 1e-6 > self.comm_timeout_ms {
             self.raise_edge(
                 true,
                 Reason::CommunicationTimeout,
                 Reaction::SafeStop,
                 silence_ns as f64 * 1e-6,
-                comm_timeout_ns as f64 * 1e-6,
+                self.comm_timeout_ms,
                 -1,
             );
         }

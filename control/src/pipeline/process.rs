@@ -36,9 +36,8 @@ impl NodeProcess {
         std::thread::spawn(move || {
             for line in BufReader::new(stdout).lines().map_while(Result::ok) {
                 let _ = writeln!(log, "{line}");
-                if tx.send(line).is_err() {
-                    // Nobody listens any more: keep draining into the log.
-                }
+                // Nobody listening any more is fine: keep draining into the log.
+                let _ = tx.send(line);
             }
         });
         Ok(Self {

@@ -190,10 +190,9 @@ fn read_json(path: &Path) -> Result<Value> {
     serde_json::from_str(&text).with_context(|| format!("parse {}", path.display()))
 }
 
-/// Computes the summary of a finished run.
-pub fn summarize(folder: &RunFolder) -> Result<Summary> {
+/// Computes the summary of a finished run, with sim-robot's ground truth (`truth.csv`).
+pub fn summarize(folder: &RunFolder, truth: &[TruthRow]) -> Result<Summary> {
     let metrics = read_json(&folder.daemon_dir.join("metrics.json"))?;
-    let truth = read_truth(&folder.truth_csv)?;
     let teleop = &metrics["teleop"];
     let window = teleop["mono_ns"]
         .as_array()
@@ -219,7 +218,7 @@ pub fn summarize(folder: &RunFolder) -> Result<Summary> {
         && tip_ok
         && wall_force_n.rmse <= GOAL_FORCE_RMS_N;
     let cycles = read_cycles(&folder.daemon_dir.join("cycles.csv"))?;
-    let trocar_estimate_error_mm = mm(&Stats::of(&trocar_errors(&cycles, &truth)));
+    let trocar_estimate_error_mm = mm(&Stats::of(&trocar_errors(&cycles, truth)));
     let latency = &metrics["loop"]["vision_latency"];
     let vision = read_json(&folder.dir.join("vision-stats.json")).unwrap_or(Value::Null);
     Ok(Summary {
@@ -274,10 +273,10 @@ fn lat_row(out: &mut String, name: &str, v: &Value) {
 
 /// Writes `summary.json`, `truth.png` and `report.md`; returns the summary.
 pub fn write_report(folder: &RunFolder) -> Result<Summary> {
-    let s = summarize(folder)?;
+    let truth = read_truth(&folder.truth_csv)?;
+    let s = summarize(folder, &truth)?;
     let dir = &folder.dir;
     std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&s)?)?;
-    let truth = read_truth(&folder.truth_csv)?;
     let t0 = truth.first().map_or(0, |r| r.mono_ns);
     let t = |r: &TruthRow| (r.mono_ns - t0) as f64 * 1e-9;
     let rcm: Vec<(f64, f64)> = truth.iter().map(|r| (t(r), r.rcm_error_m * 1e3)).collect();
