@@ -4,7 +4,7 @@
 #   scripts/bench-vs-pinocchio.sh [URDF] [TIP]
 #
 # 1. builds bench-cpp/build/pinocchio_bench (scripts/build-pinocchio-bench.sh)
-# 2. cargo bench -p trocar-control --bench model -- --noplot   (criterion)
+# 2. cargo bench -p trocar-model --bench model -- --noplot   (criterion)
 # 3. runs the C++ harness
 # 4. prints a Markdown table (criterion median from target/criterion/<id>/new/estimates.json)
 #
@@ -28,7 +28,7 @@ export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$ROOT/target/bench-native}"
 export RUSTFLAGS="${RUSTFLAGS:--C target-cpu=native}"
 if [ -z "${SKIP_CARGO:-}" ]; then
   # shellcheck disable=SC2086
-  cargo bench -p trocar-control --bench model -- --noplot ${CARGO_BENCH_ARGS:-}
+  cargo bench -p trocar-model --bench model -- --noplot ${CARGO_BENCH_ARGS:-}
 fi
 
 "$OUT_DIR/pinocchio_bench" "$URDF" "$TIP" --batches "${BATCHES:-300}" > "$OUT_DIR/pinocchio.json"

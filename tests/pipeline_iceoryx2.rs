@@ -3,7 +3,7 @@
 //! the rendered breathing motion and the true RCM error stays within the controllers issue's
 //! goals; the latency from capture to torque is measured.
 
-use trocar_pipeline_tests::*;
+use trocar_pipeline::harness::*;
 
 #[test]
 fn vision_over_iceoryx2_tracks_the_breathing_trocar_and_keeps_the_rcm_within_the_goals() {

@@ -1,7 +1,7 @@
 //! (b) The same over UDP with HMAC (a fresh pre-shared key in the run folder), as if vision ran
 //! on a second machine: every accepted datagram was authenticated, none was dropped.
 
-use trocar_pipeline_tests::*;
+use trocar_pipeline::harness::*;
 
 #[test]
 fn vision_over_authenticated_udp_tracks_the_breathing_trocar_within_the_goals() {

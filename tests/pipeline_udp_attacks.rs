@@ -10,7 +10,7 @@ use std::net::UdpSocket;
 use std::sync::atomic::{AtomicBool, AtomicU16, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use trocar_pipeline_tests::*;
+use trocar_pipeline::harness::*;
 use trocar_shared::{EstimateStatus, TrocarEstimate};
 
 const EACH: usize = 100;
@@ -105,7 +105,7 @@ fn forged_and_replayed_udp_datagrams_never_move_the_trocar() {
     };
     let tp = pipeline.folder.transport.clone();
     let elsewhere = {
-        let scenario = trocar_control::sim::Scenario::from_file(&pipeline.folder.scenario).unwrap();
+        let scenario = trocar_sim::Scenario::from_file(&pipeline.folder.scenario).unwrap();
         let p = scenario.trocar_position();
         [p.x + 0.05, p.y, p.z]
     };
@@ -150,9 +150,11 @@ fn forged_and_replayed_udp_datagrams_never_move_the_trocar() {
     );
     assert!(count("missing_tag") >= EACH as u64, "untagged not all dropped: {drops}");
 
-    // The trocar never left the true one: a forged estimate would have put it 5 cm away. (The
-    // genuine estimate's own worst case is 1.5–3.7 mm, at the sharp inhale; replays are
-    // checked by the counts above: every one was dropped.)
+    // The trocar never left the true one: a forged estimate would have put it 5 cm away. The
+    // genuine estimate's own worst case is 1.5–3.7 mm (the constant-velocity prediction
+    // overshoots at the sharp inhale, more when the loaded machine delays frames), so the bound
+    // sits between the two: 10 mm, five times below a forgery's offset. (Replays are checked by
+    // the counts above: every one was dropped.)
     assert_eq!(run.summary.final_mode, "teleop", "{}", run.brief());
     let errors = report::trocar_errors(&run.cycles, &run.truth);
     let worst = errors.iter().cloned().fold(0.0, f64::max);
@@ -162,7 +164,7 @@ fn forged_and_replayed_udp_datagrams_never_move_the_trocar() {
         errors.len()
     );
     assert!(
-        worst < 0.002,
+        worst < 0.010,
         "the daemon's trocar was {worst} m from the true one; {}",
         run.brief()
     );

@@ -4,7 +4,7 @@
 //! - restarted within `stop_age_ms`, the daemon freezes, then resumes on the new estimates;
 //! - not restarted, it freezes, then stops, and stays stopped.
 
-use trocar_pipeline_tests::*;
+use trocar_pipeline::harness::*;
 use trocar_shared::{Mode, SafetyState};
 
 fn teleop_for(watch: &mut TelemetryWatch, seconds: f64) -> trocar_shared::ControlTelemetry {
@@ -104,4 +104,4 @@ fn a_killed_vision_freezes_the_trocar_then_resumes_on_restart_or_stops_after_the
         .all(|c| c.mode == "safe_stop"));
 }
 
-use trocar_control::sim::metrics::Stats;
+use trocar_sim::metrics::Stats;

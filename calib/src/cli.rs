@@ -8,7 +8,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use nalgebra::{Isometry3, Vector3};
 use opencv::prelude::*;
 use serde::Serialize;
-use trocar_control::registration::RegistrationConfig;
+use trocar_model::registration::RegistrationConfig;
 use trocar_vision::pose::{estimate_pose, PoseConfig};
 use trocar_vision::{Board, BoardSpec, Detector, DetectorConfig, Intrinsics};
 

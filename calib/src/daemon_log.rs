@@ -2,7 +2,7 @@
 //!
 //! The daemon's `log.mcap` carries `/joint_state` (JSON `{"time_s", "q": [7], …}`) but no flange
 //! orientation, so the poses are recomputed here with the daemon's own kinematic model
-//! (`trocar_control::model::lwr4plus`, the shipped URDF) — the same forward kinematics the
+//! (`trocar_model::lwr4plus`, the shipped URDF) — the same forward kinematics the
 //! daemon used when the samples were taken. The flange is the origin of `lwr_link_7` (the
 //! flange face; see `control/robots/lwr4plus.urdf`) unless another frame is named.
 //!
@@ -13,7 +13,7 @@
 use std::path::Path;
 
 use nalgebra::{Isometry3, Rotation3, SVector, Translation3, UnitQuaternion};
-use trocar_control::model::{lwr4plus, Data};
+use trocar_model::{lwr4plus, Data};
 
 use crate::poses::FlangePose;
 

@@ -1,5 +1,5 @@
 //! Trocar registration from recorded tool-shaft lines: a thin wrapper around the daemon's solver
-//! ([`trocar_control::registration::register_trocar`]) — one solver for both, so the lab's
+//! ([`trocar_model::registration::register_trocar`]) — one solver for both, so the lab's
 //! offline check and the daemon's hands-on registration cannot disagree.
 //!
 //! The wrapper adds what an offline report needs and the allocation-free solver does not
@@ -15,7 +15,7 @@ use std::path::Path;
 
 use nalgebra::Vector3;
 use serde::Serialize;
-use trocar_control::registration::{register_trocar, RegistrationConfig, RegistrationError, ShaftLine};
+use trocar_model::registration::{register_trocar, RegistrationConfig, RegistrationError, ShaftLine};
 
 use crate::table::{Table, TableError};
 

@@ -5,8 +5,8 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use trocar_control::fri::codec::{CmdPacket, MsrPacket, CMD_ID, CMD_SIZE, MSR_ID, MSR_SIZE};
-use trocar_control::fri::remote::FriRemote;
+use trocar_fri::codec::{CmdPacket, MsrPacket, CMD_ID, CMD_SIZE, MSR_ID, MSR_SIZE};
+use trocar_fri::remote::FriRemote;
 
 fuzz_target!(|data: &[u8]| {
     match MsrPacket::decode(data) {

@@ -22,6 +22,7 @@ pub mod messages;
 pub mod replay;
 pub mod sample;
 pub mod staleness;
+pub mod timing;
 pub mod transport;
 pub mod udp;
 

@@ -1,143 +1,157 @@
-//! Helpers of the cross-process pipeline tests: the programs under test, a fresh run folder per
-//! test, and the run's records (daemon cycles, simulator ground truth, metrics).
+//! The whole system as separate processes (docs/architecture.md "pipeline"): `sim-robot` (the
+//! simulated LWR4+ behind FRI on loopback, and the world the synthetic camera sees), the control
+//! daemon, and the vision service, wired over iceoryx2 or authenticated UDP. Used by
+//! `trocar-demo` and by the cross-process tests in `tests/`.
 //!
-//! Each test file is its own test binary with one test, so cargo runs them one after another:
-//! each pipeline is three real-time processes and the CI machine has two cores.
+//! | file | concept |
+//! |---|---|
+//! | `process` | a child process: ready line, SIGINT stop, kill on drop |
+//! | `rig` | the simulated operating room: board, camera and task path from the scenario |
+//! | `setup` | the run folder: every config the three processes read |
+//! | `report` | ground truth against the goals, plots, `report.md` |
 
+pub mod demo;
+pub mod harness;
+pub mod process;
+pub mod report;
+pub mod rig;
+pub mod setup;
+
+use anyhow::{bail, Context, Result};
+use process::NodeProcess;
+use setup::RunFolder;
 use std::path::{Path, PathBuf};
-pub use trocar_control::pipeline::report::{self, CycleRow, Summary, TruthRow};
-pub use trocar_control::pipeline::{Pipeline, PipelineOptions, Programs, TransportChoice};
+use std::time::Duration;
 
-/// The programs built by this package (`CARGO_BIN_EXE_*` is only visible to the test crates).
-#[macro_export]
-macro_rules! programs {
-    () => {
-        $crate::Programs {
-            control: std::path::PathBuf::from(env!("CARGO_BIN_EXE_pipeline-control")),
-            vision: std::path::PathBuf::from(env!("CARGO_BIN_EXE_pipeline-vision")),
-        }
-    };
+pub use rig::PathSpec;
+pub use setup::{PipelineOptions, TransportChoice};
+
+/// Where the two programs are.
+#[derive(Clone, Debug)]
+pub struct Programs {
+    pub control: PathBuf,
+    pub vision: PathBuf,
 }
 
-/// Options for a test run in `<target tmp>/<name>`, with an iceoryx2 prefix of its own.
-pub fn options(tmp: &str, name: &str, transport: TransportChoice, duration_s: f64) -> PipelineOptions {
-    let mut o = PipelineOptions::new(Path::new(tmp).join(name), transport);
-    o.duration_s = duration_s;
-    o.iox_prefix = format!("trocar-test-{name}-{}", std::process::id());
-    o
-}
-
-/// What a finished run left behind.
-pub struct Finished {
-    pub dir: PathBuf,
-    pub summary: Summary,
-    pub metrics: serde_json::Value,
-    pub cycles: Vec<CycleRow>,
-    pub truth: Vec<TruthRow>,
-    pub events: Vec<serde_json::Value>,
-}
-
-impl Finished {
-    pub fn read(folder: &trocar_control::pipeline::setup::RunFolder) -> anyhow::Result<Self> {
-        let summary = report::write_report(folder)?;
-        let metrics: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(folder.daemon_dir.join("metrics.json"))?)?;
-        let events = std::fs::read_to_string(folder.daemon_dir.join("events.jsonl"))
-            .unwrap_or_default()
-            .lines()
-            .filter_map(|l| serde_json::from_str(l).ok())
-            .collect();
-        Ok(Finished {
-            dir: folder.dir.clone(),
-            summary,
-            metrics,
-            cycles: report::read_cycles(&folder.daemon_dir.join("cycles.csv"))?,
-            truth: report::read_truth(&folder.truth_csv)?,
-            events,
-        })
-    }
-
-    /// Events with this reason (`events.jsonl`).
-    pub fn events_of(&self, reason: &str) -> Vec<&serde_json::Value> {
-        self.events.iter().filter(|e| e["reason"] == reason).collect()
-    }
-
-    /// A one-line account for assertion messages.
-    pub fn brief(&self) -> String {
-        format!(
-            "run folder {}: final mode {}, events {}, RCM true {:.3}/{:.3} mm, path dev {:?}, trocar err {:.3} mm",
-            self.dir.display(),
-            self.summary.final_mode,
-            self.summary.events,
-            self.summary.rcm_true_mm.rmse,
-            self.summary.rcm_true_mm.max,
-            self.summary.path_deviation_mm.as_ref().map(|p| p.rmse),
-            self.summary.trocar_estimate_error_mm.rmse
-        )
-    }
-
-    /// The daemon's trocar height against the true one over the teleop cycles: (true
-    /// peak-to-peak travel, regression slope daemon/true, correlation), for "the daemon's trocar
-    /// follows the breathing" (slope 1 and correlation 1 when it does; 0 for a frozen trocar).
-    pub fn breathing_followed(&self) -> (f64, f64, f64) {
-        let pairs: Vec<(f64, f64)> = self
-            .cycles
-            .iter()
-            .filter(|c| c.mode == "teleop")
-            .filter_map(|c| Some((report::truth_trocar_at(&self.truth, c.mono_ns)?[2], c.trocar[2])))
-            .collect();
-        let ptp = |f: &dyn Fn(&(f64, f64)) -> f64| {
-            let v: Vec<f64> = pairs.iter().map(f).collect();
-            v.iter().cloned().fold(f64::NEG_INFINITY, f64::max) - v.iter().cloned().fold(f64::INFINITY, f64::min)
-        };
-        let n = pairs.len().max(1) as f64;
-        let (ma, mb) = pairs.iter().fold((0.0, 0.0), |(a, b), p| (a + p.0 / n, b + p.1 / n));
-        let cov: f64 = pairs.iter().map(|p| (p.0 - ma) * (p.1 - mb)).sum();
-        let va: f64 = pairs.iter().map(|p| (p.0 - ma).powi(2)).sum();
-        let vb: f64 = pairs.iter().map(|p| (p.1 - mb).powi(2)).sum();
-        (ptp(&|p| p.0), cov / va, cov / (va * vb).sqrt())
-    }
-}
-
-/// Watches the daemon's telemetry (the test's own subscriber on the run's transport).
-pub struct TelemetryWatch {
-    sub: trocar_shared::Subscriber<trocar_shared::ControlTelemetry>,
-    _transport: trocar_shared::Transport,
-}
-
-impl TelemetryWatch {
-    /// iceoryx2 only (over UDP the vision process owns the telemetry port).
-    pub fn new(config: &trocar_shared::Config) -> anyhow::Result<Self> {
-        let transport = trocar_shared::Transport::new(config)?;
-        Ok(TelemetryWatch {
-            sub: transport.subscriber()?,
-            _transport: transport,
-        })
-    }
-
-    /// Polls telemetry until `pred` holds (Ok with the sample) or `timeout_s` passes (Err).
-    pub fn until(
-        &mut self,
-        what: &str,
-        timeout_s: f64,
-        mut pred: impl FnMut(&trocar_shared::ControlTelemetry) -> bool,
-    ) -> anyhow::Result<trocar_shared::ControlTelemetry> {
-        let deadline = std::time::Instant::now() + std::time::Duration::from_secs_f64(timeout_s);
-        let mut last = None;
-        while std::time::Instant::now() < deadline {
-            if let Some(t) = self.sub.receive()? {
-                last = Some(*t);
-                if pred(t) {
-                    return Ok(*t);
-                }
+impl Programs {
+    /// `trocar-control` and `trocar-vision` are expected next to this program (all three are
+    /// built into the same `target/<profile>/`), unless `vision` is given.
+    pub fn beside_current_exe(vision: Option<PathBuf>) -> Result<Self> {
+        let this = std::env::current_exe().context("path of this program")?;
+        let control = this.with_file_name("trocar-control");
+        let vision = vision.unwrap_or_else(|| this.with_file_name("trocar-vision"));
+        for (program, package) in [(&control, "trocar-control"), (&vision, "trocar-vision")] {
+            if !program.is_file() {
+                bail!(
+                    "{} does not exist: build it (`cargo build --release -p {package}`){}",
+                    program.display(),
+                    if package == "trocar-vision" {
+                        " or pass --vision-bin"
+                    } else {
+                        ""
+                    }
+                );
             }
-            // Polling a condition with a deadline: telemetry arrives at 1 kHz.
-            std::thread::sleep(std::time::Duration::from_millis(1));
         }
-        anyhow::bail!(
-            "no telemetry with {what} within {timeout_s} s (last: mode {:?}, safety {:?})",
-            last.and_then(|t| t.mode()),
-            last.and_then(|t| t.safety())
-        )
+        Ok(Programs { control, vision })
     }
+}
+
+/// The three running processes.
+pub struct Pipeline {
+    pub folder: RunFolder,
+    pub programs: Programs,
+    pub daemon: NodeProcess,
+    pub sim_robot: NodeProcess,
+    pub vision: Option<NodeProcess>,
+    vision_starts: u32,
+}
+
+const READY_TIMEOUT: Duration = Duration::from_secs(60);
+
+impl Pipeline {
+    /// Writes the run folder and starts daemon → sim-robot → vision.
+    pub fn start(options: &PipelineOptions, programs: Programs) -> Result<Self> {
+        let folder = RunFolder::create(options)?;
+        let dir = folder.dir.clone();
+        let mut daemon = NodeProcess::spawn(
+            "daemon",
+            &programs.control,
+            &["daemon".into(), "--config".into(), path_arg(&folder.daemon_toml)],
+            &dir,
+        )?;
+        let ready = daemon.wait_for("ready fri_port=", READY_TIMEOUT)?;
+        let port: u16 = ready
+            .split_whitespace()
+            .find_map(|w| w.strip_prefix("fri_port="))
+            .and_then(|p| p.parse().ok())
+            .with_context(|| format!("daemon ready line without a port: {ready}"))?;
+        let mut sim_robot = NodeProcess::spawn("sim-robot", &programs.control, &folder.sim_robot_args(port), &dir)?;
+        sim_robot.wait_for("ready krc_addr=", READY_TIMEOUT)?;
+        let mut pipeline = Pipeline {
+            folder,
+            programs,
+            daemon,
+            sim_robot,
+            vision: None,
+            vision_starts: 0,
+        };
+        pipeline.start_vision()?;
+        Ok(pipeline)
+    }
+
+    /// (Re)starts the vision service and waits for its first published estimate.
+    pub fn start_vision(&mut self) -> Result<()> {
+        self.vision_starts += 1;
+        let name = if self.vision_starts == 1 {
+            "vision".to_string()
+        } else {
+            format!("vision-{}", self.vision_starts)
+        };
+        let mut args = vec!["run".into(), "--config".into(), path_arg(&self.folder.vision_toml)];
+        if self.vision_starts == 1 {
+            args.extend(["--stats".into(), path_arg(&self.folder.dir.join("vision-stats.json"))]);
+        }
+        let mut vision = NodeProcess::spawn(&name, &self.programs.vision, &args, &self.folder.dir)?;
+        vision.wait_for("ready vision", READY_TIMEOUT)?;
+        self.vision = Some(vision);
+        Ok(())
+    }
+
+    /// SIGKILL the vision service (a crash).
+    pub fn kill_vision(&mut self) -> Result<()> {
+        if let Some(mut v) = self.vision.take() {
+            v.kill()?;
+        }
+        Ok(())
+    }
+
+    /// Waits for the daemon to end its run (`run.duration_s`), then stops sim-robot and vision
+    /// with SIGINT so they write their reports.
+    pub fn finish(mut self) -> Result<RunFolder> {
+        let limit = Duration::from_secs_f64(self.folder.options.duration_s + 60.0);
+        let status = self
+            .daemon
+            .wait_exit(limit)?
+            .with_context(|| format!("the daemon did not finish within {:.0} s", limit.as_secs_f64()))?;
+        if !status.success() {
+            bail!("the daemon failed ({status}):\n{}", self.daemon.stderr_tail());
+        }
+        let grace = Duration::from_secs(20);
+        if let Some(mut v) = self.vision.take() {
+            let s = v.stop(grace)?;
+            if !s.success() {
+                bail!("the vision service failed ({s}):\n{}", v.stderr_tail());
+            }
+        }
+        let s = self.sim_robot.stop(grace)?;
+        if !s.success() {
+            bail!("sim-robot failed ({s}):\n{}", self.sim_robot.stderr_tail());
+        }
+        Ok(self.folder)
+    }
+}
+
+fn path_arg(p: &Path) -> String {
+    p.display().to_string()
 }

@@ -1,4 +1,4 @@
 //! `trocar-control`, built inside the pipeline-tests package (see Cargo.toml).
 fn main() {
-    trocar_control::cli::main();
+    trocar_control::main();
 }

@@ -1,0 +1,226 @@
+//! `trocar-control sim-robot`: the KRC side of FRI over UDP serving the simulator plant, and
+//! `trocar-control vision-stub`: a stand-in vision process publishing `TrocarEstimate`.
+
+use anyhow::{anyhow, Context, Result};
+use clap::Args;
+use std::io::Write;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use trocar_daemon::run::{install_signal_handlers, stop_requested};
+use trocar_shared::{clock::monotonic_ns, EstimateStatus, Publisher, Transport, TrocarEstimate};
+use trocar_sim::fri_emulator::{run_emulator, CycleTruth, EmulatorConfig, Faults};
+use trocar_sim::Scenario;
+
+#[derive(Args, Debug)]
+pub struct SimRobotArgs {
+    /// Scenario whose plant (robot, wall, breathing, nurse) is served.
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// The daemon's FRI address (the KRC's FRIHOST:FRISOCK).
+    #[arg(long, default_value = "127.0.0.1:49938")]
+    pub remote: SocketAddr,
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+    /// Stay in monitor mode (the KRC holds the arm) this long before switching to command mode.
+    #[arg(long, default_value_t = 0.0)]
+    pub command_after_s: f64,
+    /// Missing answers in a row before falling back to monitor mode.
+    #[arg(long, default_value_t = 100)]
+    pub fallback_misses: u32,
+    /// Publish the true trocar (as TrocarEstimate) at this rate over iceoryx2 (0: off): a vision
+    /// stand-in on the daemon's prefix, or the world a synthetic camera renders
+    /// (`--iox-prefix trocar-world`, vision's `[source.world]`).
+    #[arg(long, default_value_t = 0.0)]
+    pub publish_trocar_hz: f64,
+    /// iceoryx2 service prefix of the published true trocar.
+    #[arg(long, default_value = "trocar")]
+    pub iox_prefix: String,
+    /// Write the ground truth (true trocar, tip, RCM error, wall and hand force) at 100 Hz to this
+    /// CSV at exit; `mono_ns` is CLOCK_MONOTONIC, to align it with the daemon's log.
+    #[arg(long)]
+    pub truth_csv: Option<PathBuf>,
+    /// Fault injection: MSR drop probability.
+    #[arg(long, default_value_t = 0.0)]
+    pub drop_rate: f64,
+    /// Fault injection: MSR duplicate probability.
+    #[arg(long, default_value_t = 0.0)]
+    pub duplicate_rate: f64,
+    /// Fault injection: stall (no MSR) starting this long after command mode began (s).
+    #[arg(long)]
+    pub stall_at_s: Option<f64>,
+    #[arg(long, default_value_t = 20.0)]
+    pub stall_ms: f64,
+    /// Fault injection: quality BAD from this time after command mode began (s).
+    #[arg(long)]
+    pub quality_drop_at_s: Option<f64>,
+    #[arg(long, default_value_t = 0.5)]
+    pub quality_drop_s: f64,
+    /// Fault injection: one 100-byte datagram at this time after command mode began (s).
+    #[arg(long)]
+    pub garbage_at_s: Option<f64>,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// SCHED_FIFO priority of the emulator loop (like the KRC's real-time side); warns if not
+    /// permitted.
+    #[arg(long)]
+    pub fifo_priority: Option<i32>,
+    /// Write the emulator's report (JSON) here at exit.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+}
+
+fn iox_config(prefix: &str) -> trocar_shared::Config {
+    let mut config = trocar_shared::Config::default();
+    config.iceoryx2.service_prefix = prefix.to_string();
+    config
+}
+
+fn estimate(position: [f64; 3], velocity: [f64; 3]) -> TrocarEstimate {
+    TrocarEstimate {
+        capture_ns: monotonic_ns(),
+        frame_seq: 1,
+        position_m: position,
+        velocity_mps: velocity.map(|v| v.clamp(-5.0, 5.0)),
+        position_std_m: [0.0005; 3],
+        reprojection_error_px: 0.3,
+        markers_used: 4,
+        status: EstimateStatus::Tracking.code(),
+        ..TrocarEstimate::default()
+    }
+}
+
+/// Columns of `--truth-csv`.
+pub const TRUTH_HEADER: &str =
+    "mono_ns,sim_time_s,commanding,trocar_x,trocar_y,trocar_z,tip_x,tip_y,tip_z,rcm_error_m,wall_force_n,hand_force_n\n";
+
+fn truth_row(out: &mut String, c: &CycleTruth) {
+    use std::fmt::Write as _;
+    let (p, t) = (c.trocar.position, c.truth);
+    let _ = writeln!(
+        out,
+        "{},{:.4},{},{:.7},{:.7},{:.7},{:.7},{:.7},{:.7},{:.8},{:.5},{:.5}",
+        monotonic_ns(),
+        t.time,
+        u8::from(c.commanding),
+        p.x,
+        p.y,
+        p.z,
+        t.tip.x,
+        t.tip.y,
+        t.tip.z,
+        t.rcm_error,
+        t.wall_force.norm(),
+        t.hand_force.norm()
+    );
+}
+
+pub fn run(args: SimRobotArgs) -> Result<()> {
+    let scenario = Scenario::from_file(&args.scenario).map_err(|e| anyhow!("{}: {e}", args.scenario.display()))?;
+    let every = if args.publish_trocar_hz > 0.0 {
+        (scenario.spec.rates.control_hz / args.publish_trocar_hz)
+            .round()
+            .max(1.0) as u32
+    } else {
+        0
+    };
+    let transport = if every > 0 {
+        Some(Transport::new(&iox_config(&args.iox_prefix))?)
+    } else {
+        None
+    };
+    let mut publisher: Option<Publisher<TrocarEstimate>> = match &transport {
+        Some(t) => Some(t.publisher().context("trocar_estimate publisher")?),
+        None => None,
+    };
+    let config = EmulatorConfig {
+        remote: args.remote,
+        duration_s: args.duration_s,
+        fallback_misses: args.fallback_misses,
+        command_after_s: args.command_after_s,
+        faults: Faults {
+            drop_rate: args.drop_rate,
+            duplicate_rate: args.duplicate_rate,
+            stall_at_s: args.stall_at_s,
+            stall_ms: args.stall_ms,
+            quality_drop_at_s: args.quality_drop_at_s,
+            quality_drop_s: args.quality_drop_s,
+            garbage_at_s: args.garbage_at_s,
+            seed: args.seed,
+        },
+    };
+    let rt = trocar_daemon::rt::apply(&trocar_daemon::config::RtConfig {
+        fifo_priority: args.fifo_priority,
+        ..Default::default()
+    });
+    for w in &rt.warnings {
+        eprintln!("sim-robot: warning: {w}");
+    }
+    install_signal_handlers();
+    let truth_every = (scenario.spec.rates.control_hz / 100.0).round().max(1.0) as u64;
+    let mut truth_rows = String::new();
+    if args.truth_csv.is_some() {
+        truth_rows.push_str(TRUTH_HEADER);
+    }
+    let report = run_emulator(
+        &scenario,
+        &config,
+        |addr| {
+            let mut out = std::io::stdout();
+            let _ = writeln!(out, "ready krc_addr={addr}");
+            let _ = out.flush();
+        },
+        |c: &CycleTruth| {
+            if every > 0 && c.cycle % u64::from(every) == 0 {
+                if let Some(p) = publisher.as_mut() {
+                    let _ = p.publish(&estimate(c.trocar.position.into(), c.trocar.velocity.into()));
+                }
+            }
+            if args.truth_csv.is_some() && c.cycle % truth_every == 0 {
+                truth_row(&mut truth_rows, c);
+            }
+        },
+        stop_requested,
+    )?;
+    if let Some(path) = &args.truth_csv {
+        std::fs::write(path, &truth_rows).with_context(|| format!("write {}", path.display()))?;
+    }
+    let json = serde_json::to_string_pretty(&report)?;
+    if let Some(path) = args.report {
+        std::fs::write(&path, &json).with_context(|| format!("write {}", path.display()))?;
+    }
+    eprintln!("sim-robot: {json}");
+    Ok(())
+}
+
+#[derive(Args, Debug)]
+pub struct VisionStubArgs {
+    /// Publish this scenario's initial trocar position.
+    #[arg(long)]
+    pub scenario: PathBuf,
+    #[arg(long, default_value_t = 100.0)]
+    pub hz: f64,
+    #[arg(long, default_value = "trocar")]
+    pub iox_prefix: String,
+}
+
+/// Publish a constant trocar estimate until killed (a vision process stand-in for tests).
+pub fn run_vision_stub(args: VisionStubArgs) -> Result<()> {
+    let scenario = Scenario::from_file(&args.scenario).map_err(|e| anyhow!("{}: {e}", args.scenario.display()))?;
+    let position: [f64; 3] = scenario.trocar_position().into();
+    let transport = Transport::new(&iox_config(&args.iox_prefix))?;
+    let mut publisher = transport.publisher::<TrocarEstimate>()?;
+    let period_ns = (1e9 / args.hz) as u64;
+    let mut clock = trocar_shared::timing::DeadlineClock::new(period_ns);
+    install_signal_handlers();
+    let mut ready = false;
+    while !stop_requested() {
+        publisher.publish(&estimate(position, [0.0; 3]))?;
+        if !ready {
+            ready = true;
+            println!("ready vision-stub");
+            std::io::stdout().flush()?;
+        }
+        clock.wait();
+    }
+    Ok(())
+}

@@ -1,0 +1,315 @@
+//! `trocar-control reproduce`: every paper's experiment on the simulator, one Markdown report.
+//!
+//! Each experiment is a shipped scenario (`scenarios/`) run with the controllers the paper
+//! compares, with the paper's gains (the controllers' defaults). The report puts our numbers
+//! next to the paper's where the paper prints them (000 Table I) and links the plots of every run.
+
+use anyhow::{Context, Result};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use trocar_controllers::registry;
+use trocar_sim::metrics::Metrics;
+use trocar_sim::runner::run_with_controller;
+use trocar_sim::{RunOptions, Scenario};
+
+/// One comparison of a paper.
+pub struct Experiment {
+    pub id: &'static str,
+    pub paper: &'static str,
+    pub title: &'static str,
+    pub scenario: &'static str,
+    pub controllers: &'static [Variant],
+    /// 000 Table I numbers for (baseline, compensated), as printed (units as in the paper).
+    pub paper_numbers: Option<PaperRow>,
+}
+
+/// A controller with its gains: `gains` is TOML for `[controller.gains]` ("" = the paper's).
+#[derive(Clone, Copy)]
+pub struct Variant {
+    pub label: &'static str,
+    pub name: &'static str,
+    pub gains: &'static str,
+}
+
+const fn paper(name: &'static str) -> Variant {
+    Variant {
+        label: name,
+        name,
+        gains: "",
+    }
+}
+
+#[derive(Clone, Copy)]
+pub struct PaperRow {
+    pub trajectory_rmse: (f64, f64),
+    pub trajectory_max: (f64, f64),
+    pub rcm_rmse: (f64, f64),
+    pub rcm_max: (f64, f64),
+}
+
+const TABLE_I_LINE: PaperRow = PaperRow {
+    trajectory_rmse: (0.058, 0.009),
+    trajectory_max: (4.135, 2.611),
+    rcm_rmse: (0.260, 0.230),
+    rcm_max: (19.131, 16.951),
+};
+const TABLE_I_SINE: PaperRow = PaperRow {
+    trajectory_rmse: (0.073, 0.030),
+    trajectory_max: (4.719, 1.787),
+    rcm_rmse: (0.329, 0.302),
+    rcm_max: (19.759, 17.709),
+};
+const TABLE_I_HELIX: PaperRow = PaperRow {
+    trajectory_rmse: (0.095, 0.059),
+    trajectory_max: (5.159, 2.616),
+    rcm_rmse: (0.422, 0.398),
+    rcm_max: (19.199, 18.55),
+};
+
+const NEURAL: &[Variant] = &[paper("decoupled"), paper("neural-admittance")];
+const HUMAN_ROBOT: &[Variant] = &[paper("dcac"), paper("ihrcc")];
+const SAFETY: &[Variant] = &[paper("ccc"), paper("secs")];
+const SECS: &[Variant] = &[paper("secs")];
+/// Every controller with the papers' gains, the two best with gains tuned on this scenario
+/// (a stiffer swivel spring, a larger fuzzy bound), and `ihrcc` with stiff tasks
+/// (docs/results.md says which goals they meet).
+const GOALS: &[Variant] = &[
+    paper("decoupled"),
+    paper("neural-admittance"),
+    paper("dcac"),
+    paper("ihrcc"),
+    paper("ccc"),
+    paper("secs"),
+    Variant {
+        label: "ihrcc (tuned)",
+        name: "ihrcc",
+        gains: "rcm_stiffness = [3000.0, 3000.0, 3000.0]\nrcm_damping = [30.0, 30.0, 30.0]\nfuzzy.bound = [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n",
+    },
+    Variant {
+        label: "ihrcc (stiff)",
+        name: "ihrcc",
+        gains: IHRCC_STIFF,
+    },
+    Variant {
+        label: "secs (tuned)",
+        name: "secs",
+        gains: "swivel.k_psi = 600.0\nswivel.d_psi = 20.0\nfuzzy.bound = [5.0, 5.0, 5.0, 0.5, 0.5, 0.5]\n",
+    },
+];
+
+/// `ihrcc` with stiff tip and RCM tasks, critically damped for ≈ 2 kg / 1 kg: the gains of the
+/// pipeline demo (scenarios/pipeline.toml, docs/pipeline.md).
+pub const IHRCC_STIFF: &str = "tip_stiffness = [15000.0, 15000.0, 15000.0]\ntip_damping = [346.0, 346.0, 346.0]\nrcm_stiffness = [15000.0, 15000.0, 15000.0]\nrcm_damping = [245.0, 245.0, 245.0]\nfuzzy.bound = [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n";
+
+/// The experiments, in report order.
+pub const EXPERIMENTS: &[Experiment] = &[
+    Experiment {
+        id: "000_line",
+        paper: "000",
+        title: "Table I, straight line, moving RCM (0.05 m at 5 Hz)",
+        scenario: "000_line.toml",
+        controllers: NEURAL,
+        paper_numbers: Some(TABLE_I_LINE),
+    },
+    Experiment {
+        id: "000_sine",
+        paper: "000",
+        title: "Table I, sine, moving RCM (0.05 m at 5 Hz)",
+        scenario: "000_sine.toml",
+        controllers: NEURAL,
+        paper_numbers: Some(TABLE_I_SINE),
+    },
+    Experiment {
+        id: "000_helix",
+        paper: "000",
+        title: "Table I, helix, moving RCM (0.05 m at 5 Hz)",
+        scenario: "000_helix.toml",
+        controllers: NEURAL,
+        paper_numbers: Some(TABLE_I_HELIX),
+    },
+    Experiment {
+        id: "000_line_breathing",
+        paper: "000",
+        title: "straight line, realistic breathing",
+        scenario: "000_line_breathing.toml",
+        controllers: NEURAL,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "000_sine_breathing",
+        paper: "000",
+        title: "sine, realistic breathing",
+        scenario: "000_sine_breathing.toml",
+        controllers: NEURAL,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "000_helix_breathing",
+        paper: "000",
+        title: "helix, realistic breathing",
+        scenario: "000_helix_breathing.toml",
+        controllers: NEURAL,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "001_nurse_push",
+        paper: "001",
+        title: "Fig. 10, fixed pose, nurse pushes the elbow",
+        scenario: "001_nurse_push.toml",
+        controllers: HUMAN_ROBOT,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "001_teleop",
+        paper: "001",
+        title: "Fig. 11, teleoperated tasks",
+        scenario: "001_teleop.toml",
+        controllers: HUMAN_ROBOT,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "002_fixed_pose_hand",
+        paper: "002",
+        title: "Fig. 7, fixed pose with hand interaction",
+        scenario: "002_fixed_pose_hand.toml",
+        controllers: SAFETY,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "002_half_ellipse",
+        paper: "002",
+        title: "Fig. 8 (I), half-ellipse task",
+        scenario: "002_half_ellipse.toml",
+        controllers: SECS,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "002_sine",
+        paper: "002",
+        title: "Fig. 8 (II), sine task",
+        scenario: "002_sine.toml",
+        controllers: SECS,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "002_triangle",
+        paper: "002",
+        title: "Fig. 8 (III), triangle task",
+        scenario: "002_triangle.toml",
+        controllers: SECS,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "goals",
+        paper: "goals",
+        title: "realistic breathing (10 mm, 0.25 Hz), nurse push and model error",
+        scenario: "goals.toml",
+        controllers: GOALS,
+        paper_numbers: None,
+    },
+];
+
+/// Result of one controller on one experiment.
+pub struct RunResult {
+    pub controller: String,
+    pub metrics: Metrics,
+    pub folder: PathBuf,
+}
+
+/// Run one experiment's controllers; each run's folder goes under `out/<id>/<controller>/`.
+pub fn run_experiment(exp: &Experiment, scenarios: &Path, out: &Path, options: &RunOptions) -> Result<Vec<RunResult>> {
+    let path = scenarios.join(exp.scenario);
+    let scenario = Scenario::from_file(&path).with_context(|| format!("scenario {}", path.display()))?;
+    exp.controllers
+        .iter()
+        .map(|v| {
+            let gains: Option<toml::Table> = if v.gains.is_empty() {
+                None
+            } else {
+                Some(v.gains.parse()?)
+            };
+            let mut controller = registry::build(v.name, gains.as_ref(), scenario.nominal.clone())?;
+            let run = run_with_controller(&scenario, controller.as_mut(), options)?;
+            let folder = out.join(exp.id).join(v.label.replace(' ', "_").replace(['(', ')'], ""));
+            crate::plots::write_run_with_plots(&run, &scenario, &folder)?;
+            Ok(RunResult {
+                controller: v.label.to_string(),
+                metrics: run.metrics,
+                folder,
+            })
+        })
+        .collect()
+}
+
+fn mm(x: f64) -> String {
+    format!("{:.2}", x * 1e3)
+}
+
+/// The Markdown report; figure links are relative to `report_dir`.
+pub fn render(results: &[(&Experiment, Vec<RunResult>)], report_dir: &Path, command: &str) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# Reproductions of the papers' experiments\n");
+    let _ = writeln!(s, "Generated by `{command}` — do not edit by hand. Simulator: `control::sim` (docs/simulator.md); controllers with the papers' gains (docs/controllers.md). Errors in mm, forces in N, swivel in rad. RCM error d is measured against the *true* (simulated) trocar.\n");
+    for (exp, runs) in results {
+        let _ = writeln!(s, "## {} — {}\n", exp.paper, exp.title);
+        let _ = writeln!(s, "Scenario `scenarios/{}`.\n", exp.scenario);
+        let _ = writeln!(s, "| controller | tip RMSE | tip p95 | tip max | RCM RMSE | RCM p95 | RCM max | ‖F_e‖ RMS | ‖F_e‖ max | ψ min | ψ max | s outside band |");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+        for r in runs {
+            let m = &r.metrics;
+            let _ = writeln!(
+                s,
+                "| `{}` | {} | {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.3} | {:.3} | {:.2} |",
+                r.controller,
+                mm(m.tip_error_m.rmse),
+                mm(m.tip_error_m.p95),
+                mm(m.tip_error_m.max),
+                mm(m.rcm_error_m.rmse),
+                mm(m.rcm_error_m.p95),
+                mm(m.rcm_error_m.max),
+                m.wall_force_n.rmse,
+                m.wall_force_n.max,
+                m.swivel_rad.min,
+                m.swivel_rad.max,
+                m.swivel_rad.time_outside_band_s
+            );
+        }
+        if exp.id == "goals" {
+            let _ = writeln!(
+                s,
+                "\nGoals (controllers issue): RCM RMSE ≤ 1 mm and max ≤ 3 mm, tip RMSE ≤ 1 mm, ‖F_e‖ RMS ≤ 1 N.\n"
+            );
+            for r in runs {
+                let m = &r.metrics;
+                let ok = |b: bool| if b { "met" } else { "**not met**" };
+                let _ = writeln!(
+                    s,
+                    "- `{}`: RCM RMSE {}, RCM max {}, tip RMSE {}, force RMS {}",
+                    r.controller,
+                    ok(m.rcm_error_m.rmse <= 1e-3),
+                    ok(m.rcm_error_m.max <= 3e-3),
+                    ok(m.tip_error_m.rmse <= 1e-3),
+                    ok(m.wall_force_n.rmse <= 1.0)
+                );
+            }
+        }
+        if let Some(p) = exp.paper_numbers {
+            let _ = writeln!(s, "\nPaper (000 Table I, units as printed; the table mixes scales: RMSE and max differ by ~50×): trajectory RMSE {} → {}, max {} → {}; RCM RMSE {} → {}, max {} → {} (Null → Neural).", p.trajectory_rmse.0, p.trajectory_rmse.1, p.trajectory_max.0, p.trajectory_max.1, p.rcm_rmse.0, p.rcm_rmse.1, p.rcm_max.0, p.rcm_max.1);
+        }
+        let _ = writeln!(s);
+        for r in runs {
+            let rel = pathdiff(&r.folder, report_dir);
+            let _ = writeln!(
+                s,
+                "`{}`: ![errors]({rel}/errors.png) ![swivel]({rel}/swivel.png)\n",
+                r.controller
+            );
+        }
+    }
+    s
+}
+
+/// `path` relative to `base` when it lies below it, else as given.
+fn pathdiff(path: &Path, base: &Path) -> String {
+    path.strip_prefix(base).unwrap_or(path).display().to_string()
+}

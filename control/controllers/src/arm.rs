@@ -1,0 +1,136 @@
+//! The arm quantities every controller needs at one cycle, computed once from the measured
+//! (q, q̇) with the controller's own model: tip pose and twist, wrist (the shaft's holder point),
+//! elbow and shoulder, their Jacobians, the tool axis and the swivel angle.
+
+use nalgebra::{Cholesky, Matrix3, SMatrix, SVector, Vector3, Vector6};
+use trocar_model::{
+    Data, FrameId, Model, Swivel, SwivelFrames, LWR4PLUS_ELBOW, LWR4PLUS_SHOULDER, LWR4PLUS_TIP, LWR4PLUS_WRIST,
+};
+
+pub type Joints = SVector<f64, 7>;
+
+/// Frames of the arm the controllers use. On the LWR4+ the wrist centre (origin of
+/// `lwr_link_6`, joint θₙ₋₁ of 000 Fig. 1) lies on the tool axis, so it is the shaft's holder
+/// point r₂ of 000 eq. 1 and the "wrist" N₁ of 001 Fig. 4.
+#[derive(Clone, Copy, Debug)]
+pub struct ArmFrames {
+    pub tip: FrameId,
+    pub wrist: FrameId,
+    pub elbow: FrameId,
+    pub shoulder: FrameId,
+    pub swivel: SwivelFrames,
+}
+
+impl ArmFrames {
+    pub fn lwr4plus(model: &Model<7>) -> Result<Self, trocar_model::ModelError> {
+        let swivel = model.swivel_frames(LWR4PLUS_SHOULDER, LWR4PLUS_ELBOW, LWR4PLUS_WRIST)?;
+        Ok(Self {
+            tip: model.frame_id(LWR4PLUS_TIP)?,
+            wrist: swivel.wrist,
+            elbow: swivel.elbow,
+            shoulder: swivel.shoulder,
+            swivel,
+        })
+    }
+}
+
+/// Everything about the arm at one state.
+#[derive(Clone, Copy, Debug)]
+pub struct ArmState {
+    pub tip: Vector3<f64>,
+    pub tip_rotation: Matrix3<f64>,
+    /// (linear; angular) velocity of the tip.
+    pub tip_twist: Vector6<f64>,
+    pub j_tip: SMatrix<f64, 6, 7>,
+    pub wrist: Vector3<f64>,
+    pub wrist_velocity: Vector3<f64>,
+    pub j_wrist: SMatrix<f64, 3, 7>,
+    pub elbow: Vector3<f64>,
+    pub j_elbow: SMatrix<f64, 3, 7>,
+    pub shoulder: Vector3<f64>,
+    /// Unit tool axis, wrist → tip.
+    pub tool_axis: Vector3<f64>,
+    pub swivel: Swivel<7>,
+    pub swivel_rate: f64,
+}
+
+impl ArmState {
+    pub fn tip_velocity(&self) -> Vector3<f64> {
+        self.tip_twist.fixed_rows::<3>(0).into_owned()
+    }
+
+    /// Position rows of the tip Jacobian.
+    pub fn j_tip_position(&self) -> SMatrix<f64, 3, 7> {
+        self.j_tip.fixed_rows::<3>(0).into_owned()
+    }
+
+    /// Compute from the measured state (runs FK once).
+    pub fn compute(model: &Model<7>, data: &mut Data<7>, frames: &ArmFrames, q: &Joints, qd: &Joints) -> ArmState {
+        model.forward_kinematics(data, q);
+        let tip_x = model.frame_placement(data, frames.tip);
+        let j_tip = model.frame_jacobian(data, frames.tip);
+        let wrist = model.frame_position(data, frames.wrist);
+        let j_wrist: SMatrix<f64, 3, 7> = model.frame_jacobian(data, frames.wrist).fixed_rows::<3>(0).into_owned();
+        let elbow = model.frame_position(data, frames.elbow);
+        let j_elbow: SMatrix<f64, 3, 7> = model.frame_jacobian(data, frames.elbow).fixed_rows::<3>(0).into_owned();
+        let shoulder = model.frame_position(data, frames.shoulder);
+        let swivel = model.swivel(data, &frames.swivel);
+        ArmState {
+            tip: tip_x.trans,
+            tip_rotation: tip_x.rot,
+            tip_twist: j_tip * qd,
+            j_tip,
+            wrist,
+            wrist_velocity: j_wrist * qd,
+            j_wrist,
+            elbow,
+            j_elbow,
+            shoulder,
+            tool_axis: (tip_x.trans - wrist).normalize(),
+            swivel,
+            swivel_rate: swivel.gradient.dot(qd),
+        }
+    }
+}
+
+/// M(q) and M⁻¹ from the controller's model (CRBA + Cholesky).
+pub fn mass_and_inverse(model: &Model<7>, data: &mut Data<7>, q: &Joints) -> (SMatrix<f64, 7, 7>, SMatrix<f64, 7, 7>) {
+    let m = model.crba(data, q);
+    let inv = Cholesky::new(m).map(|c| c.inverse()).unwrap_or_else(SMatrix::identity);
+    (m, inv)
+}
+
+/// A first-order low-passed finite difference, for rates of geometric errors (wrist target,
+/// RCM error vector) that have no analytic Jacobian; `cutoff_hz` ≈ 50 keeps encoder
+/// quantisation out of the damping terms.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Differentiator {
+    pub cutoff_hz: f64,
+    last: Option<Vector3<f64>>,
+    rate: Vector3<f64>,
+}
+
+impl Differentiator {
+    pub fn new(cutoff_hz: f64) -> Self {
+        Self {
+            cutoff_hz,
+            last: None,
+            rate: Vector3::zeros(),
+        }
+    }
+
+    pub fn reset(&mut self) {
+        self.last = None;
+        self.rate = Vector3::zeros();
+    }
+
+    pub fn update(&mut self, x: &Vector3<f64>, dt: f64) -> Vector3<f64> {
+        if let Some(last) = self.last {
+            let raw = (x - last) / dt;
+            let alpha = 1.0 - (-2.0 * std::f64::consts::PI * self.cutoff_hz * dt).exp();
+            self.rate += (raw - self.rate) * alpha;
+        }
+        self.last = Some(*x);
+        self.rate
+    }
+}

@@ -1,0 +1,73 @@
+//! Small pieces every composed controller uses.
+
+use super::arm::Joints;
+use super::swivel_force::SwivelBand;
+use crate::interface::SwivelBand as SafeBand;
+use nalgebra::SMatrix;
+use trocar_model::projector::task_projection;
+use trocar_model::{Data, Model};
+
+/// Joint damping −D q̇ passed through `projector` (the lowest-priority null space), so it damps
+/// the redundant motions (tool roll, leftover swivel) without touching the tasks.
+pub fn null_space_damping(projector: &SMatrix<f64, 7, 7>, damping: &[f64; 7], qd: &Joints) -> Joints {
+    projector * (-Joints::from_row_slice(damping).component_mul(qd))
+}
+
+/// Ĉ(q, q̇) q̇ from the controller's model when enabled (000 eq. 27; the KRC adds ĝ).
+pub fn coriolis_feedforward(enabled: bool, model: &Model<7>, data: &mut Data<7>, q: &Joints, qd: &Joints) -> Joints {
+    if enabled {
+        model.coriolis_torque(data, q, qd)
+    } else {
+        Joints::zeros()
+    }
+}
+
+/// Nᵀ of a task, identity if the task is degenerate (then nothing is projected away, and the
+/// supervisor's limits are what protects the patient).
+pub fn nullspace_or_identity<const M: usize>(
+    jac: &SMatrix<f64, M, 7>,
+    m_inv: &SMatrix<f64, 7, 7>,
+) -> SMatrix<f64, 7, 7> {
+    task_projection(jac, m_inv)
+        .map(|p| p.nullspace_transpose)
+        .unwrap_or_else(SMatrix::identity)
+}
+
+/// The swivel band of the inputs with the controller's spring-damper.
+pub fn swivel_band(band: &SafeBand, gains: &super::gains::SwivelGains) -> SwivelBand {
+    SwivelBand {
+        min: band.min,
+        max: band.max,
+        margin: gains.rho,
+        stiffness: gains.k_psi,
+        damping: gains.d_psi,
+    }
+}
+
+/// The two rows of the wrist Jacobian perpendicular to the tool axis `u`: the RCM task only
+/// constrains the shaft's lateral position (the wrist may slide along the shaft), so the stacked
+/// tip + RCM task is 5 × 7 and full rank, where the 6-row stack is rank 5 for a straight tool.
+pub fn lateral_rows(j_wrist: &SMatrix<f64, 3, 7>, u: &nalgebra::Vector3<f64>) -> SMatrix<f64, 2, 7> {
+    let helper = if u.x.abs() < 0.9 {
+        nalgebra::Vector3::x()
+    } else {
+        nalgebra::Vector3::y()
+    };
+    let b1 = u.cross(&helper).normalize();
+    let b2 = u.cross(&b1);
+    let mut out = SMatrix::<f64, 2, 7>::zeros();
+    out.set_row(0, &(b1.transpose() * j_wrist));
+    out.set_row(1, &(b2.transpose() * j_wrist));
+    out
+}
+
+/// Stack the tip Jacobian (3 rows) and the lateral wrist rows (2 rows).
+pub fn stack_lateral(top: &SMatrix<f64, 3, 7>, lateral: &SMatrix<f64, 2, 7>) -> SMatrix<f64, 5, 7> {
+    let mut s = SMatrix::<f64, 5, 7>::zeros();
+    s.fixed_view_mut::<3, 7>(0, 0).copy_from(top);
+    s.fixed_view_mut::<2, 7>(3, 0).copy_from(lateral);
+    s
+}
+
+/// Millimetres per metre: the papers' adaptation gains are tuned for errors in mm.
+pub const MM: f64 = 1000.0;

@@ -1,0 +1,146 @@
+//! `dcac` — decoupled Cartesian admittance control (Sandoval et al.), 001's baseline:
+//!   τ = τ_T1 + τ_N11.
+//! `ihrcc` — improved human-robot collaborative control (001 eq. 24):
+//!   τ = τ_T1 + τ_T2 + τ_N11 + τ_N12 + τ_N2.
+//!
+//!   F_T   = K_X (X_d − X) + D_X (Ẋ_d − Ẋ)                 (001 eq. 10, without feed-forward)
+//!   τ_T1  = J_Tᵀ F_T
+//!   e_N1  = −(I − ûûᵀ)(P_t − X)/λ,  F_N = −K_N e_N1 − D_N ė_N1     (001 eq. 16, see rcm.rs)
+//!   τ_N11 = N_Tᵀ J_Wᵀ F_N                                  (001 eq. 17)
+//!   τ_T2  = J_Tᵀ θ_Xᵀ ξ(X_d, Ẋ_d, X, Ẋ)                     (001 eq. 22, Jᵀ where J is printed)
+//!   τ_N12 = N_Tᵀ J_Wᵀ θ_Nᵀ ξ(N_1d, Ṅ_1d, N_1, Ṅ_1)           (001 eq. 23, same)
+//!   τ_N2  = N_{T,W}ᵀ J_Eᵀ F_ψ                              (001 eq. 18 with the stacked [J_T; J_W])
+//! plus Ĉ q̇ and joint damping in the deepest null space (docs/controllers.md).
+
+use super::arm::{mass_and_inverse, ArmFrames, ArmState, Differentiator, Joints};
+use super::common::{
+    coriolis_feedforward, lateral_rows, null_space_damping, nullspace_or_identity, stack_lateral, swivel_band, MM,
+};
+use super::fuzzy::{fuzzy_basis, AdaptiveFuzzy};
+use super::gains::HierarchicalGains;
+use super::rcm::wrist_error_lambda;
+use super::swivel_force::swivel_force;
+use crate::interface::{ControlInputs, Controller, RobotState};
+use nalgebra::{SVector, Vector3};
+use trocar_model::{Data, Model};
+
+pub struct HierarchicalRcm {
+    compensated: bool,
+    pub gains: HierarchicalGains,
+    model: Model<7>,
+    data: Data<7>,
+    frames: ArmFrames,
+    rcm_error_rate: Differentiator,
+    pub fuzzy_tip: AdaptiveFuzzy<3>,
+    pub fuzzy_rcm: AdaptiveFuzzy<3>,
+    /// The swivel force of the last step (N), for telemetry.
+    pub swivel_force: Vector3<f64>,
+}
+
+/// Fuzzy input (desired, desired rate, actual, actual rate): 12 values.
+fn fuzzy_input(
+    desired: &Vector3<f64>,
+    desired_rate: &Vector3<f64>,
+    actual: &Vector3<f64>,
+    actual_rate: &Vector3<f64>,
+) -> SVector<f64, 12> {
+    let mut z = SVector::<f64, 12>::zeros();
+    z.fixed_rows_mut::<3>(0).copy_from(desired);
+    z.fixed_rows_mut::<3>(3).copy_from(desired_rate);
+    z.fixed_rows_mut::<3>(6).copy_from(actual);
+    z.fixed_rows_mut::<3>(9).copy_from(actual_rate);
+    z
+}
+
+impl HierarchicalRcm {
+    pub fn new(model: Model<7>, gains: HierarchicalGains, compensated: bool) -> Result<Self, trocar_model::ModelError> {
+        Ok(Self {
+            compensated,
+            gains,
+            frames: ArmFrames::lwr4plus(&model)?,
+            model,
+            data: Data::new(),
+            rcm_error_rate: Differentiator::new(50.0),
+            fuzzy_tip: AdaptiveFuzzy::default(),
+            fuzzy_rcm: AdaptiveFuzzy::default(),
+            swivel_force: Vector3::zeros(),
+        })
+    }
+}
+
+impl Controller for HierarchicalRcm {
+    fn name(&self) -> &str {
+        if self.compensated {
+            "ihrcc"
+        } else {
+            "dcac"
+        }
+    }
+
+    fn reset(&mut self) {
+        self.rcm_error_rate.reset();
+        self.fuzzy_tip.reset();
+        self.fuzzy_rcm.reset();
+        self.swivel_force = Vector3::zeros();
+    }
+
+    fn step(&mut self, state: &RobotState, inputs: &ControlInputs) -> Joints {
+        let g = self.gains;
+        let (q, qd, dt) = (&state.q, &state.qd, inputs.dt);
+        let (_, m_inv) = mass_and_inverse(&self.model, &mut self.data, q);
+        let arm = ArmState::compute(&self.model, &mut self.data, &self.frames, q, qd);
+        let jt = arm.j_tip_position();
+        let (x, xd) = (arm.tip, arm.tip_velocity());
+        let (x_des, xd_des) = (inputs.tip_position, inputs.tip_velocity);
+
+        let f_t = Vector3::from(g.tip_stiffness).component_mul(&(x_des - x))
+            + Vector3::from(g.tip_damping).component_mul(&(xd_des - xd));
+        let e_n = wrist_error_lambda(&inputs.trocar.position, &x, &arm.wrist, g.lambda);
+        let e_n_rate = self.rcm_error_rate.update(&e_n, dt);
+        let mut f_n =
+            -Vector3::from(g.rcm_stiffness).component_mul(&e_n) - Vector3::from(g.rcm_damping).component_mul(&e_n_rate);
+        let mut f_task = f_t;
+        let n_t = nullspace_or_identity(&jt, &m_inv);
+        let n_tw = nullspace_or_identity(&stack_lateral(&jt, &lateral_rows(&arm.j_wrist, &arm.tool_axis)), &m_inv);
+        let mut tau_swivel = Joints::zeros();
+
+        if self.compensated {
+            // Decoupled fuzzy compensators (001 eqs. 22–23), errors in mm.
+            let xi_x = fuzzy_basis(&fuzzy_input(&x_des, &xd_des, &x, &xd));
+            self.fuzzy_tip.update(
+                &g.fuzzy.rows::<3>(0),
+                &xi_x,
+                &((x_des - x) * MM),
+                &((xd_des - xd) * MM),
+                dt,
+            );
+            f_task += self.fuzzy_tip.output(&xi_x);
+            let n1 = arm.wrist;
+            let n1_rate = arm.wrist_velocity;
+            let (n1d, n1d_rate) = (n1 - e_n, n1_rate - e_n_rate);
+            let xi_n = fuzzy_basis(&fuzzy_input(&n1d, &n1d_rate, &n1, &n1_rate));
+            self.fuzzy_rcm
+                .update(&g.fuzzy.rows::<3>(3), &xi_n, &(-e_n * MM), &(-e_n_rate * MM), dt);
+            f_n += self.fuzzy_rcm.output(&xi_n);
+            // Swivel safety in the second null space (001 eq. 18).
+            let band = swivel_band(&inputs.swivel_band, &g.swivel);
+            self.swivel_force = swivel_force(
+                &band,
+                arm.swivel.angle,
+                arm.swivel_rate,
+                &arm.shoulder,
+                &arm.elbow,
+                &arm.wrist,
+            );
+            tau_swivel = n_tw * (arm.j_elbow.transpose() * self.swivel_force);
+        }
+
+        let tau_t = jt.transpose() * f_task;
+        let tau_n = n_t * (arm.j_wrist.transpose() * f_n);
+        tau_t
+            + tau_n
+            + tau_swivel
+            + coriolis_feedforward(g.coriolis_compensation, &self.model, &mut self.data, q, qd)
+            + null_space_damping(&n_tw, &g.null_damping, qd)
+    }
+}

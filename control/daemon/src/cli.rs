@@ -1,0 +1,59 @@
+//! `trocar-control daemon`: the control daemon (docs/operations.md).
+
+use crate::{config::Backend, run_daemon, DaemonConfig};
+use anyhow::Result;
+use clap::Args;
+use std::io::Write;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct DaemonArgs {
+    /// Daemon config (TOML; schema in docs/operations.md).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Override `run.dir`.
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// Override `run.duration_s`.
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+    /// Override `robot.fri_bind` (e.g. 127.0.0.1:0 for an ephemeral port).
+    #[arg(long)]
+    pub fri_bind: Option<String>,
+    /// Override `transport.iceoryx2.service_prefix`.
+    #[arg(long)]
+    pub iox_prefix: Option<String>,
+}
+
+pub fn run(args: DaemonArgs) -> Result<()> {
+    let mut config = DaemonConfig::load(&args.config)?;
+    if let Some(d) = args.run_dir {
+        config.run.dir = d;
+    }
+    if let Some(d) = args.duration_s {
+        config.run.duration_s = Some(d);
+    }
+    if let Some(b) = args.fri_bind {
+        config.robot.fri_bind = b;
+    }
+    if let Some(p) = args.iox_prefix {
+        config.transport.iceoryx2.service_prefix = p;
+    }
+    config.validate()?;
+    let backend = config.robot.backend;
+    let summary = run_daemon(&config, |addr| {
+        let mut out = std::io::stdout();
+        match (backend, addr) {
+            (Backend::Fri, Some(a)) => {
+                let _ = writeln!(out, "ready fri_port={} fri_addr={a}", a.port());
+            }
+            _ => {
+                let _ = writeln!(out, "ready backend=sim");
+            }
+        }
+        let _ = out.flush();
+    })?;
+    println!("run folder: {}", summary.dir.display());
+    println!("final mode: {}", summary.metrics["final_mode"]);
+    Ok(())
+}

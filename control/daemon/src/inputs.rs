@@ -1,0 +1,369 @@
+//! The loop's inputs besides the robot: the trocar (vision over the transport, the simulator's
+//! stand-in, a registration or a fixed point), the operator (scripted path or haptic master) and
+//! the transport ports. Everything here is read without blocking: `receive()` drains what
+//! arrived and keeps the newest valid sample.
+
+use super::path_follower::PathFollower;
+use anyhow::{Context, Result};
+use nalgebra::{Matrix3, Vector3};
+use trocar_shared::{
+    Command, ControlTelemetry, MasterState, Publisher, Reply, Subscriber, TaskPath as PublishedPath, Transport,
+    TrocarEstimate,
+};
+use trocar_sim::teleoperator::{TaskPath, Teleoperator};
+
+/// A message the loop hands to the publisher thread.
+#[derive(Clone, Copy, Debug)]
+pub enum Outgoing {
+    Telemetry(ControlTelemetry),
+    Reply(Reply),
+}
+
+/// The loop's inputs from the transport (subscribers: `receive()` is non-blocking and
+/// allocation-free) and its outbox. Publishing goes through a bounded SPSC ring to a publisher
+/// thread because an iceoryx2 `publish()` allocates once per call (measured by
+/// `tests/daemon_no_alloc.rs`); the ring drops and counts instead of blocking.
+/// Created in the loop thread (iceoryx2 ports are not `Send`).
+pub struct TransportIo {
+    pub trocar: Subscriber<TrocarEstimate>,
+    pub master: Subscriber<MasterState>,
+    pub command: Subscriber<Command>,
+    /// The AR task paths vision publishes (followed by `operator.source = "vision-path"`).
+    pub paths: Subscriber<PublishedPath>,
+    outbox: rtrb::Producer<Outgoing>,
+    /// Messages dropped because the outbox was full.
+    pub outbox_dropped: u64,
+    _transport: Transport,
+}
+
+impl TransportIo {
+    pub fn new(config: &trocar_shared::Config) -> Result<Self> {
+        let transport = Transport::new(config).context("transport")?;
+        let (outbox, rx) = rtrb::RingBuffer::new(256);
+        let publisher_config = config.clone();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        std::thread::Builder::new()
+            .name("trocar-publisher".into())
+            .spawn(move || publisher_thread(publisher_config, rx, ready_tx))?;
+        ready_rx.recv().context("publisher thread")??;
+        Ok(Self {
+            trocar: transport.subscriber().context("trocar_estimate subscriber")?,
+            master: transport.subscriber().context("master_state subscriber")?,
+            command: transport.subscriber().context("command subscriber")?,
+            paths: transport.subscriber().context("task_path subscriber")?,
+            outbox,
+            outbox_dropped: 0,
+            _transport: transport,
+        })
+    }
+
+    /// Messages each subscriber dropped (malformed, unauthenticated, replayed …), by reason.
+    pub fn drops_json(&self) -> serde_json::Value {
+        let counts = |d: &trocar_shared::drops::DropCounters| -> serde_json::Value {
+            trocar_shared::drops::DropReason::ALL
+                .iter()
+                .filter(|r| d.count(**r) > 0)
+                .map(|r| (r.name().to_string(), serde_json::json!(d.count(*r))))
+                .collect::<serde_json::Map<_, _>>()
+                .into()
+        };
+        serde_json::json!({
+            "trocar_estimate": counts(self.trocar.drops()),
+            "task_path": counts(self.paths.drops()),
+            "master_state": counts(self.master.drops()),
+            "command": counts(self.command.drops()),
+        })
+    }
+
+    /// Hand a message to the publisher thread; never blocks (full: dropped and counted).
+    pub fn send(&mut self, message: Outgoing) {
+        if self.outbox.push(message).is_err() {
+            self.outbox_dropped += 1;
+        }
+    }
+}
+
+/// Publishes what the loop hands over: every reply, and the newest telemetry of each batch
+/// (latest-value semantics, like the transport itself). Ends when the loop drops its outbox.
+fn publisher_thread(
+    config: trocar_shared::Config,
+    mut rx: rtrb::Consumer<Outgoing>,
+    ready: std::sync::mpsc::Sender<Result<()>>,
+) {
+    let ports = Transport::new(&config).map_err(anyhow::Error::from).and_then(|t| {
+        let telemetry: Publisher<ControlTelemetry> = t.publisher()?;
+        let reply: Publisher<Reply> = t.publisher()?;
+        Ok((t, telemetry, reply))
+    });
+    let (_transport, mut telemetry, mut reply) = match ports {
+        Ok(p) => {
+            let _ = ready.send(Ok(()));
+            p
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return;
+        }
+    };
+    loop {
+        let mut newest = None;
+        while let Ok(m) = rx.pop() {
+            match m {
+                Outgoing::Telemetry(t) => newest = Some(t),
+                Outgoing::Reply(r) => {
+                    let _ = reply.publish(&r);
+                }
+            }
+        }
+        if let Some(t) = newest {
+            let _ = telemetry.publish(&t);
+        }
+        if rx.is_abandoned() && rx.is_empty() {
+            return;
+        }
+        std::thread::sleep(std::time::Duration::from_micros(500));
+    }
+}
+
+/// How usable the trocar is this tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TrocarStatus {
+    Fresh,
+    /// Older than `max_age` (or lost): the last good value is used.
+    Frozen {
+        age_s: f64,
+    },
+    /// Older than `stop_age`.
+    Timeout {
+        age_s: f64,
+    },
+    /// A candidate with NaN/Inf (never used).
+    NonFinite,
+    /// Nothing good received yet.
+    Missing,
+}
+
+/// A trocar candidate: position, velocity, and the `CLOCK_MONOTONIC` stamp its age counts from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrocarCandidate {
+    pub position: Vector3<f64>,
+    pub velocity: Vector3<f64>,
+    pub stamp_ns: u64,
+    /// When the position was true (a camera frame's capture; `stamp_ns` for other sources).
+    pub capture_ns: u64,
+    /// When the sender published it (its header stamp; `stamp_ns` for other sources).
+    pub published_ns: u64,
+    /// Vision says the track is lost (its position must not be followed).
+    pub lost: bool,
+}
+
+/// The last good trocar sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Good {
+    position: Vector3<f64>,
+    velocity: Vector3<f64>,
+    stamp_ns: u64,
+    capture_ns: u64,
+}
+
+/// Keeps the last good trocar and freezes at it when the input goes stale; optionally
+/// extrapolates a fresh sample to now with its velocity (latency compensation).
+#[derive(Clone, Debug)]
+pub struct TrocarTracker {
+    good: Option<Good>,
+    max_age_ns: u64,
+    stop_age_ns: u64,
+    predict: bool,
+    /// Set when an update accepted a new sample: (capture_ns, published_ns), taken by the loop
+    /// to measure the capture-to-torque latency.
+    pub new_sample: Option<(u64, u64)>,
+}
+
+impl TrocarTracker {
+    pub fn new(max_age_ms: f64, stop_age_ms: f64, predict: bool) -> Self {
+        Self {
+            good: None,
+            max_age_ns: (max_age_ms * 1e6) as u64,
+            stop_age_ns: (stop_age_ms * 1e6) as u64,
+            predict,
+            new_sample: None,
+        }
+    }
+
+    /// Seed with a known-good value (fixed or registered trocar, or the start of a run).
+    pub fn seed(&mut self, position: Vector3<f64>, now_ns: u64) {
+        self.good = Some(Good {
+            position,
+            velocity: Vector3::zeros(),
+            stamp_ns: now_ns,
+            capture_ns: now_ns,
+        });
+    }
+
+    /// The trocar to use this tick (position, velocity) and its status.
+    pub fn update(
+        &mut self,
+        candidate: Option<TrocarCandidate>,
+        now_ns: u64,
+    ) -> (Vector3<f64>, Vector3<f64>, TrocarStatus) {
+        let mut non_finite = false;
+        if let Some(c) = candidate {
+            let finite = c.position.iter().chain(c.velocity.iter()).all(|x| x.is_finite());
+            non_finite = !finite;
+            let newer = self.good.is_none_or(|g| c.stamp_ns > g.stamp_ns);
+            if finite && !c.lost && newer {
+                self.good = Some(Good {
+                    position: c.position,
+                    velocity: c.velocity,
+                    stamp_ns: c.stamp_ns,
+                    capture_ns: c.capture_ns,
+                });
+                self.new_sample = Some((c.capture_ns, c.published_ns));
+            }
+        }
+        let Some(Good {
+            position: p,
+            velocity: v,
+            stamp_ns: stamp,
+            capture_ns,
+        }) = self.good
+        else {
+            return (
+                Vector3::zeros(),
+                Vector3::zeros(),
+                if non_finite {
+                    TrocarStatus::NonFinite
+                } else {
+                    TrocarStatus::Missing
+                },
+            );
+        };
+        let age = now_ns.saturating_sub(stamp);
+        let age_s = age as f64 * 1e-9;
+        let status = if non_finite {
+            TrocarStatus::NonFinite
+        } else if age > self.stop_age_ns {
+            TrocarStatus::Timeout { age_s }
+        } else if age > self.max_age_ns {
+            TrocarStatus::Frozen { age_s }
+        } else {
+            TrocarStatus::Fresh
+        };
+        // A frozen trocar does not move: its last velocity would extrapolate it away.
+        if status != TrocarStatus::Fresh {
+            return (p, Vector3::zeros(), status);
+        }
+        // Where the trocar is now, not where the camera saw it (bounded by max_age: a capture
+        // stamp from the future or far past is not extrapolated beyond it).
+        let p = if self.predict {
+            let horizon = now_ns.saturating_sub(capture_ns).min(self.max_age_ns) as f64 * 1e-9;
+            p + v * horizon
+        } else {
+            p
+        };
+        (p, v, status)
+    }
+}
+
+/// The scripted operator's path, from the scenario's `[reference]` (001 eq. 15 mapping).
+#[derive(Clone, Copy, Debug)]
+pub struct ScriptedPath {
+    pub path: TaskPath,
+    pub scale: f64,
+    pub rotation: Matrix3<f64>,
+    pub anchor_offset: Vector3<f64>,
+    pub k0: f64,
+    pub hold_after_s: f64,
+}
+
+/// Where X_d comes from during teleop.
+// Inline on purpose: boxing the large variant would put a heap allocation on the hot path.
+#[allow(clippy::large_enum_variant)]
+#[derive(Clone, Copy, Debug)]
+pub enum Operator {
+    Scripted {
+        path: ScriptedPath,
+        teleop: Option<Teleoperator>,
+        started_s: f64,
+    },
+    Master {
+        scale: f64,
+        /// (tip X_d, master position) when the clutch engaged.
+        reference: Option<(Vector3<f64>, Vector3<f64>)>,
+        desired: Vector3<f64>,
+    },
+    VisionPath(PathFollower),
+}
+
+impl Operator {
+    /// Teleop starts at the current tip.
+    pub fn start(&mut self, tip: &Vector3<f64>, now_s: f64) {
+        match self {
+            Operator::Scripted {
+                path,
+                teleop,
+                started_s,
+            } => {
+                *teleop = Some(Teleoperator::new(
+                    path.path,
+                    path.scale,
+                    path.rotation,
+                    tip + path.anchor_offset,
+                    path.k0,
+                    path.hold_after_s,
+                    *tip,
+                ));
+                *started_s = now_s;
+            }
+            Operator::Master { reference, desired, .. } => {
+                *reference = None;
+                *desired = *tip;
+            }
+            Operator::VisionPath(f) => f.start(tip, now_s),
+        }
+    }
+
+    /// X_d, Ẋ_d this tick. `master`: the fresh master sample, or None when stale (→ hold);
+    /// `board_velocity`: the trocar's, which a vision path moves with.
+    #[allow(clippy::too_many_arguments)]
+    pub fn desired(
+        &mut self,
+        now_s: f64,
+        now_ns: u64,
+        dt: f64,
+        master: Option<&MasterState>,
+        board_velocity: &Vector3<f64>,
+        hold: bool,
+    ) -> (Vector3<f64>, Vector3<f64>) {
+        match self {
+            Operator::VisionPath(f) => f.desired(now_s, now_ns, dt, board_velocity, hold),
+            Operator::Scripted { teleop, started_s, .. } => match teleop.as_mut() {
+                Some(t) => {
+                    let out = (t.desired, t.desired_velocity);
+                    if !hold {
+                        t.advance(now_s - *started_s, dt);
+                    }
+                    out
+                }
+                None => (Vector3::zeros(), Vector3::zeros()),
+            },
+            Operator::Master {
+                scale,
+                reference,
+                desired,
+            } => match master.filter(|m| m.clutch_engaged() && !hold) {
+                Some(m) => {
+                    let p = Vector3::from(m.position_m);
+                    let (tip_ref, p_ref) = *reference.get_or_insert((*desired, p));
+                    *desired = tip_ref + (p - p_ref) * *scale;
+                    (*desired, Vector3::from(m.velocity_mps) * *scale)
+                }
+                None => {
+                    // Clutch open or master stale: X_d stays, and re-engaging re-anchors.
+                    *reference = None;
+                    (*desired, Vector3::zeros())
+                }
+            },
+        }
+    }
+}

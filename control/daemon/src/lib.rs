@@ -1,0 +1,36 @@
+//! The control daemon: the process next to the KRC (docs/operations.md).
+//!
+//! | file | concept |
+//! |---|---|
+//! | `config` | TOML config, validated with errors that name the field |
+//! | `rt` | SCHED_FIFO, mlockall, CPU pinning, with clear warnings |
+//! | `robot` | the `Robot` trait (wait for state / write torque): FRI over UDP, in-process simulator |
+//! | `inputs` | transport ports, trocar tracker (freeze at last good), scripted / master operator |
+//! | `state_machine` | modes, command table, trocar-registration recorder |
+//! | `supervisor` | typed reasons and reactions, torque shaper (clamp, rate, blend), black box |
+//! | `stats` | fixed-bucket histograms of compute time and wake-up jitter |
+//! | `log` | `Copy` log records through a bounded lock-free SPSC ring (`rtrb`) |
+//! | `writer` | non-RT writer thread: MCAP (Foxglove JSON), events.jsonl, black-box dumps |
+//! | `tick` | the allocation-free loop body |
+//! | `run` | run folder, loop driver, metrics.json |
+
+pub mod cli;
+pub mod config;
+pub mod ctl;
+pub mod inputs;
+pub mod log;
+pub mod path_follower;
+pub mod robot;
+pub mod rt;
+pub mod run;
+pub mod state_machine;
+pub mod stats;
+pub mod supervisor;
+pub mod tick;
+pub mod writer;
+
+pub use config::DaemonConfig;
+pub use robot::{FriRobot, Robot, Sample, SimRobot, Wait};
+pub use run::{run_daemon, RunSummary};
+pub use supervisor::{Reaction, Reason, SafetyEvent};
+pub use tick::Tick;

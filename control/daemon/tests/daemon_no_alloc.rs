@@ -1,0 +1,179 @@
+//! The full loop body allocates nothing: 10 000 cycles of robot read (in-process simulator) →
+//! inputs (iceoryx2 subscribers) → controller (`ihrcc`, teleop) → supervisor → torque shaping →
+//! FRI measurement decode and command encode (pre-filled packet) → telemetry into the publisher
+//! ring → log push, under the shared counting global allocator (per thread). Its own test binary,
+//! so the allocator applies only here. (iceoryx2 `publish()` allocates once per call, which is why
+//! telemetry and replies leave through `TransportIo`'s publisher thread.)
+
+use std::path::Path;
+use trocar_daemon::inputs::TransportIo;
+use trocar_daemon::log::log_ring;
+use trocar_daemon::{DaemonConfig, Robot, SimRobot, Tick, Wait};
+use trocar_fri::codec::{FriState, MsrPacket, CMD_SIZE, MSR_ID, MSR_SIZE};
+use trocar_fri::remote::FriRemote;
+use trocar_sim::{Scenario, World};
+
+#[path = "../../test-support/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::{allocations, assert_counter_sees_allocations};
+
+#[test]
+fn ten_thousand_cycles_of_the_full_loop_body_allocate_nothing() {
+    assert_counter_sees_allocations();
+    let scenario =
+        Scenario::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/001_teleop.toml")).unwrap();
+    let mut config = DaemonConfig::in_process_teleop();
+    config.transport.iceoryx2.service_prefix = format!("dtnoalloc{}", std::process::id());
+    let io = TransportIo::new(&config.transport).unwrap();
+    let (producer, mut consumer) = log_ring(1 << 15);
+    let mut robot = SimRobot::new(World::new(&scenario).unwrap(), false);
+    let mut tick = Tick::new(&config, &scenario, Some(io), producer, robot.period_s()).unwrap();
+
+    // A pre-filled FRI measurement: command mode, drives on.
+    let mut msr = MsrPacket::default();
+    msr.head.packet_size = MSR_SIZE as u16;
+    msr.head.datagram_id = MSR_ID;
+    msr.intf.state = FriState::Command.to_wire();
+    msr.intf.quality = 3;
+    msr.robot.power = 0x7F;
+    let mut msr_bytes = [0u8; MSR_SIZE];
+    msr.encode(&mut msr_bytes);
+    let mut remote = FriRemote::new();
+    let mut cmd_bytes = [0u8; CMD_SIZE];
+
+    // Allocations per stage, so a failure names the stage.
+    let mut stages = [0usize; 4];
+    let mut body = |tick: &mut Tick, robot: &mut SimRobot, stages: &mut [usize; 4]| {
+        let a0 = allocations();
+        let Wait::Sample(sample) = robot.wait_state().unwrap() else {
+            unreachable!()
+        };
+        let a1 = allocations();
+        let decoded = MsrPacket::decode(&msr_bytes).unwrap();
+        remote.observe(&decoded);
+        let tau = tick.tick(&sample);
+        let a2 = allocations();
+        let cmd = remote.answer(&decoded, &tau.into());
+        cmd.encode(&mut cmd_bytes);
+        let a3 = allocations();
+        robot.write_torque(&tau).unwrap();
+        tick.stats.record(1000, 0, false);
+        let a4 = allocations();
+        for (s, d) in stages.iter_mut().zip([a1 - a0, a2 - a1, a3 - a2, a4 - a3]) {
+            *s += d;
+        }
+    };
+    // Warm-up: iceoryx2 and the controllers settle their one-time set-up.
+    for _ in 0..500 {
+        body(&mut tick, &mut robot, &mut [0; 4]);
+    }
+    while consumer.pop().is_ok() {}
+    let before = allocations();
+    for k in 0..10_000 {
+        body(&mut tick, &mut robot, &mut stages);
+        if k % 1000 == 0 {
+            // The writer's side drains on another thread in the daemon; here, between cycles.
+            let during = allocations();
+            while consumer.pop().is_ok() {}
+            assert_eq!(allocations(), during);
+        }
+    }
+    let allocated = allocations() - before;
+    assert_eq!(
+        tick.mode,
+        trocar_shared::Mode::Teleop,
+        "the controller must have been running"
+    );
+    assert!(tick.stats.ticks >= 10_000);
+    assert_eq!(
+        allocated, 0,
+        "{allocated} allocations in 10 000 cycles (robot read, tick, FRI encode, torque write: {stages:?})"
+    );
+}
+
+#[test]
+fn the_vision_path_in_the_tick_allocates_nothing() {
+    // Vision in the loop: trocar estimates and the AR path arrive over iceoryx2 (published by
+    // this test between cycles, outside the counted region: `publish()` allocates), the operator
+    // traces the path, the latency of each new estimate is recorded.
+    assert_counter_sees_allocations();
+    let scenario =
+        Scenario::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/001_teleop.toml")).unwrap();
+    let mut config = DaemonConfig::in_process_teleop();
+    config.trocar.source = trocar_daemon::config::TrocarSource::Transport;
+    config.operator.source = trocar_daemon::config::OperatorSource::VisionPath;
+    config.transport.iceoryx2.service_prefix = format!("dtnoallocv{}", std::process::id());
+    let io = TransportIo::new(&config.transport).unwrap();
+    let (producer, mut consumer) = log_ring(1 << 15);
+    let mut robot = SimRobot::new(World::new(&scenario).unwrap(), false);
+    let mut tick = Tick::new(&config, &scenario, Some(io), producer, robot.period_s()).unwrap();
+    let vision = trocar_shared::Transport::new(&config.transport).unwrap();
+    let mut estimates = vision.publisher::<trocar_shared::TrocarEstimate>().unwrap();
+    let mut paths = vision.publisher::<trocar_shared::TaskPath>().unwrap();
+    let trocar: [f64; 3] = scenario.trocar_position().into();
+    let tip = scenario.initial_tip();
+    let publish = |estimates: &mut trocar_shared::Publisher<_>, paths: &mut trocar_shared::Publisher<_>, k: u64| {
+        let now = trocar_shared::clock::monotonic_ns();
+        estimates
+            .publish(&trocar_shared::TrocarEstimate {
+                capture_ns: now,
+                frame_seq: k + 1,
+                position_m: trocar,
+                position_std_m: [0.0005; 3],
+                markers_used: 20,
+                status: trocar_shared::EstimateStatus::Tracking.code(),
+                ..Default::default()
+            })
+            .unwrap();
+        let p = |dx: f64, dy: f64| [tip.x + dx, tip.y + dy, tip.z];
+        paths
+            .publish(&trocar_shared::TaskPath::new(
+                1,
+                trocar_shared::PathKind::Custom,
+                now,
+                &[p(0.0, 0.0), p(0.02, 0.0), p(0.02, 0.02)],
+            ))
+            .unwrap();
+    };
+    let cycle = |tick: &mut Tick, robot: &mut SimRobot| -> usize {
+        let Wait::Sample(sample) = robot.wait_state().unwrap() else {
+            unreachable!()
+        };
+        let a0 = allocations();
+        let tau = tick.tick(&sample);
+        tick.torque_written(trocar_shared::clock::monotonic_ns());
+        let counted = allocations() - a0;
+        robot.write_torque(&tau).unwrap();
+        counted
+    };
+    for k in 0..500 {
+        if k % 10 == 0 {
+            publish(&mut estimates, &mut paths, k);
+        }
+        cycle(&mut tick, &mut robot);
+    }
+    while consumer.pop().is_ok() {}
+    let mut allocated = 0;
+    for k in 500..10_500 {
+        if k % 10 == 0 {
+            publish(&mut estimates, &mut paths, k);
+        }
+        allocated += cycle(&mut tick, &mut robot);
+        if k % 1000 == 0 {
+            while consumer.pop().is_ok() {}
+        }
+    }
+    assert_eq!(tick.mode, trocar_shared::Mode::Teleop, "teleop must have been running");
+    assert!(
+        tick.stats.vision.capture_to_torque.count() > 500,
+        "estimates were not used"
+    );
+    assert!(
+        tick.last_record.path_deviation_m.is_finite(),
+        "the operator was not on the vision path"
+    );
+    assert_eq!(
+        allocated, 0,
+        "{allocated} allocations in 10 000 ticks with vision in the loop"
+    );
+}

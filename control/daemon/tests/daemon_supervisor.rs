@@ -1,0 +1,196 @@
+//! The supervisor's in-process reactions, with the in-process simulator backend (the same
+//! `Tick` the daemon runs): NaN in the trocar estimate, a joint-limit approach, the start-up
+//! joint-limit check, a trocar registration through the state machine, and config errors that
+//! name their field.
+
+use std::path::Path;
+use trocar_daemon::log::{log_ring, LogRecord};
+use trocar_daemon::{DaemonConfig, Robot, SimRobot, Tick, Wait};
+use trocar_shared::Mode;
+use trocar_sim::{Scenario, World};
+
+fn scenario() -> Scenario {
+    Scenario::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/001_teleop.toml")).unwrap()
+}
+
+fn config() -> DaemonConfig {
+    DaemonConfig::in_process_teleop()
+}
+
+struct Rig {
+    tick: Tick,
+    robot: SimRobot,
+    log: rtrb::Consumer<LogRecord>,
+    events: Vec<(String, String)>,
+}
+
+impl Rig {
+    fn new(config: &DaemonConfig, scenario: &Scenario) -> Self {
+        let (producer, log) = log_ring(1 << 16);
+        let robot = SimRobot::new(World::new(scenario).unwrap(), false);
+        let tick = Tick::new(config, scenario, None, producer, robot.period_s()).unwrap();
+        Rig {
+            tick,
+            robot,
+            log,
+            events: Vec::new(),
+        }
+    }
+
+    /// One full cycle; `edit` may change the sample (fault injection). Returns the torque sent.
+    fn step(&mut self, edit: impl FnOnce(&mut trocar_daemon::Sample)) -> trocar_sim::Joints {
+        let Wait::Sample(mut s) = self.robot.wait_state().unwrap() else {
+            panic!("sim is never silent")
+        };
+        edit(&mut s);
+        let tau = self.tick.tick(&s);
+        assert!(tau.iter().all(|x| x.is_finite()), "non-finite torque {tau}");
+        for i in 0..7 {
+            assert!(tau[i].abs() <= self.tick.shaper().limits.effort[i] + 1e-9);
+        }
+        self.robot.write_torque(&tau).unwrap();
+        while let Ok(r) = self.log.pop() {
+            if let LogRecord::Event { event, .. } = r {
+                let name = |v: serde_json::Value| v.as_str().unwrap().to_string();
+                self.events.push((
+                    name(serde_json::json!(event.reason)),
+                    name(serde_json::json!(event.reaction)),
+                ));
+            }
+        }
+        tau
+    }
+
+    fn has(&self, reason: &str, reaction: &str) -> bool {
+        self.events.iter().any(|(a, b)| a == reason && b == reaction)
+    }
+}
+
+#[test]
+fn nan_in_the_trocar_estimate_is_a_safe_stop_with_finite_torque() {
+    let s = scenario();
+    let mut rig = Rig::new(&config(), &s);
+    for _ in 0..500 {
+        rig.step(|_| {});
+    }
+    assert_eq!(rig.tick.mode, Mode::Teleop);
+    rig.tick.injected_trocar = Some(trocar_shared::TrocarEstimate {
+        position_m: [f64::NAN, 0.4, 0.2],
+        ..Default::default()
+    });
+    let mut prev = rig.step(|_| {});
+    for _ in 0..500 {
+        let tau = rig.step(|_| {});
+        assert!(
+            (tau - prev).amax() <= rig.tick.shaper().limits.step + 1e-9,
+            "torque jumped"
+        );
+        prev = tau;
+    }
+    assert!(rig.has("non_finite_input", "safe_stop"), "{:?}", rig.events);
+    assert_eq!(rig.tick.mode, Mode::SafeStop);
+}
+
+#[test]
+fn a_gap_in_the_krc_sequence_longer_than_the_comm_timeout_is_a_safe_stop() {
+    // The daemon may be descheduled through a whole link outage and never see a quiet socket;
+    // the gap in the KRC's sequence numbers afterwards is the evidence.
+    let s = scenario();
+    let mut config = config();
+    config.robot.comm_timeout_ms = 10.0;
+    let mut rig = Rig::new(&config, &s);
+    for _ in 0..300 {
+        rig.step(|_| {});
+    }
+    // A gap of 9 lost measurements (9 ms) is within the timeout: counted, no stop.
+    rig.step(|s| s.link.lost = 9);
+    assert_eq!(rig.tick.mode, Mode::Teleop, "{:?}", rig.events);
+    assert!(!rig.has("communication_timeout", "safe_stop"));
+    rig.step(|s| s.link.lost = 20);
+    assert!(rig.has("communication_timeout", "safe_stop"), "{:?}", rig.events);
+    assert_eq!(rig.tick.mode, Mode::SafeStop);
+}
+
+#[test]
+fn nan_in_the_robot_state_commands_zero_additional_torque() {
+    let s = scenario();
+    let mut rig = Rig::new(&config(), &s);
+    for _ in 0..300 {
+        rig.step(|_| {});
+    }
+    for _ in 0..400 {
+        rig.step(|s| s.state.q[2] = f64::NAN);
+    }
+    assert!(rig.has("non_finite_state", "gravity_comp_hold"), "{:?}", rig.events);
+    assert_eq!(rig.tick.safety(), trocar_shared::SafetyState::GravityHold);
+    assert!(
+        rig.tick.shaper().last().amax() < 1e-9,
+        "gravity hold must end at zero additional torque"
+    );
+}
+
+#[test]
+fn approaching_a_joint_limit_stops_before_the_margin_is_crossed() {
+    let s = scenario();
+    let model = s.nominal.clone();
+    // Hands-on (zero commanded torque), so no controller reacts to the injected joint motion
+    // and only the joint-limit check is under test.
+    let mut c = config();
+    c.start.mode = trocar_daemon::config::StartMode::HandsOn;
+    let mut rig = Rig::new(&c, &s);
+    for _ in 0..300 {
+        rig.step(|_| {});
+    }
+    // Joint 4 (index 3) drifts towards its lower limit at 0.3 rad/s (as if the arm were pushed).
+    let lower = model.limits[3].lower;
+    let mut offset = 0.0;
+    let mut stopped_at = None;
+    for _ in 0..3000 {
+        offset += 3e-4;
+        let mut q3 = 0.0;
+        rig.step(|s| {
+            s.state.q[3] -= offset;
+            s.state.qd[3] -= 0.3;
+            q3 = s.state.q[3];
+        });
+        if rig.tick.mode == Mode::SafeStop {
+            stopped_at = Some(q3);
+            break;
+        }
+    }
+    let q3 = stopped_at.expect("never stopped");
+    let first_stop = rig.events.iter().find(|(_, reaction)| reaction == "safe_stop");
+    assert_eq!(
+        first_stop.map(|(r, _)| r.as_str()),
+        Some("joint_position_limit"),
+        "{:?}",
+        rig.events
+    );
+    assert!(q3 >= lower, "stopped only at {q3} (limit {lower})");
+    assert!(q3 <= lower + 0.05 + 2e-3, "stopped too early at {q3}");
+}
+
+#[test]
+fn a_start_outside_the_joint_limits_is_refused_at_start_up() {
+    let s = scenario();
+    let upper = s.nominal.limits[0].upper;
+    let mut rig = Rig::new(&config(), &s);
+    rig.step(|s| s.state.q[0] = upper - 0.01);
+    assert!(rig.has("startup_joint_limit", "safe_stop"), "{:?}", rig.events);
+    assert_eq!(rig.tick.mode, Mode::SafeStop);
+}
+
+#[test]
+fn config_errors_name_the_field() {
+    let base = Path::new(".");
+    let err = DaemonConfig::from_toml_str("[safety]\ntorque_rate_nm_per_ms = -1\n", base).unwrap_err();
+    assert_eq!(err.field, "safety.torque_rate_nm_per_ms");
+    let err = DaemonConfig::from_toml_str("[controller]\nname = \"pid\"\n", base).unwrap_err();
+    assert_eq!(err.field, "controller.name");
+    assert!(err.rule.contains("ihrcc"));
+    let err = DaemonConfig::from_toml_str("[safety]\ntorque_rate = 1.0\n", base).unwrap_err();
+    assert!(err.rule.contains("unknown field `torque_rate`"), "{err}");
+    assert_eq!(err.field, "safety");
+    let err = DaemonConfig::from_toml_str("[trocar]\nmax_age_ms = 100\nstop_age_ms = 50\n", base).unwrap_err();
+    assert_eq!(err.field, "trocar.stop_age_ms");
+}

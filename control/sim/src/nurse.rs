@@ -1,0 +1,115 @@
+//! A nurse's hand on the elbow (001 Fig. 10, 002 Fig. 7): trapezoidal force profiles
+//! (ramp up, hold, release) applied at the elbow point, along a fixed base-frame direction or
+//! along the **swivel direction**: the elbow's velocity direction for a positive rotation of the
+//! arm plane about the shoulder→wrist axis, `û × r_E` with `û = SW/‖SW‖` and `r_E` the elbow's
+//! offset from SW (so a `SwivelPositive` push increases ψ of 002 Fig. 2).
+
+use super::plant::JointLoad;
+use nalgebra::Vector3;
+use trocar_model::{Data, FrameId, Model};
+
+/// At most this many pushes per scenario (fixed size: no allocation on the hot path).
+pub const MAX_PUSHES: usize = 8;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PushDirection {
+    /// A fixed unit vector in the base frame.
+    Fixed(Vector3<f64>),
+    SwivelPositive,
+    SwivelNegative,
+}
+
+/// One push: 0 until `start`, linear ramp to `force` over `ramp`, hold for `hold`, linear
+/// release over `release` (s, N).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Push {
+    pub start: f64,
+    pub ramp: f64,
+    pub hold: f64,
+    pub release: f64,
+    pub force: f64,
+    pub direction: PushDirection,
+}
+
+impl Push {
+    /// Force magnitude at time `t` (N).
+    pub fn magnitude(&self, t: f64) -> f64 {
+        let x = t - self.start;
+        let up = self.ramp;
+        let top = up + self.hold;
+        let end = top + self.release;
+        if x <= 0.0 || x >= end {
+            0.0
+        } else if x < up {
+            self.force * x / up
+        } else if x <= top {
+            self.force
+        } else {
+            self.force * (end - x) / self.release
+        }
+    }
+}
+
+/// The arm-plane frames the hand needs.
+#[derive(Clone, Copy, Debug)]
+pub struct NurseFrames {
+    pub shoulder: FrameId,
+    pub elbow: FrameId,
+    pub wrist: FrameId,
+    pub elbow_body: usize,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct Nurse {
+    pushes: [Option<Push>; MAX_PUSHES],
+    pub frames: NurseFrames,
+    /// Hand force of the last sub-step (N).
+    pub force: Vector3<f64>,
+}
+
+/// Unit swivel direction at the elbow (see the module doc); zero if the arm is stretched.
+pub use trocar_controllers::swivel_force::elbow_swivel_direction as swivel_direction;
+
+impl Nurse {
+    /// At most [`MAX_PUSHES`] pushes (the scenario validation checks it); extra ones are ignored.
+    pub fn new(pushes: &[Push], frames: NurseFrames) -> Self {
+        let mut arr = [None; MAX_PUSHES];
+        for (slot, p) in arr.iter_mut().zip(pushes) {
+            *slot = Some(*p);
+        }
+        Self {
+            pushes: arr,
+            frames,
+            force: Vector3::zeros(),
+        }
+    }
+
+    /// Hand force at time `t` for the arm at `data`'s kinematics; adds it to `load`.
+    pub fn apply(&mut self, t: f64, model: &Model<7>, data: &Data<7>, load: &mut JointLoad) -> Vector3<f64> {
+        self.force = Vector3::zeros();
+        if self.pushes.iter().flatten().all(|p| p.magnitude(t) == 0.0) {
+            return self.force;
+        }
+        let s = model.frame_position(data, self.frames.shoulder);
+        let e = model.frame_position(data, self.frames.elbow);
+        let w = model.frame_position(data, self.frames.wrist);
+        let mut f = Vector3::zeros();
+        for p in self.pushes.iter().flatten() {
+            let m = p.magnitude(t);
+            if m != 0.0 {
+                let dir = match p.direction {
+                    PushDirection::Fixed(d) => d,
+                    PushDirection::SwivelPositive => swivel_direction(&s, &e, &w),
+                    PushDirection::SwivelNegative => -swivel_direction(&s, &e, &w),
+                };
+                f += dir * m;
+            }
+        }
+        if f != Vector3::zeros() {
+            let jac = model.point_position_jacobian(data, Some(self.frames.elbow_body), &e);
+            load.add_point_force(&jac, &f, None);
+        }
+        self.force = f;
+        f
+    }
+}

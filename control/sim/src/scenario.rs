@@ -1,0 +1,887 @@
+//! Scenario files (TOML): robot + tool, initial configuration, trocar, wall, breathing, tissue,
+//! disturbances (nurse), reference (teleoperator), controller and gains, rates, duration, seed.
+//!
+//! Loading parses with unknown fields refused, then validates every field; each error names the
+//! field and the rule (`breathing.amplitude_m: must be ≥ 0`). The schema, with defaults, is in
+//! docs/simulator.md §Scenario files; `scenarios/*.toml` are examples.
+
+use super::breathing::{Breathing, BreathingProfile, MAX_HARMONICS};
+use super::nurse::{Push, PushDirection, MAX_PUSHES};
+use super::teleoperator::TaskPath;
+use nalgebra::{SMatrix, SVector, Vector3};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+use trocar_model::{lwr4plus, Chain, Data, LoadOptions, Model, LWR4PLUS_BASE, LWR4PLUS_TIP};
+
+/// A validation error: the dotted field path and the rule it breaks.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ScenarioError {
+    pub field: String,
+    pub message: String,
+}
+
+impl std::fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.field.is_empty() {
+            write!(f, "{}", self.message)
+        } else {
+            write!(f, "{}: {}", self.field, self.message)
+        }
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+fn err<T>(field: impl Into<String>, message: impl Into<String>) -> Result<T, ScenarioError> {
+    Err(ScenarioError {
+        field: field.into(),
+        message: message.into(),
+    })
+}
+
+fn finite(field: &str, x: f64) -> Result<(), ScenarioError> {
+    if x.is_finite() {
+        Ok(())
+    } else {
+        err(field, "must be a finite number")
+    }
+}
+
+fn non_negative(field: &str, x: f64) -> Result<(), ScenarioError> {
+    finite(field, x)?;
+    if x >= 0.0 {
+        Ok(())
+    } else {
+        err(field, format!("must be ≥ 0 (got {x})"))
+    }
+}
+
+fn positive(field: &str, x: f64) -> Result<(), ScenarioError> {
+    finite(field, x)?;
+    if x > 0.0 {
+        Ok(())
+    } else {
+        err(field, format!("must be > 0 (got {x})"))
+    }
+}
+
+fn finite_all(field: &str, xs: &[f64]) -> Result<(), ScenarioError> {
+    for (i, x) in xs.iter().enumerate() {
+        finite(&format!("{field}[{i}]"), *x)?;
+    }
+    Ok(())
+}
+
+fn unit_vector(field: &str, v: [f64; 3]) -> Result<Vector3<f64>, ScenarioError> {
+    finite_all(field, &v)?;
+    let v = Vector3::from(v);
+    if v.norm() < 1e-9 {
+        return err(field, "must be a non-zero vector");
+    }
+    Ok(v.normalize())
+}
+
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Rates {
+    pub control_hz: f64,
+    pub physics_hz: f64,
+    pub log_hz: f64,
+}
+
+impl Default for Rates {
+    fn default() -> Self {
+        Self {
+            control_hz: 1000.0,
+            physics_hz: 5000.0,
+            log_hz: 200.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotSpec {
+    /// `builtin:lwr4plus` or a URDF path relative to the scenario file.
+    pub urdf: String,
+    pub base: String,
+    pub tip: String,
+    pub flange: String,
+    pub q0: [f64; 7],
+    pub friction_scale: f64,
+    pub coulomb_velocity_rad_s: f64,
+    pub armature: [f64; 7],
+    pub end_stop_stiffness: f64,
+    pub end_stop_damping: f64,
+    pub saturate_torque: bool,
+    /// Plant ≠ controller model: per-link mass (and inertia) scale, payload on the tool.
+    pub mass_scale: [f64; 7],
+    pub payload_kg: f64,
+    /// Payload position in the tip frame (m).
+    pub payload_point: [f64; 3],
+}
+
+impl Default for RobotSpec {
+    fn default() -> Self {
+        Self {
+            urdf: "builtin:lwr4plus".into(),
+            base: LWR4PLUS_BASE.into(),
+            tip: LWR4PLUS_TIP.into(),
+            flange: "lwr_flange".into(),
+            q0: DEFAULT_Q0,
+            friction_scale: 0.1,
+            coulomb_velocity_rad_s: 0.01,
+            armature: [0.0; 7],
+            end_stop_stiffness: 2000.0,
+            end_stop_damping: 5.0,
+            saturate_torque: true,
+            mass_scale: [1.0; 7],
+            payload_kg: 0.0,
+            payload_point: [0.0, 0.0, -0.15],
+        }
+    }
+}
+
+/// Tool tip near the paper's r_{1f,0} = (−0.2285, 0.4835, 0.2095) m (000 Sec. 3), tool leaning
+/// ≈ 10° from vertical, elbow bent by 97° (swivel well defined), every joint ≥ 0.39 rad from its
+/// limit (docs/simulator.md §Initial configuration).
+pub const DEFAULT_Q0: [f64; 7] = [-1.13, 0.36, 0.0, -1.7, 0.0, 0.91, 0.0];
+
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct KrcSpec {
+    pub gravity: bool,
+    pub coriolis: bool,
+    pub encoder_resolution_rad: f64,
+    pub torque_noise_nm: f64,
+}
+
+impl Default for KrcSpec {
+    fn default() -> Self {
+        let d = super::krc::KrcConfig::default();
+        Self {
+            gravity: d.gravity,
+            coriolis: d.coriolis,
+            encoder_resolution_rad: d.encoder_resolution_rad,
+            torque_noise_nm: d.torque_noise_nm,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrocarSpec {
+    /// Explicit trocar position (base frame, m); default: on the shaft at `insertion_depth_m`.
+    pub position: Option<[f64; 3]>,
+    /// Distance from the tip up the shaft to the trocar at q0 (m).
+    pub insertion_depth_m: f64,
+    /// Standard deviation of the position noise of the trocar estimate given to the controller (m).
+    pub estimate_noise_m: f64,
+}
+
+impl Default for TrocarSpec {
+    fn default() -> Self {
+        Self {
+            position: None,
+            insertion_depth_m: 0.10,
+            estimate_noise_m: 0.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct WallSpec {
+    pub contact_stiffness_n_m: f64,
+    pub contact_damping_ns_m: f64,
+    pub trocar_mass_kg: f64,
+    pub tissue_stiffness_n_m: f64,
+    pub tissue_damping_ns_m: f64,
+}
+
+impl Default for WallSpec {
+    fn default() -> Self {
+        let d = super::wall::WallConfig::default();
+        Self {
+            contact_stiffness_n_m: d.contact_stiffness,
+            contact_damping_ns_m: d.contact_damping,
+            trocar_mass_kg: d.trocar_mass,
+            tissue_stiffness_n_m: d.tissue_stiffness,
+            tissue_damping_ns_m: d.tissue_damping,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct BreathingSpec {
+    /// `none`, `sine`, `lujan` or `harmonics`.
+    pub profile: String,
+    pub amplitude_m: f64,
+    pub frequency_hz: f64,
+    pub period_s: f64,
+    pub exponent: u32,
+    pub axis: [f64; 3],
+    /// `[[amplitude_m, phase_rad], …]` of harmonics 1, 2, … (profile `harmonics`).
+    pub harmonics: Vec<[f64; 2]>,
+}
+
+impl Default for BreathingSpec {
+    fn default() -> Self {
+        Self {
+            profile: "none".into(),
+            amplitude_m: 0.0,
+            frequency_hz: 0.25,
+            period_s: 4.0,
+            exponent: 2,
+            axis: [0.0, 0.0, 1.0],
+            harmonics: Vec::new(),
+        }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct TissueSpec {
+    /// A point of the plane (m); default: `depth_below_tip_m` below the initial tip along −normal
+    /// (negative: the plane is above the tip, i.e. the tip starts pressed into the tissue).
+    pub point: Option<[f64; 3]>,
+    pub depth_below_tip_m: f64,
+    pub normal: [f64; 3],
+    pub stiffness_n_m: f64,
+    pub damping_ns_m: f64,
+}
+
+impl Default for TissueSpec {
+    fn default() -> Self {
+        Self {
+            point: None,
+            depth_below_tip_m: 0.01,
+            normal: [0.0, 0.0, 1.0],
+            stiffness_n_m: 500.0,
+            damping_ns_m: 5.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(untagged)]
+pub enum DirectionSpec {
+    Named(String),
+    Vector([f64; 3]),
+}
+
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PushSpec {
+    pub start_s: f64,
+    #[serde(default = "one")]
+    pub ramp_s: f64,
+    #[serde(default = "one")]
+    pub hold_s: f64,
+    #[serde(default = "one")]
+    pub release_s: f64,
+    pub force_n: f64,
+    /// `"swivel+"`, `"swivel-"` or a base-frame vector.
+    pub direction: DirectionSpec,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReferenceSpec {
+    /// `fixed`, `line`, `sine_sweep`, `helix`, `half_ellipse`, `sine`, `triangle`.
+    pub path: String,
+    pub velocity_m_s: [f64; 3],
+    pub speed_m_s: f64,
+    pub amplitude_m: f64,
+    pub frequency_hz: f64,
+    pub radius_m: f64,
+    pub radius_rate_m_s: f64,
+    pub climb_m_s: f64,
+    pub width_m: f64,
+    pub height_m: f64,
+    pub period_s: f64,
+    pub waves: f64,
+    /// Motion scale σ (slave/master) and master→slave rotation (URDF rpy, rad).
+    pub scale: f64,
+    pub rotation_rpy: [f64; 3],
+    pub anchor_offset_m: [f64; 3],
+    /// Interpolation gain k₀ of 001 eq. 15 (1/s).
+    pub k0: f64,
+    pub hold_after_s: Option<f64>,
+}
+
+impl Default for ReferenceSpec {
+    fn default() -> Self {
+        Self {
+            path: "fixed".into(),
+            velocity_m_s: [0.013, 0.1, 0.0095],
+            speed_m_s: 0.1,
+            amplitude_m: 0.05,
+            frequency_hz: 2.0,
+            radius_m: 0.025,
+            radius_rate_m_s: 0.02,
+            climb_m_s: 0.02,
+            width_m: 0.15,
+            height_m: 0.08,
+            period_s: 10.0,
+            waves: 1.5,
+            scale: 1.0,
+            rotation_rpy: [0.0; 3],
+            anchor_offset_m: [0.0; 3],
+            k0: 0.1,
+            hold_after_s: None,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct SwivelSpec {
+    /// Safe band [ψ_minf, ψ_maxf] (rad); default ψ(q0) ∓ 0.35.
+    pub band_min_rad: Option<f64>,
+    pub band_max_rad: Option<f64>,
+}
+
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct LimitsSpec {
+    /// Thresholds that count a safety event (they do not stop the run).
+    pub tip_error_m: f64,
+    pub rcm_error_m: f64,
+    pub wall_force_n: f64,
+}
+
+impl Default for LimitsSpec {
+    fn default() -> Self {
+        Self {
+            tip_error_m: 0.02,
+            rcm_error_m: 0.01,
+            wall_force_n: 10.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerSpec {
+    pub name: String,
+    /// Free-form gains, interpreted by the controller named.
+    pub gains: toml::Table,
+}
+
+impl Default for ControllerSpec {
+    fn default() -> Self {
+        Self {
+            name: "joint-pd-gravity".into(),
+            gains: toml::Table::new(),
+        }
+    }
+}
+
+/// The file as written (after defaults).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioSpec {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    pub duration_s: f64,
+    #[serde(default)]
+    pub seed: u64,
+    #[serde(default)]
+    pub rates: Rates,
+    #[serde(default)]
+    pub robot: RobotSpec,
+    #[serde(default)]
+    pub krc: KrcSpec,
+    #[serde(default)]
+    pub trocar: TrocarSpec,
+    #[serde(default)]
+    pub wall: WallSpec,
+    #[serde(default)]
+    pub breathing: BreathingSpec,
+    pub tissue: Option<TissueSpec>,
+    #[serde(default)]
+    pub nurse: Vec<PushSpec>,
+    #[serde(default)]
+    pub reference: ReferenceSpec,
+    #[serde(default)]
+    pub swivel: SwivelSpec,
+    #[serde(default)]
+    pub limits: LimitsSpec,
+    #[serde(default)]
+    pub controller: ControllerSpec,
+}
+
+/// A validated scenario: the spec, its source folder, and the typed pieces the world is built of.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub spec: ScenarioSpec,
+    /// The TOML text it was loaded from (copied into the run folder).
+    pub source: String,
+    pub base_dir: PathBuf,
+    /// The controller's (and KRC's) nominal model and the plant's perturbed one.
+    pub nominal: Model<7>,
+    pub plant_model: Model<7>,
+    pub breathing: Breathing,
+    pub pushes: Vec<Push>,
+    pub path: TaskPath,
+    /// Physics sub-steps per control cycle and control cycles per log sample.
+    pub substeps: u32,
+    pub log_every: u32,
+    /// Stiffest-mode estimate at q0 (rad/s) and what it comes from (docs/simulator.md).
+    pub stiffest_mode: (f64, String),
+}
+
+/// Safety factor on the symplectic-Euler limit ω h < 2: validation asks ω h ≤ 1, because the
+/// estimate is taken at q0 and the crossing point and configuration change during a run.
+pub const STABILITY_MARGIN: f64 = 0.5;
+
+impl Scenario {
+    /// The tool tip at the scenario's initial joint angles (the nominal model).
+    pub fn initial_tip(&self) -> nalgebra::Vector3<f64> {
+        let mut data = trocar_model::Data::<7>::new();
+        self.nominal
+            .forward_kinematics(&mut data, &nalgebra::SVector::<f64, 7>::from(self.spec.robot.q0));
+        self.nominal.frame_position(&data, self.nominal.tip_frame())
+    }
+
+    pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+            field: String::new(),
+            message: format!("cannot read scenario {}: {e}", path.display()),
+        })?;
+        let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        Self::from_toml_str(&text, &dir)
+    }
+
+    /// Parse and validate; `base_dir` resolves relative URDF paths.
+    pub fn from_toml_str(text: &str, base_dir: &Path) -> Result<Self, ScenarioError> {
+        let spec: ScenarioSpec = toml::from_str(text).map_err(|e| ScenarioError {
+            field: String::new(),
+            message: format!("invalid scenario TOML: {}", e.to_string().trim_end()),
+        })?;
+        Self::from_spec(spec, text.to_string(), base_dir)
+    }
+
+    pub fn from_spec(spec: ScenarioSpec, source: String, base_dir: &Path) -> Result<Self, ScenarioError> {
+        if spec.name.trim().is_empty() {
+            return err("name", "must not be empty");
+        }
+        positive("duration_s", spec.duration_s)?;
+        let (substeps, log_every) = validate_rates(&spec.rates)?;
+        let (nominal, plant_model) = build_models(&spec.robot, base_dir)?;
+        validate_robot(&spec.robot, &nominal)?;
+        validate_krc(&spec.krc)?;
+        validate_trocar(&spec.trocar)?;
+        validate_wall(&spec.wall)?;
+        let breathing = build_breathing(&spec.breathing)?;
+        if let Some(t) = &spec.tissue {
+            validate_tissue(t)?;
+        }
+        let pushes = build_pushes(&spec.nurse)?;
+        let path = build_path(&spec.reference)?;
+        validate_band_and_limits(&spec)?;
+        if spec.controller.name.trim().is_empty() {
+            return err("controller.name", "must not be empty");
+        }
+        let mut s = Scenario {
+            spec,
+            source,
+            base_dir: base_dir.to_path_buf(),
+            nominal,
+            plant_model,
+            breathing,
+            pushes,
+            path,
+            substeps,
+            log_every,
+            stiffest_mode: (0.0, String::new()),
+        };
+        s.stiffest_mode = s.check_stability()?;
+        Ok(s)
+    }
+
+    /// Initial trocar position (explicit, or on the shaft at the insertion depth at q0).
+    pub fn trocar_position(&self) -> Vector3<f64> {
+        if let Some(p) = self.spec.trocar.position {
+            return Vector3::from(p);
+        }
+        let mut data = Data::<7>::new();
+        let q0 = SVector::<f64, 7>::from(self.spec.robot.q0);
+        self.plant_model.forward_kinematics(&mut data, &q0);
+        let tip = self.plant_model.tip_placement(&data);
+        let axis: Vector3<f64> = tip.rot.column(2).into();
+        tip.trans - axis * self.spec.trocar.insertion_depth_m
+    }
+
+    /// ω_max h ≤ 2·[`STABILITY_MARGIN`] for the stiffest spring the plant integrates explicitly,
+    /// estimated at q0 (docs/simulator.md §Integrator).
+    fn check_stability(&self) -> Result<(f64, String), ScenarioError> {
+        let m = &self.plant_model;
+        let mut data = Data::<7>::new();
+        let q0 = SVector::<f64, 7>::from(self.spec.robot.q0);
+        let mass =
+            m.crba(&mut data, &q0) + SMatrix::<f64, 7, 7>::from_diagonal(&SVector::from(self.spec.robot.armature));
+        let Some(m_inv) = mass.try_inverse() else {
+            return err("robot.q0", "mass matrix is singular at q0");
+        };
+        let flange = m.frame_id(&self.spec.robot.flange).expect("validated");
+        let tool_body = m.frame_body(m.tip_frame()).unwrap_or(6);
+        let a = m.frame_position(&data, flange);
+        let b = m.tip_placement(&data).trans;
+        let trocar = self.trocar_position();
+        let (c, _, _, _) = super::wall::shaft_closest_point(&a, &b, &trocar);
+        let lambda_max = |p: &Vector3<f64>| {
+            let j = m.point_position_jacobian(&data, Some(tool_body), p);
+            let inv_lambda = j * m_inv * j.transpose();
+            inv_lambda.symmetric_eigenvalues().max()
+        };
+        let mobility = lambda_max(&c).max(lambda_max(&b));
+        let mut modes: Vec<(f64, String)> = vec![(
+            (self.spec.wall.contact_stiffness_n_m * mobility).sqrt(),
+            "wall.contact_stiffness_n_m".into(),
+        )];
+        if let Some(t) = &self.spec.tissue {
+            modes.push(((t.stiffness_n_m * lambda_max(&b)).sqrt(), "tissue.stiffness_n_m".into()));
+        }
+        let diag_max = (0..7).map(|i| m_inv[(i, i)]).fold(0.0, f64::max);
+        modes.push((
+            (self.spec.robot.end_stop_stiffness * diag_max).sqrt(),
+            "robot.end_stop_stiffness".into(),
+        ));
+        let (omega, source) = modes
+            .into_iter()
+            .fold((0.0, String::new()), |best, m| if m.0 > best.0 { m } else { best });
+        let h = 1.0 / self.spec.rates.physics_hz;
+        if omega * h > 2.0 * STABILITY_MARGIN {
+            return err(
+                "rates.physics_hz",
+                format!(
+                    "{} Hz is too slow for the stiffest spring ({source}: ω ≈ {omega:.0} rad/s at q0); the \
+                     semi-implicit integrator needs ω·h ≤ {:.1}, i.e. physics_hz ≥ {:.0}",
+                    self.spec.rates.physics_hz,
+                    2.0 * STABILITY_MARGIN,
+                    omega / (2.0 * STABILITY_MARGIN)
+                ),
+            );
+        }
+        Ok((omega, source))
+    }
+}
+
+fn validate_rates(r: &Rates) -> Result<(u32, u32), ScenarioError> {
+    positive("rates.control_hz", r.control_hz)?;
+    positive("rates.physics_hz", r.physics_hz)?;
+    positive("rates.log_hz", r.log_hz)?;
+    let ratio = r.physics_hz / r.control_hz;
+    if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-9 {
+        return err(
+            "rates.physics_hz",
+            format!(
+                "must be a whole multiple of rates.control_hz ({} / {})",
+                r.physics_hz, r.control_hz
+            ),
+        );
+    }
+    if r.log_hz > r.control_hz {
+        return err("rates.log_hz", "must be ≤ rates.control_hz");
+    }
+    let every = r.control_hz / r.log_hz;
+    if (every - every.round()).abs() > 1e-9 {
+        return err("rates.log_hz", "must divide rates.control_hz");
+    }
+    Ok((ratio.round() as u32, every.round() as u32))
+}
+
+fn build_models(r: &RobotSpec, base_dir: &Path) -> Result<(Model<7>, Model<7>), ScenarioError> {
+    let nominal = if r.urdf == "builtin:lwr4plus" && r.base == LWR4PLUS_BASE && r.tip == LWR4PLUS_TIP {
+        lwr4plus()
+    } else {
+        let chain = if r.urdf == "builtin:lwr4plus" {
+            Chain::from_urdf_str(trocar_model::LWR4PLUS_URDF, &r.base, &r.tip, &LoadOptions::default())
+        } else {
+            let p = base_dir.join(&r.urdf);
+            Chain::from_urdf_file(&p, &r.base, &r.tip, &LoadOptions::default())
+        };
+        chain.and_then(|c| c.to_model::<7>()).map_err(|e| ScenarioError {
+            field: "robot.urdf".into(),
+            message: format!("cannot load a 7-DoF chain {} → {}: {e}", r.base, r.tip),
+        })?
+    };
+    for (i, s) in r.mass_scale.iter().enumerate() {
+        positive(&format!("robot.mass_scale[{i}]"), *s)?;
+    }
+    non_negative("robot.payload_kg", r.payload_kg)?;
+    finite_all("robot.payload_point", &r.payload_point)?;
+    let plant = nominal.with_inertial_error(&r.mass_scale, r.payload_kg, &Vector3::from(r.payload_point));
+    Ok((nominal, plant))
+}
+
+fn validate_robot(r: &RobotSpec, model: &Model<7>) -> Result<(), ScenarioError> {
+    if model.frame_id(&r.flange).is_err() {
+        return err("robot.flange", format!("no frame named '{}' in the chain", r.flange));
+    }
+    for i in 0..7 {
+        let f = format!("robot.q0[{i}]");
+        finite(&f, r.q0[i])?;
+        let l = model.limits[i];
+        if r.q0[i] < l.lower || r.q0[i] > l.upper {
+            return err(
+                f,
+                format!("{} rad is outside the joint limits [{}, {}]", r.q0[i], l.lower, l.upper),
+            );
+        }
+        non_negative(&format!("robot.armature[{i}]"), r.armature[i])?;
+    }
+    non_negative("robot.friction_scale", r.friction_scale)?;
+    if r.friction_scale > 1.0 {
+        return err(
+            "robot.friction_scale",
+            "must be ≤ 1 (1 = the full Jubien drive-chain friction)",
+        );
+    }
+    positive("robot.coulomb_velocity_rad_s", r.coulomb_velocity_rad_s)?;
+    non_negative("robot.end_stop_stiffness", r.end_stop_stiffness)?;
+    non_negative("robot.end_stop_damping", r.end_stop_damping)?;
+    Ok(())
+}
+
+fn validate_krc(k: &KrcSpec) -> Result<(), ScenarioError> {
+    non_negative("krc.encoder_resolution_rad", k.encoder_resolution_rad)?;
+    if k.encoder_resolution_rad > 0.01 {
+        return err("krc.encoder_resolution_rad", "must be ≤ 0.01 rad");
+    }
+    non_negative("krc.torque_noise_nm", k.torque_noise_nm)
+}
+
+fn validate_trocar(t: &TrocarSpec) -> Result<(), ScenarioError> {
+    if let Some(p) = t.position {
+        finite_all("trocar.position", &p)?;
+    }
+    positive("trocar.insertion_depth_m", t.insertion_depth_m)?;
+    if t.insertion_depth_m >= 0.22 {
+        return err("trocar.insertion_depth_m", "must be shorter than the 0.22 m tool");
+    }
+    non_negative("trocar.estimate_noise_m", t.estimate_noise_m)
+}
+
+fn validate_wall(w: &WallSpec) -> Result<(), ScenarioError> {
+    non_negative("wall.contact_stiffness_n_m", w.contact_stiffness_n_m)?;
+    non_negative("wall.contact_damping_ns_m", w.contact_damping_ns_m)?;
+    positive("wall.trocar_mass_kg", w.trocar_mass_kg)?;
+    non_negative("wall.tissue_stiffness_n_m", w.tissue_stiffness_n_m)?;
+    non_negative("wall.tissue_damping_ns_m", w.tissue_damping_ns_m)
+}
+
+fn build_breathing(b: &BreathingSpec) -> Result<Breathing, ScenarioError> {
+    let axis = unit_vector("breathing.axis", b.axis)?;
+    let profile = match b.profile.as_str() {
+        "none" => BreathingProfile::None,
+        "sine" => {
+            non_negative("breathing.amplitude_m", b.amplitude_m)?;
+            positive("breathing.frequency_hz", b.frequency_hz)?;
+            BreathingProfile::Sine {
+                amplitude: b.amplitude_m,
+                frequency: b.frequency_hz,
+            }
+        }
+        "lujan" => {
+            non_negative("breathing.amplitude_m", b.amplitude_m)?;
+            positive("breathing.period_s", b.period_s)?;
+            if !(1..=6).contains(&b.exponent) {
+                return err("breathing.exponent", format!("must be in 1..=6 (got {})", b.exponent));
+            }
+            BreathingProfile::Lujan {
+                amplitude: b.amplitude_m,
+                period: b.period_s,
+                exponent: b.exponent,
+            }
+        }
+        "harmonics" => {
+            positive("breathing.period_s", b.period_s)?;
+            if b.harmonics.is_empty() || b.harmonics.len() > MAX_HARMONICS {
+                return err(
+                    "breathing.harmonics",
+                    format!("must list 1..={MAX_HARMONICS} [amplitude_m, phase_rad] pairs"),
+                );
+            }
+            let mut amplitude = [0.0; MAX_HARMONICS];
+            let mut phase = [0.0; MAX_HARMONICS];
+            for (k, h) in b.harmonics.iter().enumerate() {
+                finite_all(&format!("breathing.harmonics[{k}]"), h)?;
+                amplitude[k] = h[0];
+                phase[k] = h[1];
+            }
+            BreathingProfile::Harmonics {
+                period: b.period_s,
+                count: b.harmonics.len(),
+                amplitude,
+                phase,
+            }
+        }
+        other => {
+            return err(
+                "breathing.profile",
+                format!("unknown profile '{other}' (none, sine, lujan, harmonics)"),
+            )
+        }
+    };
+    Ok(Breathing { profile, axis })
+}
+
+fn validate_tissue(t: &TissueSpec) -> Result<(), ScenarioError> {
+    if let Some(p) = t.point {
+        finite_all("tissue.point", &p)?;
+    }
+    finite("tissue.depth_below_tip_m", t.depth_below_tip_m)?;
+    unit_vector("tissue.normal", t.normal)?;
+    non_negative("tissue.stiffness_n_m", t.stiffness_n_m)?;
+    non_negative("tissue.damping_ns_m", t.damping_ns_m)
+}
+
+fn build_pushes(specs: &[PushSpec]) -> Result<Vec<Push>, ScenarioError> {
+    if specs.len() > MAX_PUSHES {
+        return err("nurse", format!("at most {MAX_PUSHES} pushes"));
+    }
+    specs
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let f = |name: &str| format!("nurse[{i}].{name}");
+            non_negative(&f("start_s"), p.start_s)?;
+            positive(&f("ramp_s"), p.ramp_s)?;
+            non_negative(&f("hold_s"), p.hold_s)?;
+            positive(&f("release_s"), p.release_s)?;
+            non_negative(&f("force_n"), p.force_n)?;
+            let direction = match &p.direction {
+                DirectionSpec::Named(n) if n == "swivel+" => PushDirection::SwivelPositive,
+                DirectionSpec::Named(n) if n == "swivel-" => PushDirection::SwivelNegative,
+                DirectionSpec::Named(n) => {
+                    return err(
+                        f("direction"),
+                        format!("unknown direction '{n}' (swivel+, swivel- or [x, y, z])"),
+                    )
+                }
+                DirectionSpec::Vector(v) => PushDirection::Fixed(unit_vector(&f("direction"), *v)?),
+            };
+            Ok(Push {
+                start: p.start_s,
+                ramp: p.ramp_s,
+                hold: p.hold_s,
+                release: p.release_s,
+                force: p.force_n,
+                direction,
+            })
+        })
+        .collect()
+}
+
+fn build_path(r: &ReferenceSpec) -> Result<TaskPath, ScenarioError> {
+    positive("reference.scale", r.scale)?;
+    finite_all("reference.rotation_rpy", &r.rotation_rpy)?;
+    finite_all("reference.anchor_offset_m", &r.anchor_offset_m)?;
+    non_negative("reference.k0", r.k0)?;
+    if let Some(h) = r.hold_after_s {
+        non_negative("reference.hold_after_s", h)?;
+    }
+    let curve = |r: &ReferenceSpec| -> Result<(), ScenarioError> {
+        non_negative("reference.width_m", r.width_m)?;
+        non_negative("reference.height_m", r.height_m)?;
+        positive("reference.period_s", r.period_s)
+    };
+    let waves = |r: &ReferenceSpec| positive("reference.waves", r.waves);
+    Ok(match r.path.as_str() {
+        "fixed" => TaskPath::Fixed,
+        "line" => {
+            finite_all("reference.velocity_m_s", &r.velocity_m_s)?;
+            TaskPath::Line {
+                velocity: Vector3::from(r.velocity_m_s),
+            }
+        }
+        "sine_sweep" => {
+            finite("reference.speed_m_s", r.speed_m_s)?;
+            non_negative("reference.amplitude_m", r.amplitude_m)?;
+            non_negative("reference.frequency_hz", r.frequency_hz)?;
+            TaskPath::SineSweep {
+                speed: r.speed_m_s,
+                amplitude: r.amplitude_m,
+                frequency: r.frequency_hz,
+            }
+        }
+        "helix" => {
+            non_negative("reference.radius_m", r.radius_m)?;
+            finite("reference.radius_rate_m_s", r.radius_rate_m_s)?;
+            non_negative("reference.frequency_hz", r.frequency_hz)?;
+            finite("reference.climb_m_s", r.climb_m_s)?;
+            TaskPath::Helix {
+                radius: r.radius_m,
+                radius_rate: r.radius_rate_m_s,
+                frequency: r.frequency_hz,
+                climb: r.climb_m_s,
+            }
+        }
+        "half_ellipse" => {
+            curve(r)?;
+            TaskPath::HalfEllipse {
+                width: r.width_m,
+                height: r.height_m,
+                period: r.period_s,
+            }
+        }
+        "sine" => {
+            curve(r)?;
+            waves(r)?;
+            TaskPath::Sine {
+                width: r.width_m,
+                height: r.height_m,
+                period: r.period_s,
+                waves: r.waves,
+            }
+        }
+        "triangle" => {
+            curve(r)?;
+            waves(r)?;
+            TaskPath::Triangle {
+                width: r.width_m,
+                height: r.height_m,
+                period: r.period_s,
+                waves: r.waves,
+            }
+        }
+        other => {
+            return err(
+                "reference.path",
+                format!("unknown path '{other}' (fixed, line, sine_sweep, helix, half_ellipse, sine, triangle)"),
+            )
+        }
+    })
+}
+
+fn validate_band_and_limits(s: &ScenarioSpec) -> Result<(), ScenarioError> {
+    let pi = std::f64::consts::PI;
+    for (name, v) in [
+        ("swivel.band_min_rad", s.swivel.band_min_rad),
+        ("swivel.band_max_rad", s.swivel.band_max_rad),
+    ] {
+        if let Some(v) = v {
+            finite(name, v)?;
+            if v.abs() > pi {
+                return err(name, "must be in [−π, π]");
+            }
+        }
+    }
+    if let (Some(lo), Some(hi)) = (s.swivel.band_min_rad, s.swivel.band_max_rad) {
+        if lo >= hi {
+            return err("swivel.band_max_rad", "must be > swivel.band_min_rad");
+        }
+    }
+    positive("limits.tip_error_m", s.limits.tip_error_m)?;
+    positive("limits.rcm_error_m", s.limits.rcm_error_m)?;
+    positive("limits.wall_force_n", s.limits.wall_force_n)
+}

@@ -1,0 +1,267 @@
+//! The simulated world of one run: plant + KRC + abdominal wall + breathing + tissue + nurse +
+//! teleoperator, advanced one control cycle at a time. Allocation-free after construction.
+//!
+//! One cycle (period T_c, `substeps` physics steps of h = T_c / substeps):
+//! 1. [`World::observe`]: the KRC measures the plant (quantised q, velocity, torque sensor,
+//!    τ̂_ext), the teleoperator gives X_d, Ẋ_d, the vision gives the trocar; the *true* quantities
+//!    (tip, trocar, F_e, d, ψ) are stored in [`Truth`] for the metrics only.
+//! 2. The controller computes τ_cmd from what `observe` returned.
+//! 3. [`World::advance`]: τ_motor = τ_cmd + KRC compensation (zero-order hold); per sub-step the
+//!    breathing moves the trocar's rest position, the wall, tissue and hand act on the arm, the
+//!    plant and the trocar integrate.
+
+use super::breathing::Breathing;
+use super::krc::{Krc, KrcConfig, NormalSource};
+use super::nurse::{Nurse, NurseFrames};
+use super::plant::{JointLoad, Plant, PlantConfig};
+use super::scenario::{Scenario, ScenarioError};
+use super::teleoperator::Teleoperator;
+use super::tissue::Tissue;
+use super::wall::{rcm_error, Wall, WallConfig};
+use nalgebra::{SVector, Vector3};
+use trocar_controllers::interface::{ControlInputs, Joints, RobotState, SwivelBand, TrocarEstimate};
+use trocar_model::{SwivelFrames, LWR4PLUS_ELBOW, LWR4PLUS_SHOULDER, LWR4PLUS_WRIST};
+
+/// True quantities at the observation instant (never shown to the controller).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Truth {
+    pub time: f64,
+    pub tip: Vector3<f64>,
+    pub desired_tip: Vector3<f64>,
+    pub trocar: Vector3<f64>,
+    /// Tip error ‖E_X‖ = ‖X_d − X‖ (m).
+    pub tip_error: f64,
+    /// RCM error d (001 eq. 26) from the true trocar to the shaft line (m).
+    pub rcm_error: f64,
+    /// Wall force on the tool F_e (N), hand force (N), tissue force (N).
+    pub wall_force: Vector3<f64>,
+    pub hand_force: Vector3<f64>,
+    pub tissue_force: Vector3<f64>,
+    pub swivel: f64,
+    pub q: Joints,
+    pub qd: Joints,
+    pub out_of_trocar: bool,
+}
+
+pub struct World {
+    pub plant: Plant,
+    pub krc: Krc,
+    pub wall: Wall,
+    pub breathing: Breathing,
+    pub tissue: Option<Tissue>,
+    pub nurse: Nurse,
+    pub teleop: Teleoperator,
+    pub swivel_band: SwivelBand,
+    swivel_frames: SwivelFrames,
+    trocar_rest0: Vector3<f64>,
+    trocar_noise_m: f64,
+    trocar_noise: NormalSource,
+    control_dt: f64,
+    substeps: u32,
+    cycle: u64,
+    time: f64,
+    tau_motor: Joints,
+    pub truth: Truth,
+    /// Per-cycle flags of the last [`World::advance`].
+    pub torque_saturated: bool,
+    pub end_stop: bool,
+}
+
+impl World {
+    pub fn new(s: &Scenario) -> Result<Self, ScenarioError> {
+        let spec = &s.spec;
+        let r = &spec.robot;
+        let q0 = SVector::<f64, 7>::from(r.q0);
+        let plant_config = PlantConfig {
+            physics_hz: spec.rates.physics_hz,
+            friction_scale: r.friction_scale,
+            coulomb_velocity: r.coulomb_velocity_rad_s,
+            armature: SVector::from(r.armature),
+            end_stop_stiffness: r.end_stop_stiffness,
+            end_stop_damping: r.end_stop_damping,
+            saturate_torque: r.saturate_torque,
+        };
+        let bad_frame = |e: trocar_model::ModelError| ScenarioError {
+            field: "robot".into(),
+            message: e.to_string(),
+        };
+        let mut plant = Plant::new(s.plant_model.clone(), &r.flange, plant_config, q0).map_err(bad_frame)?;
+        let control_dt = 1.0 / spec.rates.control_hz;
+        let krc = Krc::new(
+            s.nominal.clone(),
+            KrcConfig {
+                gravity: spec.krc.gravity,
+                coriolis: spec.krc.coriolis,
+                encoder_resolution_rad: spec.krc.encoder_resolution_rad,
+                torque_noise_nm: spec.krc.torque_noise_nm,
+            },
+            control_dt,
+            spec.seed,
+        );
+        let trocar = s.trocar_position();
+        let w = &spec.wall;
+        let wall = Wall::new(
+            WallConfig {
+                contact_stiffness: w.contact_stiffness_n_m,
+                contact_damping: w.contact_damping_ns_m,
+                trocar_mass: w.trocar_mass_kg,
+                tissue_stiffness: w.tissue_stiffness_n_m,
+                tissue_damping: w.tissue_damping_ns_m,
+            },
+            trocar,
+        );
+        plant.update_kinematics();
+        let (_, tip0) = plant.shaft_ends();
+        let tissue = spec.tissue.as_ref().map(|t| {
+            let normal = Vector3::from(t.normal).normalize();
+            let point = t
+                .point
+                .map(Vector3::from)
+                .unwrap_or(tip0 - normal * t.depth_below_tip_m);
+            Tissue::new(point, normal, t.stiffness_n_m, t.damping_ns_m)
+        });
+        let m = &plant.model;
+        let swivel_frames = m
+            .swivel_frames(LWR4PLUS_SHOULDER, LWR4PLUS_ELBOW, LWR4PLUS_WRIST)
+            .map_err(bad_frame)?;
+        let elbow_body = m.frame_body(swivel_frames.elbow).unwrap_or(3);
+        let nurse = Nurse::new(
+            &s.pushes,
+            NurseFrames {
+                shoulder: swivel_frames.shoulder,
+                elbow: swivel_frames.elbow,
+                wrist: swivel_frames.wrist,
+                elbow_body,
+            },
+        );
+        let psi0 = m.swivel(&plant.data, &swivel_frames).angle;
+        let swivel_band = SwivelBand {
+            min: spec.swivel.band_min_rad.unwrap_or(psi0 - 0.35),
+            max: spec.swivel.band_max_rad.unwrap_or(psi0 + 0.35),
+        };
+        let rf = &spec.reference;
+        let rotation = trocar_model::spatial::rotation_from_rpy(rf.rotation_rpy);
+        let teleop = Teleoperator::new(
+            s.path,
+            rf.scale,
+            rotation,
+            tip0 + Vector3::from(rf.anchor_offset_m),
+            rf.k0,
+            rf.hold_after_s.unwrap_or(f64::INFINITY),
+            tip0,
+        );
+        Ok(Self {
+            plant,
+            krc,
+            wall,
+            breathing: s.breathing,
+            tissue,
+            nurse,
+            teleop,
+            swivel_band,
+            swivel_frames,
+            trocar_rest0: trocar,
+            trocar_noise_m: spec.trocar.estimate_noise_m,
+            // A separate stream, so the trocar noise does not shift the torque-sensor noise.
+            trocar_noise: NormalSource::new(spec.seed ^ 0x7a0c_a12e_5eed_0001),
+            control_dt,
+            substeps: s.substeps,
+            cycle: 0,
+            time: 0.0,
+            tau_motor: Joints::zeros(),
+            truth: Truth::default(),
+            torque_saturated: false,
+            end_stop: false,
+        })
+    }
+
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    pub fn control_dt(&self) -> f64 {
+        self.control_dt
+    }
+
+    /// Measurements and task inputs at the current instant (and the truth, for the metrics).
+    pub fn observe(&mut self) -> (RobotState, ControlInputs) {
+        let state = self.krc.measure(self.time, &self.plant.q);
+        let mut trocar = self.wall.position;
+        if self.trocar_noise_m > 0.0 {
+            for i in 0..3 {
+                trocar[i] += self.trocar_noise_m * self.trocar_noise.sample();
+            }
+        }
+        let inputs = ControlInputs {
+            tip_position: self.teleop.desired,
+            tip_velocity: self.teleop.desired_velocity,
+            trocar: TrocarEstimate {
+                position: trocar,
+                velocity: self.wall.velocity,
+            },
+            swivel_band: self.swivel_band,
+            dt: self.control_dt,
+        };
+        self.update_truth();
+        (state, inputs)
+    }
+
+    fn update_truth(&mut self) {
+        let p = &mut self.plant;
+        p.update_kinematics();
+        let (flange, tip) = p.shaft_ends();
+        let axis = (tip - flange).normalize();
+        let swivel = p.model.swivel(&p.data, &self.swivel_frames).angle;
+        self.truth = Truth {
+            time: self.time,
+            tip,
+            desired_tip: self.teleop.desired,
+            trocar: self.wall.position,
+            tip_error: (self.teleop.desired - tip).norm(),
+            rcm_error: rcm_error(&self.wall.position, &tip, &axis),
+            wall_force: self.wall.contact.force,
+            hand_force: self.nurse.force,
+            tissue_force: self.tissue.map(|t| t.force).unwrap_or_default(),
+            swivel,
+            q: p.q,
+            qd: p.qd,
+            out_of_trocar: self.wall.contact.out_of_trocar,
+        };
+    }
+
+    /// The motor torque applied in the last cycle (τ_cmd + KRC compensation, before saturation).
+    pub fn tau_motor(&self) -> Joints {
+        self.tau_motor
+    }
+
+    /// Apply `tau_cmd` (FRI addJntTrq) for one control cycle.
+    pub fn advance(&mut self, tau_cmd: &Joints) {
+        self.tau_motor = self.krc.motor_torque(tau_cmd);
+        self.plant.clear_flags();
+        let h = self.plant.dt();
+        for k in 0..self.substeps {
+            let t = self.time + f64::from(k) * h;
+            let (rest, rest_velocity) = self.breathing.rest(&self.trocar_rest0, t);
+            self.wall.set_rest(rest, rest_velocity);
+            let (wall, tissue, nurse) = (&mut self.wall, &mut self.tissue, &mut self.nurse);
+            let (flange, tool_body) = (self.plant.flange, self.plant.tool_body);
+            self.plant.substep(&self.tau_motor, |model, data, _q, qd| {
+                let mut load = JointLoad::zero();
+                wall.apply(model, data, qd, flange, tool_body, &mut load);
+                if let Some(tissue) = tissue.as_mut() {
+                    tissue.apply(model, data, qd, tool_body, &mut load);
+                }
+                nurse.apply(t, model, data, &mut load);
+                load
+            });
+            self.wall.integrate(h);
+            self.krc.record_joint_torque(&self.plant.tau_joint);
+        }
+        self.torque_saturated = self.plant.flags.torque_saturated;
+        self.end_stop = self.plant.flags.end_stop;
+        self.teleop.advance(self.time, self.control_dt);
+        // From the cycle count, so long runs do not accumulate rounding.
+        self.cycle += 1;
+        self.time = self.cycle as f64 * self.control_dt;
+    }
+}

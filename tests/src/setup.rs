@@ -1,0 +1,276 @@
+//! The pipeline's run folder: every file the three processes read, written before they start,
+//! so a run can be inspected and repeated by hand (`daemon.toml`, `vision/vision.toml`,
+//! `transport.toml`, `scenario.toml`, and for UDP a fresh pre-shared key `psk.hex`).
+
+use super::rig::{PathSpec, Rig, CAMERA_YAML};
+use anyhow::{bail, Context, Result};
+use rand::RngCore;
+use std::path::{Path, PathBuf};
+use trocar_daemon::config::{Backend, DaemonConfig, OperatorSource, StartMode, TrocarSource};
+use trocar_shared::{MessageKind, TransportKind};
+use trocar_sim::Scenario;
+
+/// The shipped world of the demo (scenarios/pipeline.toml).
+pub const PIPELINE_SCENARIO: &str = include_str!("../../scenarios/pipeline.toml");
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TransportChoice {
+    /// Shared memory on this machine.
+    Iceoryx2,
+    /// HMAC-authenticated UDP on 127.0.0.1, as if vision ran on a second machine.
+    Udp,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct PipelineOptions {
+    /// Run folder (created; an earlier demo run folder there is replaced).
+    pub out: PathBuf,
+    pub transport: TransportChoice,
+    /// Length of the daemon's run (s).
+    pub duration_s: f64,
+    /// Teleop controller (None: the scenario's `[controller]`, with its gains).
+    pub controller: Option<String>,
+    /// Scenario TOML text (the plant and the trocar); relative paths in it resolve against `.`.
+    #[serde(skip)]
+    pub scenario_toml: String,
+    /// Camera frame rate (fps).
+    pub camera_fps: f64,
+    /// The AR task path vision publishes and the operator traces.
+    pub task: PathSpec,
+    /// Seconds per pass along the AR path.
+    pub path_period_s: f64,
+    /// The simulated KRC switches to command mode after this long (s).
+    pub command_after_s: f64,
+    /// iceoryx2 service prefix (unique per run so parallel runs do not meet).
+    pub iox_prefix: String,
+    /// Trocar estimate older than this: FreezeTrocar; older than `trocar_stop_age_ms`: SafeStop.
+    pub trocar_max_age_ms: f64,
+    pub trocar_stop_age_ms: f64,
+    /// SCHED_FIFO priority for the daemon's loop and the simulated KRC (None: normal
+    /// scheduling); warned about, not fatal, where not permitted.
+    pub fifo_priority: Option<i32>,
+    /// UDP only: vision sends its trocar estimates to this port instead of the daemon's (a
+    /// test's relay in the middle, `tests/pipeline_udp_attacks.rs`).
+    pub vision_trocar_port: Option<u16>,
+}
+
+impl PipelineOptions {
+    pub fn new(out: PathBuf, transport: TransportChoice) -> Self {
+        PipelineOptions {
+            out,
+            transport,
+            duration_s: 30.0,
+            controller: None,
+            scenario_toml: PIPELINE_SCENARIO.to_string(),
+            camera_fps: 30.0,
+            task: PathSpec::HalfEllipse,
+            path_period_s: 10.0,
+            command_after_s: 2.0,
+            iox_prefix: format!("trocar-demo-{}", std::process::id()),
+            trocar_max_age_ms: 100.0,
+            trocar_stop_age_ms: 500.0,
+            vision_trocar_port: None,
+            fifo_priority: None,
+        }
+    }
+}
+
+/// The written run folder.
+#[derive(Clone, Debug)]
+pub struct RunFolder {
+    pub dir: PathBuf,
+    pub options: PipelineOptions,
+    pub scenario: PathBuf,
+    pub daemon_toml: PathBuf,
+    pub daemon_dir: PathBuf,
+    pub vision_toml: PathBuf,
+    pub transport_toml: PathBuf,
+    pub truth_csv: PathBuf,
+    pub sim_robot_json: PathBuf,
+    pub transport: trocar_shared::Config,
+}
+
+/// Marks a folder as a demo run folder (an existing one may be replaced).
+const MARKER: &str = "pipeline.json";
+
+impl RunFolder {
+    pub fn create(options: &PipelineOptions) -> Result<Self> {
+        let dir = options.out.clone();
+        if dir.exists() && std::fs::read_dir(&dir)?.next().is_some() {
+            if !dir.join(MARKER).is_file() {
+                bail!(
+                    "{} exists and is not a demo run folder (no {MARKER}): choose another --out",
+                    dir.display()
+                );
+            }
+            std::fs::remove_dir_all(&dir).with_context(|| format!("replace {}", dir.display()))?;
+        }
+        std::fs::create_dir_all(dir.join("vision"))?;
+        let dir = dir.canonicalize()?;
+        std::fs::write(dir.join(MARKER), serde_json::to_string_pretty(options)?)?;
+
+        let scenario_path = dir.join("scenario.toml");
+        std::fs::write(&scenario_path, &options.scenario_toml)?;
+        let scenario = Scenario::from_file(&scenario_path).map_err(|e| anyhow::anyhow!("scenario: {e}"))?;
+
+        let transport = transport_config(options, &dir)?;
+        let transport_toml = dir.join("transport.toml");
+        std::fs::write(&transport_toml, toml::to_string_pretty(&transport)?)?;
+
+        // The world: where the board, camera and path are (rig.rs).
+        let tip = scenario.initial_tip();
+        let rig = Rig::new(scenario.trocar_position(), tip, 0.5, 15.0);
+        let path = options.task;
+        let vision_transport = match options.vision_trocar_port {
+            Some(port) => {
+                let mut t = transport.clone();
+                t.udp.ports.set(MessageKind::TrocarEstimate, port);
+                let p = dir.join("vision").join("transport.toml");
+                std::fs::write(&p, toml::to_string_pretty(&t)?)?;
+                p
+            }
+            None => transport_toml.clone(),
+        };
+        let vision_toml = dir.join("vision").join("vision.toml");
+        std::fs::write(dir.join("vision").join("camera.yaml"), CAMERA_YAML)?;
+        std::fs::write(
+            &vision_toml,
+            rig.vision_toml(
+                &path_str(&vision_transport),
+                &format!("{}-world", options.iox_prefix),
+                options.camera_fps,
+                &path,
+                (options.duration_s / 6.0).max(0.5),
+            ),
+        )?;
+
+        let daemon_dir = dir.join("daemon");
+        let daemon = daemon_config(options, &scenario, &scenario_path, &daemon_dir, &transport)?;
+        let daemon_toml = dir.join("daemon.toml");
+        std::fs::write(&daemon_toml, daemon.to_toml())?;
+        Ok(RunFolder {
+            truth_csv: dir.join("truth.csv"),
+            sim_robot_json: dir.join("sim-robot.json"),
+            dir,
+            options: options.clone(),
+            scenario: scenario_path,
+            daemon_toml,
+            daemon_dir,
+            vision_toml,
+            transport_toml,
+            transport,
+        })
+    }
+
+    /// `trocar-control sim-robot …` for a daemon listening on `fri_port`.
+    pub fn sim_robot_args(&self, fri_port: u16) -> Vec<String> {
+        let o = &self.options;
+        let mut args = vec![
+            "sim-robot".into(),
+            "--scenario".into(),
+            path_str(&self.scenario),
+            "--remote".into(),
+            format!("127.0.0.1:{fri_port}"),
+            "--command-after-s".into(),
+            o.command_after_s.to_string(),
+            // The world the synthetic camera renders: the true trocar, always local iceoryx2.
+            "--publish-trocar-hz".into(),
+            "500".into(),
+            "--iox-prefix".into(),
+            format!("{}-world", o.iox_prefix),
+            "--truth-csv".into(),
+            path_str(&self.truth_csv),
+            "--report".into(),
+            path_str(&self.sim_robot_json),
+        ];
+        if let Some(p) = o.fifo_priority {
+            args.extend(["--fifo-priority".into(), p.to_string()]);
+        }
+        args
+    }
+}
+
+fn path_str(p: &Path) -> String {
+    p.display().to_string()
+}
+
+fn transport_config(options: &PipelineOptions, dir: &Path) -> Result<trocar_shared::Config> {
+    let mut t = trocar_shared::Config::default();
+    t.iceoryx2.service_prefix = options.iox_prefix.clone();
+    if options.transport == TransportChoice::Udp {
+        t.transport = TransportKind::Udp;
+        // Free ports on loopback, one per message type (bound, read, released).
+        let sockets: Vec<std::net::UdpSocket> = (0..MessageKind::ALL.len())
+            .map(|_| std::net::UdpSocket::bind("127.0.0.1:0"))
+            .collect::<std::io::Result<_>>()?;
+        for (kind, s) in MessageKind::ALL.iter().zip(&sockets) {
+            t.udp.ports.set(*kind, s.local_addr()?.port());
+        }
+        let mut key = [0u8; 32];
+        rand::rng().fill_bytes(&mut key);
+        let hex: String = key.iter().map(|b| format!("{b:02x}")).collect();
+        let key_path = dir.join("psk.hex");
+        std::fs::write(&key_path, hex + "\n")?;
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            std::fs::set_permissions(&key_path, std::fs::Permissions::from_mode(0o600))?;
+        }
+        t.udp.key_file = Some(key_path);
+    }
+    t.validate().map_err(|e| anyhow::anyhow!("transport: {e}"))?;
+    Ok(t)
+}
+
+fn daemon_config(
+    options: &PipelineOptions,
+    scenario: &Scenario,
+    scenario_path: &Path,
+    run_dir: &Path,
+    transport: &trocar_shared::Config,
+) -> Result<DaemonConfig> {
+    let mut c = DaemonConfig::default();
+    c.robot.backend = Backend::Fri;
+    c.robot.fri_bind = "127.0.0.1:0".into();
+    c.robot.scenario = scenario_path.to_path_buf();
+    // A shared 2-core machine stalls processes for up to ~150 ms; a real KRC link would use 10.
+    c.robot.comm_timeout_ms = 250.0;
+    let spec = &scenario.spec.controller;
+    match &options.controller {
+        Some(name) if *name != spec.name => {
+            c.controller.name = name.clone();
+            c.controller.gains = None;
+        }
+        _ => {
+            c.controller.name = spec.name.clone();
+            c.controller.gains = (!spec.gains.is_empty()).then(|| spec.gains.clone());
+        }
+    }
+    c.operator.source = OperatorSource::VisionPath;
+    c.operator.path_id = 1;
+    c.operator.path_period_s = options.path_period_s;
+    c.trocar.source = TrocarSource::Transport;
+    c.trocar.max_age_ms = options.trocar_max_age_ms;
+    c.trocar.stop_age_ms = options.trocar_stop_age_ms;
+    c.start.mode = StartMode::Teleop;
+    c.rt.fifo_priority = options.fifo_priority;
+    c.run.dir = run_dir.to_path_buf();
+    c.run.duration_s = Some(options.duration_s);
+    c.transport = transport.clone();
+    c.validate().map_err(|e| anyhow::anyhow!("daemon config: {e}"))?;
+    Ok(c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_demo_runs_the_stiff_ihrcc_of_the_results() {
+        let scenario = Scenario::from_toml_str(PIPELINE_SCENARIO, Path::new(".")).unwrap();
+        let stiff: toml::Table = trocar_control::reproduce::IHRCC_STIFF.parse().unwrap();
+        assert_eq!(scenario.spec.controller.name, "ihrcc");
+        assert_eq!(scenario.spec.controller.gains, stiff);
+    }
+}
