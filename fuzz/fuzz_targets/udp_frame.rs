@@ -10,7 +10,8 @@ use std::net::SocketAddr;
 use libfuzzer_sys::fuzz_target;
 use trocar_shared::frame::{FrameCodec, HEADER_LEN};
 use trocar_shared::messages::encode;
-use trocar_shared::udp::FrameFilter;
+use trocar_shared::replay::FrameClock;
+use trocar_shared::udp::{FrameFilter, Now};
 use trocar_shared::{with_message_type, Message, MessageKind};
 
 const KEY: [u8; 32] = *b"fuzz-key-fuzz-key-fuzz-key-fuzz!";
@@ -21,11 +22,17 @@ fn check<T: Message>(keyed: bool, datagram: &[u8]) {
     } else {
         FrameCodec::unauthenticated()
     };
-    let mut filter = FrameFilter::<T>::new(codec);
+    // Wall-clock rules off: arbitrary sequences must reach decode and validate (the rules
+    // themselves are a comparison, unit-tested in `replay.rs`).
+    let mut filter = FrameFilter::<T>::new(codec, FrameClock::disabled());
+    let now = Now {
+        monotonic_ns: 0,
+        wall_us: 0,
+    };
     let from = SocketAddr::from(([127, 0, 0, 1], 9));
     // Twice: the second time exercises the replay window with a committed sender.
     for _ in 0..2 {
-        if let Ok((header, msg)) = filter.accept(datagram, from, 0) {
+        if let Ok((header, msg)) = filter.accept(datagram, from, now) {
             assert!(msg.validate().is_ok());
             let mut buf = [0u8; trocar_shared::messages::MAX_PAYLOAD_LEN];
             let n = encode(&msg, &mut buf).unwrap();

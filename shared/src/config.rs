@@ -9,7 +9,14 @@
 //! [udp]
 //! bind_address = "127.0.0.1"        # where subscribers listen
 //! peer_address = "127.0.0.1"        # where publishers send
-//! key_file = "/etc/trocar/psk.hex"  # optional; omit for unauthenticated frames
+//! max_clock_offset_ms = 500         # frame sequence (sender wall clock) vs. ours
+//! key_file = "/etc/trocar/shared.key"  # optional shortcut: vision + telemetry only
+//!
+//! [udp.keys]                        # one key file per message family (crate::keys), mode 0600
+//! command = "/etc/trocar/command.key"      # Command, Reply
+//! master = "/etc/trocar/master.key"        # MasterState
+//! vision = "/etc/trocar/vision.key"        # TrocarEstimate, TaskPath
+//! telemetry = "/etc/trocar/telemetry.key"  # ControlTelemetry
 //!
 //! [udp.ports]                       # one port per message type
 //! trocar_estimate = 47101
@@ -23,6 +30,7 @@
 //! ```
 //!
 //! Every section and key has a default (below), so an empty file is a valid local config.
+//! Without any key, UDP is unauthenticated and allowed on loopback only.
 //! Unknown keys are errors (`deny_unknown_fields`): a typo must not silently fall back to a
 //! default in a surgical setup.
 
@@ -32,6 +40,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::frame::MIN_KEY_LEN;
+use crate::keys::Family;
 use crate::messages::MessageKind;
 use crate::staleness::AgeLimit;
 
@@ -105,12 +114,64 @@ pub struct UdpConfig {
     pub bind_address: String,
     /// Address publishers send to.
     pub peer_address: String,
-    /// Pre-shared key file (hex or raw, ≥ 32 bytes). Relative paths are relative to the
-    /// working directory. Absent = unauthenticated frames.
+    /// Shortcut: one pre-shared key file for the `vision` and `telemetry` families when
+    /// `[udp.keys]` has no entry for them. Never used for `command` or `master` (a port of
+    /// those with only this key is refused): the file sits on the vision PC, and its holder
+    /// must not be able to steer the arm.
     pub key_file: Option<PathBuf>,
+    /// One key file per message family.
+    pub keys: KeyFiles,
+    /// Largest accepted difference between a frame's sequence (the sender's wall clock, µs)
+    /// and this machine's wall clock, ms (1..=60000). Covers the clock offset between the two
+    /// PCs plus the network delay; see `crate::replay`.
+    pub max_clock_offset_ms: u64,
     /// One port per message type.
     pub ports: PerMessage<u16>,
 }
+
+/// `[udp.keys]`: a pre-shared key file per message family ([`Family`]); hex if the file is only
+/// hex digits, else raw bytes; at least 32 bytes; readable by its owner only. Relative paths
+/// are relative to the working directory.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct KeyFiles {
+    /// `Command` (UI → control) and `Reply` (control → UI).
+    pub command: Option<PathBuf>,
+    /// `MasterState` (haptic master → control).
+    pub master: Option<PathBuf>,
+    /// `TrocarEstimate` and `TaskPath` (vision → control).
+    pub vision: Option<PathBuf>,
+    /// `ControlTelemetry` (control → vision and tools).
+    pub telemetry: Option<PathBuf>,
+}
+
+impl KeyFiles {
+    /// The key file configured for `family`.
+    pub fn get(&self, family: Family) -> Option<&Path> {
+        match family {
+            Family::Command => self.command.as_deref(),
+            Family::Master => self.master.as_deref(),
+            Family::Vision => self.vision.as_deref(),
+            Family::Telemetry => self.telemetry.as_deref(),
+        }
+    }
+
+    /// Set the key file of `family`.
+    pub fn set(&mut self, family: Family, path: Option<PathBuf>) {
+        let slot = match family {
+            Family::Command => &mut self.command,
+            Family::Master => &mut self.master,
+            Family::Vision => &mut self.vision,
+            Family::Telemetry => &mut self.telemetry,
+        };
+        *slot = path;
+    }
+}
+
+/// Default `udp.max_clock_offset_ms`: NTP on a LAN keeps two PCs within ~1 ms; 500 ms leaves
+/// room for a machine stalled for a few hundred ms (a shared CI box) without letting a withheld
+/// frame live long.
+pub const DEFAULT_MAX_CLOCK_OFFSET_MS: u64 = 500;
 
 impl Default for UdpConfig {
     fn default() -> Self {
@@ -118,6 +179,8 @@ impl Default for UdpConfig {
             bind_address: "127.0.0.1".into(),
             peer_address: "127.0.0.1".into(),
             key_file: None,
+            keys: KeyFiles::default(),
+            max_clock_offset_ms: DEFAULT_MAX_CLOCK_OFFSET_MS,
             ports: PerMessage {
                 trocar_estimate: 47101,
                 task_path: 47102,
@@ -296,8 +359,61 @@ impl Config {
                 format!("{name:?} is also in bridge.to_udp; a message may cross in one direction only (it would loop)"),
             ));
         }
+        if !(1..=MAX_AGE_LIMIT_MS).contains(&self.udp.max_clock_offset_ms) {
+            return Err(ConfigError::new("udp.max_clock_offset_ms", "must be 1..=60000"));
+        }
+        self.validate_keys()
+    }
+
+    /// Every configured key file loads (exists, owner-only, ≥ 32 bytes) and no two families
+    /// share a key; no keyless UDP off loopback.
+    fn validate_keys(&self) -> Result<(), ConfigError> {
+        let mut loaded: Vec<(&'static str, Vec<u8>)> = Vec::new();
         if let Some(path) = &self.udp.key_file {
-            load_key(path)?;
+            loaded.push(("udp.key_file", load_key_file(path, "udp.key_file")?));
+        }
+        for family in Family::ALL {
+            if let Some(path) = self.udp.keys.get(family) {
+                let key = load_key_file(path, family.field())?;
+                if let Some((other, _)) = loaded.iter().find(|(_, k)| *k == key) {
+                    return Err(ConfigError::new(
+                        family.field(),
+                        format!(
+                            "{}: same key as {other}; every family needs its own key (a holder of one \
+                             could otherwise sign the other's messages)",
+                            path.display()
+                        ),
+                    ));
+                }
+                loaded.push((family.field(), key));
+            }
+        }
+        let uses_udp = self.transport == TransportKind::Udp || !self.bridge.from_udp.is_empty();
+        let bind = parse_ip(&self.udp.bind_address, "udp.bind_address")?;
+        if uses_udp && loaded.is_empty() && !bind.is_loopback() {
+            return Err(ConfigError::new(
+                "udp.bind_address",
+                format!(
+                    "{bind} is not loopback and no key is configured (udp.keys, udp.key_file): \
+                     keyless UDP is refused off loopback"
+                ),
+            ));
+        }
+        // The bridge's ports are known now: check their keys at load, not at the first frame.
+        let (to_udp, from_udp) = self.bridge_kinds();
+        for kind in from_udp.iter().chain(&to_udp) {
+            self.udp_key(*kind)?;
+        }
+        for kind in &from_udp {
+            if self.udp_key(*kind)?.is_none() && !bind.is_loopback() {
+                return Err(keyless_off_loopback(*kind, "udp.bind_address", bind));
+            }
+        }
+        let peer = parse_ip(&self.udp.peer_address, "udp.peer_address")?;
+        for kind in &to_udp {
+            if self.udp_key(*kind)?.is_none() && !peer.is_loopback() {
+                return Err(keyless_off_loopback(*kind, "udp.peer_address", peer));
+            }
         }
         Ok(())
     }
@@ -319,9 +435,34 @@ impl Config {
         AgeLimit::from_ms(self.age_limits_ms.get(kind))
     }
 
-    /// The pre-shared key, if configured.
-    pub fn udp_key(&self) -> Result<Option<Vec<u8>>, ConfigError> {
-        self.udp.key_file.as_deref().map(load_key).transpose()
+    /// The pre-shared key of `kind`'s family: `[udp.keys] <family>`, else `udp.key_file` for
+    /// the families it may stand in for, else none (unauthenticated, loopback only). An error if
+    /// the family is `command` or `master` and only `udp.key_file` is set: the shortcut never
+    /// silently leaves commands unauthenticated, nor signs them with the vision PC's key.
+    pub fn udp_key(&self, kind: MessageKind) -> Result<Option<Vec<u8>>, ConfigError> {
+        let family = Family::of(kind);
+        if let Some(path) = self.udp.keys.get(family) {
+            return load_key_file(path, family.field()).map(Some);
+        }
+        match &self.udp.key_file {
+            Some(path) if family.shortcut_allowed() => load_key_file(path, "udp.key_file").map(Some),
+            Some(_) => Err(ConfigError::new(
+                family.field(),
+                format!(
+                    "required for {} frames: udp.key_file is set but is never used for the {} family \
+                     (it is shared with the vision PC, which must not be able to sign commands or \
+                     master state)",
+                    kind.name(),
+                    family.name()
+                ),
+            )),
+            None => Ok(None),
+        }
+    }
+
+    /// The largest accepted frame clock offset, µs.
+    pub fn max_clock_offset_us(&self) -> u64 {
+        self.udp.max_clock_offset_ms * 1_000
     }
 
     /// The message kinds named in `bridge.to_udp` and `bridge.from_udp`.
@@ -357,17 +498,57 @@ fn parse_ip(text: &str, field: &str) -> Result<IpAddr, ConfigError> {
         .map_err(|_| ConfigError::new(field, format!("{text:?} is not an IPv4 or IPv6 address")))
 }
 
-/// Read a pre-shared key file: hex if it contains only hex digits (surrounding whitespace
-/// ignored), raw bytes otherwise; at least [`MIN_KEY_LEN`] bytes after decoding.
+fn keyless_off_loopback(kind: MessageKind, field: &str, ip: IpAddr) -> ConfigError {
+    let family = Family::of(kind);
+    ConfigError::new(
+        family.field(),
+        format!(
+            "required for {}: {field} {ip} is not loopback, and keyless UDP is refused off loopback",
+            kind.name()
+        ),
+    )
+}
+
+/// [`load_key_file`] for `udp.key_file`.
 pub fn load_key(path: &Path) -> Result<Vec<u8>, ConfigError> {
-    const FIELD: &str = "udp.key_file";
-    let bytes = std::fs::read(path).map_err(|e| ConfigError::new(FIELD, format!("{}: {e}", path.display())))?;
+    load_key_file(path, "udp.key_file")
+}
+
+/// Read the pre-shared key file named by config field `field`: hex if it contains only hex
+/// digits (surrounding whitespace ignored), raw bytes otherwise; at least [`MIN_KEY_LEN`]
+/// bytes after decoding; refused if its group or others have any permission (mode & 0o077).
+pub fn load_key_file(path: &Path, field: &str) -> Result<Vec<u8>, ConfigError> {
+    let file = std::fs::File::open(path).map_err(|e| ConfigError::new(field, format!("{}: {e}", path.display())))?;
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = file
+            .metadata()
+            .map_err(|e| ConfigError::new(field, format!("{}: {e}", path.display())))?
+            .permissions()
+            .mode();
+        if mode & 0o077 != 0 {
+            return Err(ConfigError::new(
+                field,
+                format!(
+                    "{}: mode {:04o} gives group/others access to the key; a key file must be \
+                     readable by its owner only (mode & 0o077 == 0): chmod 600 {}",
+                    path.display(),
+                    mode & 0o7777,
+                    path.display()
+                ),
+            ));
+        }
+    }
+    let mut bytes = Vec::new();
+    std::io::Read::read_to_end(&mut &file, &mut bytes)
+        .map_err(|e| ConfigError::new(field, format!("{}: {e}", path.display())))?;
     let text = std::str::from_utf8(&bytes).map(str::trim).unwrap_or("");
     let is_hex = !text.is_empty() && text.bytes().all(|b| b.is_ascii_hexdigit());
     let key = if is_hex {
         if text.len() % 2 != 0 {
             return Err(ConfigError::new(
-                FIELD,
+                field,
                 format!("{}: hex key has an odd number of digits", path.display()),
             ));
         }
@@ -380,7 +561,7 @@ pub fn load_key(path: &Path) -> Result<Vec<u8>, ConfigError> {
     };
     if key.len() < MIN_KEY_LEN {
         return Err(ConfigError::new(
-            FIELD,
+            field,
             format!(
                 "{}: key is {} bytes ({}), must be at least {MIN_KEY_LEN}",
                 path.display(),

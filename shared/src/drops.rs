@@ -39,6 +39,19 @@ pub enum DropReason {
     /// Sequence older than the newest accepted but never seen: reordered by the network.
     /// Dropped because a "latest value" must never go backwards.
     OutOfOrder,
+    /// Authenticated, but its sequence (the sender's wall-clock µs) is from before this
+    /// subscriber started: a frame captured before a restart and replayed after it.
+    BeforeStart,
+    /// Authenticated, but its sequence is older than the receiver's wall clock minus
+    /// `udp.max_clock_offset_ms`: a delayed or replayed frame, or a sender whose clock lags.
+    Expired,
+    /// Authenticated, but its sequence is ahead of the receiver's wall clock by more than
+    /// `udp.max_clock_offset_ms`: a sender whose clock leads (accepting it would lock out
+    /// every later genuine frame until the clocks meet).
+    FromFuture,
+    /// Not verified: this receive call's HMAC budget was spent (a flood of frames with a
+    /// well-formed header). Read from the socket and counted, never hashed.
+    OverBudget,
     /// Payload bytes are not a message of the type.
     Undecodable,
     /// The message decoded but [`crate::Message::validate`] rejected it (NaN, range, code).
@@ -47,7 +60,7 @@ pub enum DropReason {
 
 impl DropReason {
     /// Every reason, in counter order.
-    pub const ALL: [DropReason; 14] = [
+    pub const ALL: [DropReason; 18] = [
         DropReason::Oversized,
         DropReason::Truncated,
         DropReason::BadMagic,
@@ -60,6 +73,10 @@ impl DropReason {
         DropReason::BadTag,
         DropReason::Replayed,
         DropReason::OutOfOrder,
+        DropReason::BeforeStart,
+        DropReason::Expired,
+        DropReason::FromFuture,
+        DropReason::OverBudget,
         DropReason::Undecodable,
         DropReason::Invalid,
     ];
@@ -79,6 +96,10 @@ impl DropReason {
             DropReason::BadTag => "bad_tag",
             DropReason::Replayed => "replayed",
             DropReason::OutOfOrder => "out_of_order",
+            DropReason::BeforeStart => "before_start",
+            DropReason::Expired => "expired",
+            DropReason::FromFuture => "from_future",
+            DropReason::OverBudget => "over_budget",
             DropReason::Undecodable => "undecodable",
             DropReason::Invalid => "invalid",
         }

@@ -7,15 +7,19 @@
 //!      5    1 message type MessageKind code
 //!      6    1 flags        bit 0 = TAGGED (a 32-byte tag follows the payload); others 0
 //!      7    1 reserved     0
-//!      8    8 sequence     per-sender frame counter (u64 LE), see `crate::replay`
+//!      8    8 sequence     sender wall-clock µs at send, strictly increasing (u64 LE),
+//!                          see `crate::replay`
 //!     16    8 timestamp    sender CLOCK_MONOTONIC ns at send (u64 LE)
 //!     24    4 payload len  bytes of payload (u32 LE), must equal the type's encoded length
 //!     28    n payload      bincode (`messages::WIRE`) of the message
-//!   28+n   32 tag          HMAC-SHA256(key, header ‖ payload), only if TAGGED
+//!   28+n   32 tag          HMAC-SHA256(K_msg, header ‖ payload), only if TAGGED
 //! ```
 //!
-//! The tag covers the header, so flags, type and sequence cannot be changed or stripped
-//! without detection. [`FrameCodec::open`] checks in the order of the table and stops at the
+//! `K_msg` is derived from the message family's key ([`crate::keys::message_key`]), so a tag
+//! made with another family's key (the vision PC's, say) never verifies on a `Command`. The
+//! tag covers the header, so flags, type and sequence cannot be changed or stripped without
+//! detection. Version 2 (this one) differs from 1 in the sequence (wall-clock µs, checked
+//! against the receiver's clock) and the per-family key; a version-1 frame is `bad_version`. [`FrameCodec::open`] checks in the order of the table and stops at the
 //! first failure, returning its [`DropReason`]; it reads only the given slice, never panics and
 //! never allocates.
 
@@ -28,7 +32,7 @@ use crate::messages::{MessageKind, MAX_PAYLOAD_LEN};
 /// The first four bytes of every frame.
 pub const MAGIC: [u8; 4] = *b"TRCR";
 /// The frame layout version this build reads and writes.
-pub const PROTOCOL_VERSION: u8 = 1;
+pub const PROTOCOL_VERSION: u8 = 2;
 /// Header length in bytes.
 pub const HEADER_LEN: usize = 28;
 /// HMAC-SHA256 tag length in bytes.
@@ -86,7 +90,17 @@ impl FrameCodec {
         FrameCodec { mac: None }
     }
 
-    /// Frames tagged with HMAC-SHA256 under `key` (at least [`MIN_KEY_LEN`] bytes).
+    /// Frames of `kind` tagged under the key derived from its family's key `family_key`
+    /// (at least [`MIN_KEY_LEN`] bytes) — what the transport uses.
+    pub fn for_message(family_key: &[u8], kind: MessageKind) -> Result<Self, KeyTooShort> {
+        if family_key.len() < MIN_KEY_LEN {
+            return Err(KeyTooShort(family_key.len()));
+        }
+        Self::with_key(&crate::keys::message_key(family_key, kind))
+    }
+
+    /// Frames tagged with HMAC-SHA256 under `key` itself (at least [`MIN_KEY_LEN`] bytes), no
+    /// derivation: for tests and tools that build frames by hand.
     pub fn with_key(key: &[u8]) -> Result<Self, KeyTooShort> {
         if key.len() < MIN_KEY_LEN {
             return Err(KeyTooShort(key.len()));
@@ -130,13 +144,33 @@ impl FrameCodec {
     }
 
     /// Check `frame` as a frame of `expected` with exactly `expected_payload_len` payload bytes;
-    /// on success return its header and payload slice.
+    /// on success return its header and payload slice. [`FrameCodec::check_header`] then
+    /// [`FrameCodec::verify_tag`].
     pub fn open<'a>(
         &self,
         frame: &'a [u8],
         expected: MessageKind,
         expected_payload_len: usize,
     ) -> Result<(FrameHeader, &'a [u8]), DropReason> {
+        let header = self.check_header(frame, expected, expected_payload_len)?;
+        self.verify_tag(frame, &header)?;
+        Ok((header, &frame[HEADER_LEN..HEADER_LEN + header.payload_len]))
+    }
+
+    /// Whether checking a frame that passed [`FrameCodec::check_header`] costs an HMAC.
+    pub fn needs_verification(&self) -> bool {
+        self.mac.is_some()
+    }
+
+    /// Every check of [`FrameCodec::open`] except the tag: cheap (no hashing), so a receiver
+    /// can spend its HMAC budget only on frames that could be genuine. The returned header's
+    /// sequence and stamp are *not yet authenticated*.
+    pub fn check_header(
+        &self,
+        frame: &[u8],
+        expected: MessageKind,
+        expected_payload_len: usize,
+    ) -> Result<FrameHeader, DropReason> {
         if frame.len() > MAX_FRAME_LEN {
             return Err(DropReason::Oversized);
         }
@@ -174,21 +208,29 @@ impl FrameCodec {
         if frame.len() > want {
             return Err(DropReason::BadLength);
         }
-        let body = HEADER_LEN + payload_len;
-        if let Some(mac) = &self.mac {
-            let mut mac = mac.clone();
-            mac.update(&frame[..body]);
-            // `verify_slice` compares in constant time.
-            mac.verify_slice(&frame[body..]).map_err(|_| DropReason::BadTag)?;
-        }
-        let header = FrameHeader {
+        Ok(FrameHeader {
             kind,
             tagged,
             seq: u64::from_le_bytes(le8(&frame[8..16])),
             stamp_ns: u64::from_le_bytes(le8(&frame[16..24])),
             payload_len,
-        };
-        Ok((header, &frame[HEADER_LEN..body]))
+        })
+    }
+
+    /// Verify the tag of `frame`, whose `header` came from [`FrameCodec::check_header`] on the
+    /// same bytes (one HMAC-SHA256, constant-time compare). Nothing to do without a key.
+    pub fn verify_tag(&self, frame: &[u8], header: &FrameHeader) -> Result<(), DropReason> {
+        let body = HEADER_LEN + header.payload_len;
+        if let Some(mac) = &self.mac {
+            if frame.len() != body + TAG_LEN {
+                return Err(DropReason::Truncated);
+            }
+            let mut mac = mac.clone();
+            mac.update(&frame[..body]);
+            // `verify_slice` compares in constant time.
+            mac.verify_slice(&frame[body..]).map_err(|_| DropReason::BadTag)?;
+        }
+        Ok(())
     }
 }
 

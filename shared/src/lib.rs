@@ -5,8 +5,8 @@
 //!   each with a `validate()` that rejects NaN/Inf and out-of-range values.
 //! * [`transport`] — one publisher/subscriber interface chosen by [`config::Config`]:
 //!   [`iox`] (iceoryx2 shared memory, one machine) or [`udp`] (authenticated datagrams, two
-//!   machines; frames by [`frame`], replay protection by [`replay`], drop accounting by
-//!   [`drops`]).
+//!   machines; frames by [`frame`], keys per message family by [`keys`], replay protection
+//!   by [`replay`], drop accounting by [`drops`]).
 //! * [`staleness`] — the age of the newest sample against a configured limit.
 //!
 //! The control daemon receives inside its 1 ms tick, so every receive path here is
@@ -18,6 +18,7 @@ pub mod config;
 pub mod drops;
 pub mod frame;
 pub mod iox;
+pub mod keys;
 pub mod messages;
 pub mod replay;
 pub mod sample;

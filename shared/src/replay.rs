@@ -1,6 +1,31 @@
-//! Replay protection for UDP frames: a sliding window over 64-bit sequence numbers, per sender.
+//! Replay protection for UDP frames, while a subscriber runs *and across its restarts*.
 //!
-//! The window is the IPsec anti-replay window (RFC 4303 §3.4.3): `highest` is the newest
+//! **Sequence = the sender's wall clock.** A publisher numbers its frames with its
+//! `CLOCK_REALTIME` in microseconds, bumped by one when the clock has not advanced (or stepped
+//! back), so its sequence strictly increases and a restarted publisher starts above everything
+//! it sent before. The sequence is inside the HMAC, so only a key holder can choose it.
+//!
+//! A subscriber accepts an authenticated frame only if ([`FrameClock`]):
+//! 1. the sequence is not before the subscriber's own start (its wall clock when it bound the
+//!    port) — [`DropReason::BeforeStart`]. This is what survives a restart: every frame
+//!    captured before it is older than the new subscriber, with no state on disk;
+//! 2. the sequence is within `max_offset` (`udp.max_clock_offset_ms`) of the subscriber's wall
+//!    clock — [`DropReason::Expired`] behind, [`DropReason::FromFuture`] ahead. This bounds how
+//!    long a withheld frame stays usable, and keeps a sender with a wrong clock from locking
+//!    out the genuine stream (a far-future sequence would otherwise become `highest`);
+//! 3. the sequence is above the newest accepted one ([`ReplayWindow`]) — while running.
+//!
+//! Why not the alternatives (docs/transport.md, "Replay across restarts"): a persisted
+//! high-water mark needs file I/O, which the 1 kHz tick must never do, and a writer thread
+//! leaves the frames accepted since its last write replayable after a crash; a per-connection
+//! nonce needs a handshake on every one-way stream (vision → control has no return path of its
+//! own) and a stall before the first frame after each restart. The wall clock costs one vDSO
+//! read per receive call and needs the two PCs' clocks within `max_offset` of each other
+//! (NTP/chrony on the lab LAN keeps them within a millisecond). What remains: after a restart,
+//! a frame captured less than the sender's clock *lead* before it (bounded by `max_offset`,
+//! in practice the NTP error) could be replayed once.
+//!
+//! **The window.** The IPsec anti-replay window (RFC 4303 §3.4.3): `highest` is the newest
 //! sequence accepted, bit `i` of `seen` says whether `highest − i` was accepted. Unlike IPsec
 //! we accept only `seq > highest`: the receiver keeps a *latest value*, which must never go
 //! backwards. The bitmap still earns its place by telling the two kinds of old frame apart
@@ -14,9 +39,7 @@
 //! A sender is whatever identity the caller passes: `udp::FrameFilter` passes one fixed identity
 //! when frames are authenticated (the key is the sender; a replay from a new address must not
 //! get a fresh window) and the source address otherwise. The table is a fixed array (no allocation); when
-//! it is full the sender silent for longest is evicted. A publisher seeds its sequence from
-//! wall-clock microseconds (`crate::udp`), so a restarted publisher — new source port or
-//! not — starts above everything it sent before and is accepted at once.
+//! it is full the sender silent for longest is evicted.
 
 use std::net::SocketAddr;
 
@@ -27,6 +50,54 @@ pub const WINDOW: u64 = 64;
 
 /// Senders tracked at once per subscriber.
 pub const MAX_SENDERS: usize = 8;
+
+/// The wall-clock rules 1 and 2 of the module doc: is a frame sequence (sender wall-clock µs)
+/// recent enough, and not older than this subscriber?
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FrameClock {
+    /// Wall-clock µs when the subscriber started: earlier sequences are `BeforeStart`.
+    not_before_us: u64,
+    /// Largest accepted |sequence − receiver wall clock|, µs.
+    max_offset_us: u64,
+}
+
+impl FrameClock {
+    /// A subscriber started at wall-clock `started_us`, tolerating `max_offset_us` between the
+    /// sender's and its own clock (network delay included).
+    pub const fn new(started_us: u64, max_offset_us: u64) -> Self {
+        FrameClock {
+            not_before_us: started_us,
+            max_offset_us,
+        }
+    }
+
+    /// No wall-clock rule at all (every sequence passes): only for fuzzing and for tests of
+    /// the other checks.
+    pub const fn disabled() -> Self {
+        FrameClock {
+            not_before_us: 0,
+            max_offset_us: u64::MAX,
+        }
+    }
+
+    /// Check `seq_us` against the receiver's wall clock `now_us`.
+    pub fn check(&self, seq_us: u64, now_us: u64) -> Result<(), DropReason> {
+        if seq_us.saturating_add(self.max_offset_us) < now_us {
+            Err(DropReason::Expired)
+        } else if seq_us > now_us.saturating_add(self.max_offset_us) {
+            Err(DropReason::FromFuture)
+        } else if seq_us < self.not_before_us {
+            Err(DropReason::BeforeStart)
+        } else {
+            Ok(())
+        }
+    }
+
+    /// The subscriber's start, wall-clock µs.
+    pub fn not_before_us(&self) -> u64 {
+        self.not_before_us
+    }
+}
 
 /// The anti-replay window of one sender.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -140,6 +211,18 @@ impl SenderWindows {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn frame_clock_rejects_before_start_expired_and_future() {
+        let c = FrameClock::new(1_000_000, 500);
+        assert_eq!(c.check(1_000_100, 1_000_200), Ok(()));
+        assert_eq!(c.check(999_900, 1_000_000), Err(DropReason::BeforeStart));
+        assert_eq!(c.check(1_000_000, 1_000_600), Err(DropReason::Expired));
+        assert_eq!(c.check(1_000_000, 1_000_500), Ok(()), "exactly max_offset behind");
+        assert_eq!(c.check(1_001_101, 1_000_600), Err(DropReason::FromFuture));
+        assert_eq!(FrameClock::disabled().check(1, u64::MAX), Ok(()));
+        assert_eq!(FrameClock::disabled().check(u64::MAX, 0), Ok(()));
+    }
 
     #[test]
     fn window_tells_replayed_from_out_of_order() {

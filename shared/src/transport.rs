@@ -29,9 +29,9 @@ use crate::config::{Config, ConfigError, TransportKind};
 use crate::drops::DropCounters;
 use crate::frame::FrameCodec;
 use crate::iox::{IoxNode, IoxPublisher, IoxSubscriber};
-use crate::messages::Message;
+use crate::messages::{Message, MessageKind};
 use crate::staleness::Latest;
-use crate::udp::{UdpPublisher, UdpSubscriber};
+use crate::udp::{UdpPublisher, UdpSubscriber, VerifyBudget};
 
 /// Transport failures. Setup errors carry text (allocation is fine there); the hot-path
 /// variants carry only `Copy` codes so returning them never allocates.
@@ -78,12 +78,14 @@ impl TransportError {
 }
 
 /// Creates publishers and subscribers from a [`Config`]. Holds one iceoryx2 node (created on
-/// first use) and the UDP frame codec with the key loaded once.
+/// first use) and one UDP frame codec per message type, keys loaded once.
 ///
 /// Not `Send` (iceoryx2 `ipc` ports are not): create one per thread.
 pub struct Transport {
     config: Config,
-    codec: FrameCodec,
+    /// Per message type (index `code − 1`): its codec, or why it has none (e.g. no command key
+    /// on the vision PC) — an error only when a UDP port of that type is created.
+    codecs: [Result<FrameCodec, ConfigError>; 6],
     iox: OnceCell<IoxNode>,
 }
 
@@ -91,25 +93,27 @@ impl Debug for Transport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Transport")
             .field("transport", &self.config.transport)
-            .field("codec", &self.codec)
+            .field("codecs", &self.codecs)
             .finish()
     }
 }
 
 impl Transport {
-    /// Validate `config` and load its key.
+    /// Validate `config` and load its keys.
     pub fn new(config: &Config) -> Result<Self, TransportError> {
         config.validate()?;
-        let codec = match config.udp_key()? {
-            Some(key) => FrameCodec::with_key(&key).map_err(|e| ConfigError {
-                field: "udp.key_file".into(),
-                rule: e.to_string(),
-            })?,
-            None => FrameCodec::unauthenticated(),
+        let codec = |kind: MessageKind| -> Result<FrameCodec, ConfigError> {
+            match config.udp_key(kind)? {
+                Some(key) => FrameCodec::for_message(&key, kind).map_err(|e| ConfigError {
+                    field: crate::keys::Family::of(kind).field().into(),
+                    rule: e.to_string(),
+                }),
+                None => Ok(FrameCodec::unauthenticated()),
+            }
         };
         Ok(Transport {
             config: config.clone(),
-            codec,
+            codecs: std::array::from_fn(|i| codec(MessageKind::ALL[i])),
             iox: OnceCell::new(),
         })
     }
@@ -126,9 +130,10 @@ impl Transport {
         &self.config
     }
 
-    /// The UDP frame codec (keyed if a key file is configured).
-    pub fn codec(&self) -> &FrameCodec {
-        &self.codec
+    /// The UDP frame codec of `kind` (keyed with its family's key, if one is configured), or
+    /// the config error that leaves it without one.
+    pub fn codec(&self, kind: MessageKind) -> Result<&FrameCodec, ConfigError> {
+        self.codecs[kind.code() as usize - 1].as_ref().map_err(Clone::clone)
     }
 
     /// The iceoryx2 node, created on first use.
@@ -154,7 +159,10 @@ impl Transport {
     pub fn publisher_on<T: Message>(&self, kind: TransportKind) -> Result<Publisher<T>, TransportError> {
         Ok(match kind {
             TransportKind::Iceoryx2 => Publisher::Iceoryx2(self.iox()?.publisher()?),
-            TransportKind::Udp => Publisher::Udp(UdpPublisher::new(self.config.udp_peer(T::KIND), self.codec.clone())?),
+            TransportKind::Udp => Publisher::Udp(UdpPublisher::new(
+                self.config.udp_peer(T::KIND),
+                self.codec(T::KIND)?.clone(),
+            )?),
         })
     }
 
@@ -165,8 +173,9 @@ impl Transport {
             TransportKind::Iceoryx2 => Subscriber::Iceoryx2(self.iox()?.subscriber(age_limit)?),
             TransportKind::Udp => Subscriber::Udp(UdpSubscriber::bind(
                 self.config.udp_bind(T::KIND),
-                self.codec.clone(),
+                self.codec(T::KIND)?.clone(),
                 age_limit,
+                self.config.max_clock_offset_us(),
             )?),
         })
     }
@@ -207,11 +216,22 @@ pub enum Subscriber<T: Message> {
 
 impl<T: Message> Subscriber<T> {
     /// Take everything that arrived since the last call (bounded), keep the newest valid
-    /// message and return it if there was a new one. Never blocks, never allocates.
+    /// message and return it if there was a new one. Never blocks, never allocates. Over UDP
+    /// at most [`crate::udp::VERIFY_PER_RECEIVE`] HMACs per call.
     pub fn receive(&mut self) -> Result<Option<&T>, TransportError> {
         match self {
             Subscriber::Iceoryx2(s) => s.receive(),
             Subscriber::Udp(s) => s.receive(),
+        }
+    }
+
+    /// [`Subscriber::receive`] with HMAC verifications taken from `budget`, which a tick may
+    /// share across all its subscribers to bound its total verification time (iceoryx2
+    /// samples are not authenticated and spend nothing).
+    pub fn receive_within(&mut self, budget: &mut VerifyBudget) -> Result<Option<&T>, TransportError> {
+        match self {
+            Subscriber::Iceoryx2(s) => s.receive(),
+            Subscriber::Udp(s) => s.receive_within(budget),
         }
     }
 

@@ -14,10 +14,17 @@
 //! the largest frame, so an oversized datagram is detected rather than silently truncated.
 //!
 //! **Sequence numbers.** The frame sequence is separate from the message's own `header.seq`:
-//! it is seeded from wall-clock microseconds when the publisher is created and incremented per
-//! frame, so a restarted publisher starts above every frame it sent before (at any rate below
-//! 1 MHz) and its receivers accept it at once without a handshake, while replays of its old
-//! frames stay rejected.
+//! it is the sender's wall-clock microseconds at send, strictly increasing per publisher, so a
+//! restarted publisher starts above every frame it sent before and its receivers accept it at
+//! once without a handshake; a receiver refuses frames from before its own start, outside
+//! `udp.max_clock_offset_ms` of its wall clock, or not newer than the last accepted one
+//! ([`crate::replay`]) — which makes a replay fail across restarts of either end.
+//!
+//! **Budget.** Each receive call reads at most [`MAX_DRAIN`] datagrams and verifies at most a
+//! [`VerifyBudget`] of HMACs (default [`VERIFY_PER_RECEIVE`] per port, or one budget shared by
+//! every port of a tick via [`UdpSubscriber::receive_within`]); well-formed frames beyond it are
+//! dropped as [`DropReason::OverBudget`] without hashing. A flood of valid-header, bad-tag
+//! frames then costs a bounded time per tick instead of 64 HMACs per port.
 //!
 //! **Age.** Machines do not share `CLOCK_MONOTONIC`, so the subscriber's age of a sample counts
 //! from its *arrival* ([`Latest`]); network delay between machines is not included.
@@ -26,19 +33,87 @@ use std::io::ErrorKind;
 use std::marker::PhantomData;
 use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket};
 
-use crate::clock::{monotonic_ns, realtime_ns};
+use crate::clock::{monotonic_ns, realtime_us};
+use crate::config::ConfigError;
 use crate::drops::{DropCounters, DropReason};
 use crate::frame::{FrameCodec, FrameHeader, HEADER_LEN, MAX_FRAME_LEN};
 use crate::messages::{decode, encode, encoded_len, Message, ValidationError};
-use crate::replay::SenderWindows;
+use crate::replay::{FrameClock, SenderWindows};
 use crate::staleness::{AgeLimit, Latest};
 use crate::transport::TransportError;
 
-/// Most datagrams one [`UdpSubscriber::receive`] reads: bounds its run time under a flood
-/// (the rest wait in the socket buffer for the next tick).
-pub const MAX_DRAIN: usize = 64;
+/// Most datagrams one [`UdpSubscriber::receive`] reads: bounds its system calls under a flood
+/// (the rest wait in the socket buffer for the next tick, or the kernel drops them).
+pub const MAX_DRAIN: usize = 32;
 
-/// The socket-free receive pipeline: frame checks, replay window, decode, validate, counters.
+/// HMAC verifications one [`UdpSubscriber::receive`] may spend when no shared budget is given.
+/// Sized from `cargo bench -p trocar-shared --bench flood` (docs/safety.md): 4 ports × 8
+/// verifications of the largest frame plus 4 × [`MAX_DRAIN`] reads stay far inside a 1 ms tick,
+/// and at 1 kHz it still verifies 8000 frames/s per port, 8× the fastest genuine stream.
+pub const VERIFY_PER_RECEIVE: u32 = 8;
+
+/// How many HMACs may still be computed in this receive call (or this tick, if shared by
+/// every subscriber). Plain counter on the stack: no allocation, no lock.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct VerifyBudget {
+    limit: u32,
+    used: u32,
+}
+
+impl VerifyBudget {
+    /// A budget of `limit` verifications.
+    pub const fn new(limit: u32) -> Self {
+        VerifyBudget { limit, used: 0 }
+    }
+
+    /// No limit (tests, tools; never the control tick).
+    pub const fn unlimited() -> Self {
+        Self::new(u32::MAX)
+    }
+
+    /// Spend one verification if any is left.
+    pub fn take(&mut self) -> bool {
+        if self.used < self.limit {
+            self.used += 1;
+            true
+        } else {
+            false
+        }
+    }
+
+    /// Verifications spent so far.
+    pub fn used(&self) -> u32 {
+        self.used
+    }
+
+    /// Verifications left.
+    pub fn remaining(&self) -> u32 {
+        self.limit - self.used
+    }
+}
+
+/// The two clocks a receive call reads once: monotonic (ages, log rate limit) and wall clock
+/// (frame sequences).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Now {
+    /// `CLOCK_MONOTONIC` ns.
+    pub monotonic_ns: u64,
+    /// `CLOCK_REALTIME` µs.
+    pub wall_us: u64,
+}
+
+impl Now {
+    /// Both clocks, now (two vDSO reads).
+    pub fn read() -> Self {
+        Now {
+            monotonic_ns: monotonic_ns(),
+            wall_us: realtime_us(),
+        }
+    }
+}
+
+/// The socket-free receive pipeline: frame checks, HMAC budget, tag, wall-clock and replay
+/// window, decode, validate, counters.
 ///
 /// Separate from the socket so the corpus tests, property tests and the fuzz target drive
 /// exactly the code the subscriber runs.
@@ -46,19 +121,23 @@ pub const MAX_DRAIN: usize = 64;
 pub struct FrameFilter<T: Message> {
     codec: FrameCodec,
     payload_len: usize,
+    clock: FrameClock,
     senders: SenderWindows,
     drops: DropCounters,
+    verifications: u64,
     _message: PhantomData<T>,
 }
 
 impl<T: Message> FrameFilter<T> {
-    /// A filter for frames of `T` checked with `codec`.
-    pub fn new(codec: FrameCodec) -> Self {
+    /// A filter for frames of `T` checked with `codec` and the wall-clock rules of `clock`.
+    pub fn new(codec: FrameCodec, clock: FrameClock) -> Self {
         FrameFilter {
             codec,
             payload_len: encoded_len::<T>(),
+            clock,
             senders: SenderWindows::new(),
             drops: DropCounters::new(T::KIND.name()),
+            verifications: 0,
             _message: PhantomData,
         }
     }
@@ -75,33 +154,56 @@ impl<T: Message> FrameFilter<T> {
         }
     }
 
-    /// Accept `datagram` from `from` at `now_ns`, or count and return why it was dropped.
-    /// Never panics, never allocates.
-    pub fn accept(&mut self, datagram: &[u8], from: SocketAddr, now_ns: u64) -> Result<(FrameHeader, T), DropReason> {
-        match self.check(datagram, from) {
+    /// [`FrameFilter::accept_within`] with no HMAC budget.
+    pub fn accept(&mut self, datagram: &[u8], from: SocketAddr, now: Now) -> Result<(FrameHeader, T), DropReason> {
+        self.accept_within(datagram, from, now, &mut VerifyBudget::unlimited())
+    }
+
+    /// Accept `datagram` from `from` at `now`, spending at most one verification of `budget`,
+    /// or count and return why it was dropped. Never panics, never allocates.
+    pub fn accept_within(
+        &mut self,
+        datagram: &[u8],
+        from: SocketAddr,
+        now: Now,
+        budget: &mut VerifyBudget,
+    ) -> Result<(FrameHeader, T), DropReason> {
+        match self.check(datagram, from, now, budget) {
             Ok((header, msg)) => {
-                self.senders.commit(self.identity(from), header.seq, now_ns);
+                self.senders.commit(self.identity(from), header.seq, now.monotonic_ns);
                 Ok((header, msg))
             }
             Err((reason, detail)) => {
-                self.drops.record(reason, detail, now_ns);
+                self.drops.record(reason, detail, now.monotonic_ns);
                 Err(reason)
             }
         }
     }
 
     fn check(
-        &self,
+        &mut self,
         datagram: &[u8],
         from: SocketAddr,
+        now: Now,
+        budget: &mut VerifyBudget,
     ) -> Result<(FrameHeader, T), (DropReason, Option<ValidationError>)> {
-        let (header, payload) = self
+        let header = self
             .codec
-            .open(datagram, T::KIND, self.payload_len)
+            .check_header(datagram, T::KIND, self.payload_len)
             .map_err(|r| (r, None))?;
+        if self.codec.needs_verification() {
+            if !budget.take() {
+                return Err((DropReason::OverBudget, None));
+            }
+            self.verifications += 1;
+        }
+        // Only authenticated fields below: the sequence is not trusted before the tag.
+        self.codec.verify_tag(datagram, &header).map_err(|r| (r, None))?;
+        self.clock.check(header.seq, now.wall_us).map_err(|r| (r, None))?;
         self.senders
             .check(self.identity(from), header.seq)
             .map_err(|r| (r, None))?;
+        let payload = &datagram[HEADER_LEN..HEADER_LEN + header.payload_len];
         let msg = decode::<T>(payload).map_err(|_| (DropReason::Undecodable, None))?;
         msg.validate().map_err(|e| (DropReason::Invalid, Some(e)))?;
         Ok((header, msg))
@@ -111,6 +213,32 @@ impl<T: Message> FrameFilter<T> {
     pub fn drops(&self) -> &DropCounters {
         &self.drops
     }
+
+    /// HMAC verifications computed so far (every tag checked, good or bad).
+    pub fn verifications(&self) -> u64 {
+        self.verifications
+    }
+
+    /// The wall-clock rules in force.
+    pub fn clock(&self) -> &FrameClock {
+        &self.clock
+    }
+}
+
+/// Refuse an unauthenticated port off loopback: a keyless frame is only as trustworthy as every
+/// process that can reach the address.
+fn require_key_off_loopback(codec: &FrameCodec, addr: SocketAddr, field: &str) -> Result<(), TransportError> {
+    if !codec.is_authenticated() && !addr.ip().is_loopback() {
+        return Err(TransportError::Config(ConfigError {
+            field: field.into(),
+            rule: format!(
+                "{} is not loopback and this port has no key: keyless UDP is refused off loopback \
+                 (configure udp.keys.<family>)",
+                addr.ip()
+            ),
+        }));
+    }
+    Ok(())
 }
 
 /// Sends `T` as frames to one peer address.
@@ -120,15 +248,17 @@ pub struct UdpPublisher<T: Message> {
     peer: SocketAddr,
     codec: FrameCodec,
     next_msg_seq: u64,
-    next_frame_seq: u64,
+    last_frame_seq: u64,
     buf: [u8; MAX_FRAME_LEN],
     send_failures: u64,
     _message: PhantomData<T>,
 }
 
 impl<T: Message> UdpPublisher<T> {
-    /// A publisher sending to `peer` from an ephemeral port.
+    /// A publisher sending to `peer` from an ephemeral port. An unauthenticated `codec` is
+    /// refused unless `peer` is a loopback address.
     pub fn new(peer: SocketAddr, codec: FrameCodec) -> Result<Self, TransportError> {
+        require_key_off_loopback(&codec, peer, "udp.peer_address")?;
         let local: SocketAddr = if peer.is_ipv4() {
             (Ipv4Addr::UNSPECIFIED, 0).into()
         } else {
@@ -143,7 +273,7 @@ impl<T: Message> UdpPublisher<T> {
             peer,
             codec,
             next_msg_seq: 1,
-            next_frame_seq: (realtime_ns() / 1_000).max(1),
+            last_frame_seq: 0,
             buf: [0; MAX_FRAME_LEN],
             send_failures: 0,
             _message: PhantomData,
@@ -166,11 +296,12 @@ impl<T: Message> UdpPublisher<T> {
         }
     }
 
-    /// Encode and seal `msg` into the internal buffer with the next frame sequence.
+    /// Encode and seal `msg` into the internal buffer with the next frame sequence: wall-clock
+    /// µs now, or one above the last if the clock has not advanced (or stepped back).
     fn frame(&mut self, msg: &T) -> Result<usize, TransportError> {
         let payload_len = encode(msg, &mut self.buf[HEADER_LEN..]).map_err(|_| TransportError::Encode)?;
-        let seq = self.next_frame_seq;
-        self.next_frame_seq += 1;
+        let seq = realtime_us().max(self.last_frame_seq + 1);
+        self.last_frame_seq = seq;
         Ok(self
             .codec
             .seal(T::KIND, seq, msg.header().stamp_ns, payload_len, &mut self.buf))
@@ -195,11 +326,22 @@ pub struct UdpSubscriber<T: Message> {
     latest: Latest<T>,
     last_frame: Option<FrameHeader>,
     buf: [u8; MAX_FRAME_LEN + 1],
+    verify_per_receive: u32,
+    max_verifications_per_call: u32,
+    receive_calls: u64,
 }
 
 impl<T: Message> UdpSubscriber<T> {
-    /// Bind `addr` (port 0 = ephemeral, see [`UdpSubscriber::local_addr`]).
-    pub fn bind(addr: SocketAddr, codec: FrameCodec, age_limit: AgeLimit) -> Result<Self, TransportError> {
+    /// Bind `addr` (port 0 = ephemeral, see [`UdpSubscriber::local_addr`]); frames are accepted
+    /// from now on (wall clock) and within `max_clock_offset_us` of this machine's wall clock.
+    /// An unauthenticated `codec` is refused unless `addr` is a loopback address.
+    pub fn bind(
+        addr: SocketAddr,
+        codec: FrameCodec,
+        age_limit: AgeLimit,
+        max_clock_offset_us: u64,
+    ) -> Result<Self, TransportError> {
+        require_key_off_loopback(&codec, addr, "udp.bind_address")?;
         let socket = UdpSocket::bind(addr)
             .map_err(|e| TransportError::setup(&format!("udp bind {addr} ({})", T::KIND.name()), e))?;
         socket
@@ -207,18 +349,32 @@ impl<T: Message> UdpSubscriber<T> {
             .map_err(|e| TransportError::setup("udp subscriber set_nonblocking", e))?;
         Ok(UdpSubscriber {
             socket,
-            filter: FrameFilter::new(codec),
+            filter: FrameFilter::new(codec, FrameClock::new(realtime_us(), max_clock_offset_us)),
             latest: Latest::new(age_limit),
             last_frame: None,
             buf: [0; MAX_FRAME_LEN + 1],
+            verify_per_receive: VERIFY_PER_RECEIVE,
+            max_verifications_per_call: 0,
+            receive_calls: 0,
         })
     }
 
-    /// Read every waiting datagram (at most [`MAX_DRAIN`]) and keep the newest accepted
-    /// message; returns it if there was one. Never blocks, never allocates.
+    /// Read waiting datagrams (at most [`MAX_DRAIN`], at most [`VERIFY_PER_RECEIVE`] HMACs)
+    /// and keep the newest accepted message; returns it if there was one. Never blocks, never
+    /// allocates.
     pub fn receive(&mut self) -> Result<Option<&T>, TransportError> {
+        let mut budget = VerifyBudget::new(self.verify_per_receive);
+        self.receive_within(&mut budget)
+    }
+
+    /// [`UdpSubscriber::receive`] spending HMAC verifications from `budget`, which the caller
+    /// may share across every subscriber of its tick (one bound for the whole tick). Frames
+    /// beyond the budget are read, dropped and counted as [`DropReason::OverBudget`].
+    pub fn receive_within(&mut self, budget: &mut VerifyBudget) -> Result<Option<&T>, TransportError> {
         let mut fresh = false;
-        let now = monotonic_ns();
+        let now = Now::read();
+        let used_before = budget.used();
+        self.receive_calls += 1;
         for _ in 0..MAX_DRAIN {
             let (n, from) = match self.socket.recv_from(&mut self.buf) {
                 Ok(got) => got,
@@ -230,13 +386,39 @@ impl<T: Message> UdpSubscriber<T> {
             };
             // `n == buf.len()` means the datagram was at least one byte longer than a frame
             // can be; `open` sees the extra byte and reports `Oversized`.
-            if let Ok((header, msg)) = self.filter.accept(&self.buf[..n], from, now) {
-                self.latest.store(msg, now);
+            if let Ok((header, msg)) = self.filter.accept_within(&self.buf[..n], from, now, budget) {
+                self.latest.store(msg, now.monotonic_ns);
                 self.last_frame = Some(header);
                 fresh = true;
             }
         }
+        self.max_verifications_per_call = self.max_verifications_per_call.max(budget.used() - used_before);
         Ok(if fresh { self.latest.get() } else { None })
+    }
+
+    /// Change the per-call HMAC budget of [`UdpSubscriber::receive`] (at least 1).
+    pub fn set_verify_per_receive(&mut self, limit: u32) {
+        self.verify_per_receive = limit.max(1);
+    }
+
+    /// HMAC verifications computed so far.
+    pub fn verifications(&self) -> u64 {
+        self.filter.verifications()
+    }
+
+    /// The most HMAC verifications any one receive call computed.
+    pub fn max_verifications_per_call(&self) -> u32 {
+        self.max_verifications_per_call
+    }
+
+    /// Receive calls so far.
+    pub fn receive_calls(&self) -> u64 {
+        self.receive_calls
+    }
+
+    /// Wall-clock µs from which frames are accepted (this subscriber's start).
+    pub fn accepts_from_us(&self) -> u64 {
+        self.filter.clock().not_before_us()
     }
 
     /// The newest accepted message and its age (from arrival).

@@ -9,15 +9,6 @@ use trocar_shared::clock::monotonic_ns;
 use trocar_shared::sample::Example;
 use trocar_shared::{Config, ControlTelemetry, Message, Transport, TransportKind, TrocarEstimate};
 
-/// A port that was free a moment ago (the bridge must bind a configured, non-zero port).
-fn free_port() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 #[test]
 fn bridge_forwards_trocar_estimate_to_udp_and_telemetry_from_udp_with_hmac() {
     let test = "bridge";

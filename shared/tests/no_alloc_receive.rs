@@ -1,74 +1,49 @@
 //! The control daemon receives inside its 1 ms tick, so after setup the receive path must not
-//! allocate: iceoryx2 latest-value receive, and UDP receive + decode + HMAC verify + replay
-//! check + validate into the subscriber's fixed buffer — including the drop path for bad
-//! datagrams. A counting global allocator (this file only) counts every allocation made on
-//! the test thread while "armed".
+//! allocate: iceoryx2 latest-value receive, and UDP receive + decode + HMAC verify + wall-clock
+//! and replay checks + validate into the subscriber's fixed buffer — including every drop path a
+//! flood or a replay takes (bad magic, bad tag, HMAC budget spent, before start, expired) and the
+//! shared-budget variant. The counting global allocator is the workspace's
+//! (`control/test-support/counting_alloc.rs`), counting per thread.
 
 mod common;
+#[path = "../../control/test-support/counting_alloc.rs"]
+mod counting_alloc;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::net::UdpSocket;
 use std::time::{Duration, Instant};
 
 use common::*;
-use trocar_shared::clock::monotonic_ns;
+use counting_alloc::{allocations, assert_counter_sees_allocations};
+use trocar_shared::clock::{monotonic_ns, realtime_us};
+use trocar_shared::config::load_key;
 use trocar_shared::drops::DropReason;
-use trocar_shared::{Config, Subscriber, Transport, TrocarEstimate};
+use trocar_shared::frame::{FrameCodec, HEADER_LEN, MAX_FRAME_LEN};
+use trocar_shared::messages::encode;
+use trocar_shared::sample::Example;
+use trocar_shared::udp::VerifyBudget;
+use trocar_shared::{Config, Message, MessageKind, Subscriber, Transport, TrocarEstimate};
 
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn note() {
-    // `try_with`: the allocator also runs during thread teardown.
-    let _ = ARMED.try_with(|armed| {
-        if armed.get() {
-            let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
-        }
-    });
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-/// Receive `want` new samples with allocation counting armed; returns (allocations, received).
-fn count_allocations_while_receiving(sub: &mut Subscriber<TrocarEstimate>, want: u32) -> (u64, u32) {
+/// Receive `want` new samples, counting this thread's allocations; returns (allocations,
+/// received). `shared` passes one [`VerifyBudget`] per call, as a tick shares it over its ports.
+fn count_allocations_while_receiving(sub: &mut Subscriber<TrocarEstimate>, want: u32, shared: bool) -> (usize, u32) {
     let deadline = Instant::now() + TIMEOUT;
     let mut received = 0;
-    ALLOCATIONS.with(|n| n.set(0));
-    ARMED.with(|a| a.set(true));
+    let before = allocations();
     while received < want && Instant::now() < deadline {
-        if let Ok(Some(_)) = sub.receive() {
+        let got = if shared {
+            let mut budget = VerifyBudget::new(16);
+            sub.receive_within(&mut budget)
+        } else {
+            sub.receive()
+        };
+        if let Ok(Some(_)) = got {
             received += 1;
         }
         // The tick's staleness check is part of the receive path too.
         let _ = sub.latest().fresh(monotonic_ns());
         std::thread::sleep(Duration::from_micros(300));
     }
-    ARMED.with(|a| a.set(false));
-    (ALLOCATIONS.with(|n| n.get()), received)
+    (allocations() - before, received)
 }
 
 fn start_publisher(path: &str, port: Option<u16>) -> Peer {
@@ -88,14 +63,7 @@ fn warm_up(sub: &mut Subscriber<TrocarEstimate>) {
 
 #[test]
 fn the_counting_allocator_sees_allocations() {
-    ARMED.with(|a| a.set(true));
-    let v = std::hint::black_box(vec![1u8; 10]);
-    ARMED.with(|a| a.set(false));
-    assert!(
-        ALLOCATIONS.with(|n| n.get()) >= 1,
-        "the allocator must count, or the tests below prove nothing"
-    );
-    drop(v);
+    assert_counter_sees_allocations();
 }
 
 #[test]
@@ -106,15 +74,20 @@ fn iceoryx2_latest_value_receive_allocates_nothing() {
     let mut sub = transport.subscriber::<TrocarEstimate>().unwrap();
     let _child = start_publisher(&path, None);
     warm_up(&mut sub);
-    let (allocations, received) = count_allocations_while_receiving(&mut sub, 100);
+    let (allocated, received) = count_allocations_while_receiving(&mut sub, 100, false);
     assert_eq!(received, 100);
-    assert_eq!(allocations, 0, "iceoryx2 receive allocated");
+    assert_eq!(allocated, 0, "iceoryx2 receive allocated");
 }
 
 #[test]
 fn udp_receive_decode_verify_and_drop_allocate_nothing() {
     let test = "noalloc_udp";
-    let toml = format!("transport = \"udp\"\n[udp]\nkey_file = \"{}\"\n", write_key(test));
+    // A wide clock window so that the frame from before the start is counted as such however
+    // long the publisher took to start (the expired one is 100 s old).
+    let toml = format!(
+        "transport = \"udp\"\n[udp]\nkey_file = \"{}\"\nmax_clock_offset_ms = 60000\n",
+        write_key(test)
+    );
     let path = write_config(test, "t.toml", &toml);
     let transport = Transport::new(&Config::load(path.as_ref()).unwrap())
         .unwrap()
@@ -125,16 +98,50 @@ fn udp_receive_decode_verify_and_drop_allocate_nothing() {
     let _child = start_publisher(&path, Some(addr.port()));
     warm_up(&mut sub);
 
-    // Garbage waiting in the socket: the drop path (counting, rate-limited log) runs armed too.
-    let junk = UdpSocket::bind("127.0.0.1:0").unwrap();
-    for i in 0..20u8 {
-        junk.send_to(&[i; 100], addr).unwrap();
+    let key = load_key(write_key(test).as_ref()).unwrap();
+    let codec = FrameCodec::for_message(&key, MessageKind::TrocarEstimate).unwrap();
+    let attacker = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let Subscriber::Udp(udp) = &sub else { unreachable!() };
+    let started_us = udp.accepts_from_us();
+    for shared in [false, true] {
+        // Waiting in the socket when the armed receive runs: garbage, a genuine frame from before
+        // the subscriber started, an expired one, a bad-tag burst beyond the HMAC budget.
+        for i in 0..20u8 {
+            attacker.send_to(&[i; 100], addr).unwrap();
+        }
+        let sealed = |seq: u64, scramble: bool| {
+            let mut buf = [0u8; MAX_FRAME_LEN];
+            let msg = TrocarEstimate::example(9).stamped(1, monotonic_ns());
+            let n = encode(&msg, &mut buf[HEADER_LEN..]).unwrap();
+            let len = codec.seal(MessageKind::TrocarEstimate, seq, 1, n, &mut buf);
+            if scramble {
+                buf[len - 1] ^= 1;
+            }
+            buf[..len].to_vec()
+        };
+        // (Ahead of the burst, which leaves no budget for what follows it in the same call.)
+        attacker.send_to(&sealed(started_us - 1, false), addr).unwrap();
+        attacker
+            .send_to(&sealed(realtime_us() - 100_000_000, false), addr)
+            .unwrap();
+        for _ in 0..40 {
+            attacker.send_to(&sealed(realtime_us(), true), addr).unwrap();
+        }
+        let (allocated, received) = count_allocations_while_receiving(&mut sub, 100, shared);
+        assert_eq!(received, 100);
+        assert_eq!(allocated, 0, "UDP receive allocated (shared budget: {shared})");
     }
-    let (allocations, received) = count_allocations_while_receiving(&mut sub, 100);
-    assert_eq!(received, 100);
-    assert_eq!(allocations, 0, "UDP receive allocated");
+    let d = sub.drops();
     assert!(
-        sub.drops().count(DropReason::BadMagic) >= 20,
+        d.count(DropReason::BadMagic) >= 40,
         "the junk went through the drop path"
     );
+    assert!(d.count(DropReason::BadTag) >= 1, "bad tags were verified");
+    assert!(
+        d.count(DropReason::OverBudget) >= 1,
+        "the budget ran out: {:?}",
+        d.nonzero().collect::<Vec<_>>()
+    );
+    assert_eq!(d.count(DropReason::BeforeStart), 2);
+    assert_eq!(d.count(DropReason::Expired), 2);
 }

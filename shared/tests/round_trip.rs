@@ -27,7 +27,7 @@ fn config_for(test: &str, wire: Wire) -> (Config, String) {
         unique_prefix(test)
     );
     if let Wire::UdpKeyed = wire {
-        toml += &format!("[udp]\nkey_file = \"{}\"\n", write_key(test));
+        toml += &write_family_keys(test);
     }
     let path = write_config(test, "transport.toml", &toml);
     (Config::load(path.as_ref()).expect("test config is valid"), path)

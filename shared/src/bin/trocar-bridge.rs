@@ -108,7 +108,17 @@ fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    let config = Config::load(&cli.config)?;
+    anyhow::ensure!(
+        (1..=86_400).contains(&cli.stats_s),
+        "--stats-s {}: must be 1..=86400",
+        cli.stats_s
+    );
+    anyhow::ensure!(
+        cli.poll_us <= 1_000_000,
+        "--poll-us {}: must be <= 1000000",
+        cli.poll_us
+    );
+    let config = Config::load(&cli.config).map_err(|e| anyhow::anyhow!("{}: {e}", cli.config.display()))?;
     let transport = Transport::new(&config)?;
     let (to_udp, from_udp) = config.bridge_kinds();
     let mut pipes: Vec<Box<dyn Pipe>> = Vec::new();
@@ -131,7 +141,7 @@ fn main() -> Result<()> {
         out.flush()?;
     }
     let poll = Duration::from_micros(cli.poll_us);
-    let stats_every = Duration::from_secs(cli.stats_s.max(1));
+    let stats_every = Duration::from_secs(cli.stats_s);
     let mut next_stats = Instant::now() + stats_every;
     loop {
         let mut busy = false;

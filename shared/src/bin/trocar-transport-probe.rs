@@ -5,7 +5,9 @@
 //! * `ready` — the port exists (publisher created / subscriber connected); for a UDP
 //!   subscriber `ready <port>` with the bound port.
 //! * `recv <hex>` — subscriber: the bincode encoding of one received message.
-//! * `drops <reason>=<n> …` — subscriber, before exiting: non-zero drop counters.
+//! * `drops <reason>=<n> …` — subscriber, before exiting (and with `--report-drops` whenever
+//!   they change): non-zero drop counters.
+//! * `verify max_per_call=<n> total=<n>` — UDP subscriber, before exiting: HMAC verifications.
 //!
 //! A publisher sends `Example::example(base + i)` for i = 1, 2, … at `--rate-hz` until
 //! `--count` messages were sent or its stdin closes (so it dies with its parent's handle).
@@ -63,6 +65,9 @@ enum Role {
         /// Give up after this many seconds.
         #[arg(long, default_value_t = 20.0)]
         timeout_s: f64,
+        /// Print a `drops` line every time a drop counter changes.
+        #[arg(long)]
+        report_drops: bool,
     },
 }
 
@@ -77,11 +82,20 @@ fn parse_transport(s: &str) -> Result<TransportKind, String> {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     let mut config = match &cli.config {
-        Some(path) => Config::load(path)?,
+        Some(path) => Config::load(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
         None => Config::default(),
     };
     if let Some(t) = cli.transport {
         config.transport = t;
+    }
+    match cli.role {
+        Role::Publish { rate_hz, .. } if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 1e6) => {
+            bail!("--rate-hz {rate_hz}: must be > 0 and <= 1000000")
+        }
+        Role::Subscribe { timeout_s, .. } if !(timeout_s.is_finite() && timeout_s > 0.0 && timeout_s <= 86_400.0) => {
+            bail!("--timeout-s {timeout_s}: must be > 0 and <= 86400")
+        }
+        _ => {}
     }
     let Some(kind) = MessageKind::from_name(&cli.message) else {
         bail!("--message {:?}: unknown message", cli.message);
@@ -105,7 +119,11 @@ fn say(line: &str) {
 fn run<T: Example>(transport: &Transport, role: &Role) -> Result<()> {
     match *role {
         Role::Publish { rate_hz, count, base } => publish::<T>(transport, rate_hz, count, base),
-        Role::Subscribe { count, timeout_s } => subscribe::<T>(transport, count, timeout_s),
+        Role::Subscribe {
+            count,
+            timeout_s,
+            report_drops,
+        } => subscribe::<T>(transport, count, timeout_s, report_drops),
     }
 }
 
@@ -141,7 +159,12 @@ fn publish<T: Example>(transport: &Transport, rate_hz: f64, count: Option<u64>, 
     Ok(())
 }
 
-fn subscribe<T: Example>(transport: &Transport, count: u64, timeout_s: f64) -> Result<()> {
+fn drops_line(drops: &trocar_shared::drops::DropCounters) -> String {
+    let drops: Vec<String> = drops.nonzero().map(|(r, n)| format!("{}={n}", r.name())).collect();
+    format!("drops {}", drops.join(" "))
+}
+
+fn subscribe<T: Example>(transport: &Transport, count: u64, timeout_s: f64, report_drops: bool) -> Result<()> {
     let mut subscriber = transport.subscriber::<T>().context("subscriber")?;
     match &subscriber {
         trocar_shared::Subscriber::Udp(s) => say(&format!("ready {}", s.local_addr().port())),
@@ -150,24 +173,32 @@ fn subscribe<T: Example>(transport: &Transport, count: u64, timeout_s: f64) -> R
     let deadline = Instant::now() + Duration::from_secs_f64(timeout_s);
     let mut got = 0;
     let mut buf = [0u8; trocar_shared::messages::MAX_PAYLOAD_LEN];
+    let mut reported = 0;
     while got < count {
         if Instant::now() > deadline {
             bail!("timed out after {got} of {count} messages");
         }
-        if let Some(msg) = subscriber.receive()? {
-            let n = encode(msg, &mut buf)?;
+        let received = subscriber.receive()?.copied();
+        if report_drops && subscriber.drops().total() != reported {
+            reported = subscriber.drops().total();
+            say(&drops_line(subscriber.drops()));
+        }
+        if let Some(msg) = received {
+            let n = encode(&msg, &mut buf)?;
             say(&format!("recv {}", hex(&buf[..n])));
             got += 1;
         } else {
             std::thread::sleep(Duration::from_micros(200));
         }
     }
-    let drops: Vec<String> = subscriber
-        .drops()
-        .nonzero()
-        .map(|(r, n)| format!("{}={n}", r.name()))
-        .collect();
-    say(&format!("drops {}", drops.join(" ")));
+    say(&drops_line(subscriber.drops()));
+    if let trocar_shared::Subscriber::Udp(s) = &subscriber {
+        say(&format!(
+            "verify max_per_call={} total={}",
+            s.max_verifications_per_call(),
+            s.verifications()
+        ));
+    }
     Ok(())
 }
 

@@ -16,6 +16,7 @@ pub const TIMEOUT: Duration = Duration::from_secs(30);
 
 pub const PROBE: &str = env!("CARGO_BIN_EXE_trocar-transport-probe");
 pub const BRIDGE: &str = env!("CARGO_BIN_EXE_trocar-bridge");
+pub const ATTACKER: &str = env!("CARGO_BIN_EXE_trocar-udp-attacker");
 
 /// A child process killed (SIGKILL) and reaped when dropped; its stdout arrives line by line.
 pub struct Peer {
@@ -56,6 +57,24 @@ impl Peer {
         self.lines
             .recv_timeout(TIMEOUT)
             .unwrap_or_else(|e| panic!("no line from child within {TIMEOUT:?}: {e}"))
+    }
+
+    /// Write `line` to the child's stdin.
+    pub fn send_line(&mut self, line: &str) {
+        use std::io::Write;
+        let stdin = self._stdin.as_mut().expect("piped stdin");
+        writeln!(stdin, "{line}").unwrap();
+        stdin.flush().unwrap();
+    }
+
+    /// Read lines until one starting with `prefix`; returns the rest of it.
+    pub fn line_starting(&self, prefix: &str) -> String {
+        loop {
+            let line = self.line();
+            if let Some(rest) = line.strip_prefix(prefix) {
+                return rest.trim().to_string();
+            }
+        }
     }
 
     /// The next stdout line if one is already there.
@@ -127,14 +146,53 @@ pub fn write_config(test: &str, name: &str, toml: &str) -> String {
     path.to_string_lossy().into_owned()
 }
 
-/// A 32-byte key file in hex; returns its path.
+/// A 32-byte key file in hex, mode 0600; returns its path. Used as `udp.key_file` (vision and
+/// telemetry families only).
 pub fn write_key(test: &str) -> String {
-    let path = scratch(test).join("psk.hex");
+    write_key_named(test, "psk.hex", 11)
+}
+
+/// A 32-byte hex key file `<scratch>/<name>` (mode 0600) whose bytes depend on `salt`.
+pub fn write_key_named(test: &str, name: &str, salt: u8) -> String {
+    let path = scratch(test).join(name);
     let hex: String = (0..32u8)
-        .map(|b| format!("{:02x}", b.wrapping_mul(37).wrapping_add(11)))
+        .map(|b| format!("{:02x}", b.wrapping_mul(37).wrapping_add(salt)))
         .collect();
     std::fs::write(&path, hex).unwrap();
+    set_mode(&path, 0o600);
     path.to_string_lossy().into_owned()
+}
+
+pub fn set_mode(path: &std::path::Path, mode: u32) {
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode)).unwrap();
+}
+
+/// One key file per family (distinct keys); returns the `[udp.keys]` TOML section.
+pub fn write_family_keys(test: &str) -> String {
+    let mut toml = String::from("[udp.keys]\n");
+    for (i, family) in ["command", "master", "vision", "telemetry"].iter().enumerate() {
+        let path = write_key_named(test, &format!("{family}.key"), 100 + i as u8);
+        toml += &format!("{family} = \"{path}\"\n");
+    }
+    toml
+}
+
+/// The key file of `family` written by [`write_family_keys`].
+pub fn family_key_path(test: &str, family: &str) -> String {
+    scratch(test)
+        .join(format!("{family}.key"))
+        .to_string_lossy()
+        .into_owned()
+}
+
+/// A UDP port that was free a moment ago.
+pub fn free_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 /// Poll `f` until it returns `Some` or [`TIMEOUT`] passes.
@@ -152,4 +210,13 @@ pub fn poll_until<R>(what: &str, mut f: impl FnMut() -> Option<R>) -> R {
 
 pub fn args(list: &[&str]) -> Vec<String> {
     list.iter().map(|s| s.to_string()).collect()
+}
+
+/// `reason=n` pairs of a `drops …` line.
+pub fn parse_drops(line: &str) -> std::collections::HashMap<String, u64> {
+    line.trim_start_matches("drops")
+        .split_whitespace()
+        .filter_map(|kv| kv.split_once('='))
+        .map(|(k, v)| (k.to_string(), v.parse().unwrap()))
+        .collect()
 }
