@@ -3,9 +3,17 @@
 //! - Torque path (FRI joint impedance, stiffness 0, `fri-lwr4.md` §1.9): `τ_motor = τ_cmd +
 //!   ĝ_KRC(q_msr) [+ Ĉ_KRC(q_msr, q̇_msr) q̇_msr]`, from the KRC's *own* model (the nominal model,
 //!   not the plant), computed once per control cycle and held for its sub-steps.
+//! - The FRI command path (fri-lwr4.md §1.6–1.8): the answer to measurement k arrives within
+//!   cycle k and the KRC applies it from the next interpolation tick, so `addJntTrq` computed
+//!   from sample k acts during cycle k + `command_delay_cycles` (default 1; the KRC's own
+//!   compensation is internal and not delayed). [`CommandPath`] is that fixed-size delay line.
+//! - Supervision (one place, [`Krc::supervise`]): the KRL limit `$stiffness.axismaxdeltatrq` on
+//!   the change of `addJntTrq` between cycles and the joint-speed supervision; exceeding either
+//!   would force the real KRC to monitor mode — the simulator counts it (events
+//!   `krc_torque_step`, `joint_velocity_limit`) and goes on.
 //! - Measurements: encoder quantisation of q, backward-difference velocity, the joint-torque
-//!   sensor (link side, averaged over the period) with seeded Gaussian noise, and the static
-//!   external-torque estimate `τ̂_ext = ĝ [+ Ĉ q̇] − τ_msr`.
+//!   sensor (link side, averaged over the period) with a seeded constant per-joint bias and
+//!   seeded Gaussian noise, and the static external-torque estimate `τ̂_ext = ĝ [+ Ĉ q̇] − τ_msr`.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -23,7 +31,20 @@ pub struct KrcConfig {
     pub encoder_resolution_rad: f64,
     /// Standard deviation of the joint-torque sensor noise (Nm).
     pub torque_noise_nm: f64,
+    /// Standard deviation of the sensor's constant per-joint bias, drawn once per run (Nm).
+    pub torque_bias_nm: f64,
+    /// Control cycles from the sample a command was computed from to the cycle it acts in
+    /// (1 = the hardware's next-cycle rule, 0 = Simulator I's same-cycle).
+    pub command_delay_cycles: usize,
+    /// `$stiffness.axismaxdeltatrq`: largest change of `addJntTrq` between two cycles (Nm).
+    pub max_delta_torque_nm: Joints,
 }
+
+/// Longest command delay the delay line holds (cycles).
+pub const MAX_COMMAND_DELAY: usize = 8;
+
+/// CentroEPiaggio `ros_control.src`: `axismaxdeltatrq = {100, 100, 100, 100, 100, 30, 30}`.
+pub const AXIS_MAX_DELTA_TRQ: [f64; 7] = [100.0, 100.0, 100.0, 100.0, 100.0, 30.0, 30.0];
 
 impl Default for KrcConfig {
     fn default() -> Self {
@@ -32,6 +53,9 @@ impl Default for KrcConfig {
             coriolis: false,
             encoder_resolution_rad: 1e-5,
             torque_noise_nm: 0.05,
+            torque_bias_nm: 0.1,
+            command_delay_cycles: 1,
+            max_delta_torque_nm: Joints::from(AXIS_MAX_DELTA_TRQ),
         }
     }
 }
@@ -65,6 +89,45 @@ impl NormalSource {
     }
 }
 
+/// The FRI command path: a fixed-size delay line of `addJntTrq` (no allocation).
+#[derive(Clone, Copy, Debug)]
+pub struct CommandPath {
+    line: [Joints; MAX_COMMAND_DELAY + 1],
+    delay: usize,
+    head: usize,
+}
+
+impl CommandPath {
+    pub fn new(delay: usize) -> Self {
+        Self {
+            line: [Joints::zeros(); MAX_COMMAND_DELAY + 1],
+            delay: delay.min(MAX_COMMAND_DELAY),
+            head: 0,
+        }
+    }
+
+    /// Hand in the command computed from this cycle's sample; returns the one that acts during
+    /// this cycle (computed `delay` cycles ago; zero before the first).
+    pub fn push(&mut self, tau_cmd: &Joints) -> Joints {
+        let n = self.line.len();
+        self.line[self.head] = *tau_cmd;
+        let out = self.line[(self.head + n - self.delay) % n];
+        self.head = (self.head + 1) % n;
+        out
+    }
+
+    pub fn reset(&mut self) {
+        *self = Self::new(self.delay);
+    }
+}
+
+/// What the KRC's supervision saw in one cycle.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct KrcFlags {
+    /// |Δ addJntTrq| above `max_delta_torque_nm` on some joint.
+    pub torque_step: bool,
+}
+
 #[derive(Clone, Debug)]
 pub struct Krc {
     pub config: KrcConfig,
@@ -80,11 +143,21 @@ pub struct Krc {
     tau_sum: Joints,
     tau_samples: u32,
     tau_cmd_last: Joints,
+    /// The sensor's constant bias (Nm), drawn at construction.
+    pub torque_bias: Joints,
+    pub command_path: CommandPath,
+    supervised_last: Option<Joints>,
 }
 
 impl Krc {
     pub fn new(model: Model<7>, config: KrcConfig, control_dt: f64, seed: u64) -> Self {
+        // Its own stream, so the bias does not shift the per-cycle noise of earlier versions.
+        let mut bias = NormalSource::new(seed ^ 0xb1a5_0f5e_7501_0002);
+        let torque_bias = Joints::from_fn(|_, _| config.torque_bias_nm * bias.sample());
         Self {
+            torque_bias,
+            command_path: CommandPath::new(config.command_delay_cycles),
+            supervised_last: None,
             config,
             model,
             data: Data::new(),
@@ -131,6 +204,7 @@ impl Krc {
         };
         self.tau_sum = Joints::zeros();
         self.tau_samples = 0;
+        tau_measured += self.torque_bias;
         if self.config.torque_noise_nm > 0.0 {
             for i in 0..7 {
                 tau_measured[i] += self.config.torque_noise_nm * self.noise.sample();
@@ -148,10 +222,22 @@ impl Krc {
         }
     }
 
-    /// `τ_motor = τ_cmd + compensation`, held for the cycle.
+    /// `τ_motor = τ_cmd(k − delay) + compensation(k)`, held for the cycle: `tau_cmd` is the
+    /// command computed from this cycle's sample; it enters the command path.
     pub fn motor_torque(&mut self, tau_cmd: &Joints) -> Joints {
         self.tau_cmd_last = *tau_cmd;
-        tau_cmd + self.compensation
+        self.command_path.push(tau_cmd) + self.compensation
+    }
+
+    /// The KRC's supervision of one received command: the change of `addJntTrq` against
+    /// `$stiffness.axismaxdeltatrq`. (Joint speed is checked on the measured state by the
+    /// metrics' `joint_velocity_limit`, against the same URDF limits the KRC uses.)
+    pub fn supervise(&mut self, tau_cmd: &Joints) -> KrcFlags {
+        let step = self
+            .supervised_last
+            .is_some_and(|last| (0..7).any(|i| (tau_cmd[i] - last[i]).abs() > self.config.max_delta_torque_nm[i]));
+        self.supervised_last = Some(*tau_cmd);
+        KrcFlags { torque_step: step }
     }
 
     /// Feed the link-side joint torque of one sub-step to the torque sensor.
@@ -165,5 +251,7 @@ impl Krc {
         self.tau_sum = Joints::zeros();
         self.tau_samples = 0;
         self.tau_cmd_last = Joints::zeros();
+        self.command_path.reset();
+        self.supervised_last = None;
     }
 }

@@ -6,7 +6,9 @@
 //! docs/simulator.md §Scenario files; `scenarios/*.toml` are examples.
 
 use super::breathing::{Breathing, BreathingProfile, MAX_HARMONICS};
+use super::krc::{KrcConfig, MAX_COMMAND_DELAY};
 use super::nurse::{Push, PushDirection, MAX_PUSHES};
+use super::plant::{drive_ranges, DriveConfig, DriveModel, PlantConfig};
 use super::teleoperator::TaskPath;
 use nalgebra::{SMatrix, SVector, Vector3};
 use serde::Deserialize;
@@ -129,7 +131,7 @@ impl Default for RobotSpec {
             tip: LWR4PLUS_TIP.into(),
             flange: "lwr_flange".into(),
             q0: DEFAULT_Q0,
-            friction_scale: 0.1,
+            friction_scale: 1.0,
             coulomb_velocity_rad_s: 0.01,
             armature: [0.0; 7],
             end_stop_stiffness: 2000.0,
@@ -154,19 +156,85 @@ pub struct KrcSpec {
     pub coriolis: bool,
     pub encoder_resolution_rad: f64,
     pub torque_noise_nm: f64,
+    pub torque_bias_nm: f64,
+    pub command_delay_cycles: usize,
+    pub max_delta_torque_nm: [f64; 7],
 }
 
 impl Default for KrcSpec {
     fn default() -> Self {
-        let d = super::krc::KrcConfig::default();
+        let d = KrcConfig::default();
         Self {
             gravity: d.gravity,
             coriolis: d.coriolis,
             encoder_resolution_rad: d.encoder_resolution_rad,
             torque_noise_nm: d.torque_noise_nm,
+            torque_bias_nm: d.torque_bias_nm,
+            command_delay_cycles: d.command_delay_cycles,
+            max_delta_torque_nm: d.max_delta_torque_nm.into(),
         }
     }
 }
+
+/// Scenario `[drive]`: the joints' drives (docs/lwr4plus-model.md §8; defaults = the middle of
+/// each published range).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DriveSpec {
+    /// `elastic` (default: elastic joints + rotor inertia + the KRC's torque loop) or `rigid`
+    /// (Simulator I).
+    pub model: DriveModel,
+    pub stiffness_nm_rad: [f64; 7],
+    /// Damping ratio ζ of each joint mode: D = 2 ζ √(K B/(1+K_T)).
+    pub damping_ratio: f64,
+    pub rotor_inertia_kg_m2: [f64; 7],
+    /// The KRC's torque-loop gain K_T.
+    pub torque_gain: f64,
+}
+
+impl Default for DriveSpec {
+    fn default() -> Self {
+        Self {
+            model: DriveModel::Elastic,
+            stiffness_nm_rad: drive_ranges::stiffness_mid(),
+            damping_ratio: drive_ranges::DAMPING_RATIO,
+            rotor_inertia_kg_m2: drive_ranges::ROTOR_INERTIA,
+            torque_gain: drive_ranges::torque_gain_mid(),
+        }
+    }
+}
+
+/// A named set of plant settings applied on top of the file (`envelope = "hardware"`).
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Envelope {
+    /// The file as written.
+    #[default]
+    None,
+    /// The pessimistic hardware envelope ([`HARDWARE_ENVELOPE`]).
+    Hardware,
+}
+
+/// The hardware envelope: what a gain set must survive before it goes near the real arm.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EnvelopeSettings {
+    /// Total command delay (cycles): one more than the hardware's next-cycle rule.
+    pub command_delay_cycles: usize,
+    /// Joint stiffness: the lower end of each range (Nm/rad).
+    pub stiffness_nm_rad: [f64; 7],
+    /// Payload error: the plant's last body (link 7 + tool + the file's payload) this much
+    /// heavier than the controller's model, added at `robot.payload_point`.
+    pub payload_error: f64,
+    /// Factor on `robot.friction_scale`.
+    pub friction_factor: f64,
+}
+
+pub const HARDWARE_ENVELOPE: EnvelopeSettings = EnvelopeSettings {
+    command_delay_cycles: 2,
+    stiffness_nm_rad: drive_ranges::STIFFNESS_LOW,
+    payload_error: 0.2,
+    friction_factor: 2.0,
+};
 
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -394,6 +462,10 @@ pub struct ScenarioSpec {
     #[serde(default)]
     pub seed: u64,
     #[serde(default)]
+    pub envelope: Envelope,
+    #[serde(default)]
+    pub drive: DriveSpec,
+    #[serde(default)]
     pub rates: Rates,
     #[serde(default)]
     pub robot: RobotSpec,
@@ -436,6 +508,9 @@ pub struct Scenario {
     pub log_every: u32,
     /// Stiffest-mode estimate at q0 (rad/s) and what it comes from (docs/simulator.md).
     pub stiffest_mode: (f64, String),
+    /// The plant and KRC the world is built with: the file's values with the envelope applied.
+    pub plant_config: PlantConfig,
+    pub krc_config: KrcConfig,
 }
 
 /// Safety factor on the symplectic-Euler limit ω h < 2: validation asks ω h ≤ 1, because the
@@ -475,9 +550,15 @@ impl Scenario {
         }
         positive("duration_s", spec.duration_s)?;
         let (substeps, log_every) = validate_rates(&spec.rates)?;
-        let (nominal, plant_model) = build_models(&spec.robot, base_dir)?;
+        let envelope = match spec.envelope {
+            Envelope::None => None,
+            Envelope::Hardware => Some(HARDWARE_ENVELOPE),
+        };
+        let (nominal, plant_model) = build_models(&spec.robot, envelope.map_or(0.0, |e| e.payload_error), base_dir)?;
         validate_robot(&spec.robot, &nominal)?;
         validate_krc(&spec.krc)?;
+        validate_drive(&spec.drive)?;
+        let (plant_config, krc_config) = effective_configs(&spec, envelope.as_ref());
         validate_trocar(&spec.trocar)?;
         validate_wall(&spec.wall)?;
         let breathing = build_breathing(&spec.breathing)?;
@@ -502,6 +583,8 @@ impl Scenario {
             substeps,
             log_every,
             stiffest_mode: (0.0, String::new()),
+            plant_config,
+            krc_config,
         };
         s.stiffest_mode = s.check_stability()?;
         Ok(s)
@@ -599,7 +682,58 @@ fn validate_rates(r: &Rates) -> Result<(u32, u32), ScenarioError> {
     Ok((ratio.round() as u32, every.round() as u32))
 }
 
-fn build_models(r: &RobotSpec, base_dir: &Path) -> Result<(Model<7>, Model<7>), ScenarioError> {
+/// The plant and KRC parameters of `spec` after the envelope (if any).
+fn effective_configs(spec: &ScenarioSpec, envelope: Option<&EnvelopeSettings>) -> (PlantConfig, KrcConfig) {
+    let r = &spec.robot;
+    let d = &spec.drive;
+    let mut stiffness = SVector::from(d.stiffness_nm_rad);
+    let mut friction_scale = r.friction_scale;
+    let mut delay = spec.krc.command_delay_cycles;
+    if let Some(e) = envelope {
+        stiffness = stiffness.inf(&SVector::from(e.stiffness_nm_rad));
+        friction_scale *= e.friction_factor;
+        delay = delay.max(e.command_delay_cycles);
+    }
+    let mut drive = DriveConfig::with(
+        stiffness,
+        SVector::from(d.rotor_inertia_kg_m2),
+        d.torque_gain,
+        d.damping_ratio,
+    );
+    drive.model = d.model;
+    let plant = PlantConfig {
+        physics_hz: spec.rates.physics_hz,
+        friction_scale,
+        coulomb_velocity: r.coulomb_velocity_rad_s,
+        armature: SVector::from(r.armature),
+        end_stop_stiffness: r.end_stop_stiffness,
+        end_stop_damping: r.end_stop_damping,
+        saturate_torque: r.saturate_torque,
+        drive,
+    };
+    let k = &spec.krc;
+    let krc = KrcConfig {
+        gravity: k.gravity,
+        coriolis: k.coriolis,
+        encoder_resolution_rad: k.encoder_resolution_rad,
+        torque_noise_nm: k.torque_noise_nm,
+        torque_bias_nm: k.torque_bias_nm,
+        command_delay_cycles: delay,
+        max_delta_torque_nm: SVector::from(k.max_delta_torque_nm),
+    };
+    (plant, krc)
+}
+
+fn validate_drive(d: &DriveSpec) -> Result<(), ScenarioError> {
+    for i in 0..7 {
+        positive(&format!("drive.stiffness_nm_rad[{i}]"), d.stiffness_nm_rad[i])?;
+        non_negative(&format!("drive.rotor_inertia_kg_m2[{i}]"), d.rotor_inertia_kg_m2[i])?;
+    }
+    non_negative("drive.damping_ratio", d.damping_ratio)?;
+    non_negative("drive.torque_gain", d.torque_gain)
+}
+
+fn build_models(r: &RobotSpec, payload_error: f64, base_dir: &Path) -> Result<(Model<7>, Model<7>), ScenarioError> {
     let nominal = if r.urdf == "builtin:lwr4plus" && r.base == LWR4PLUS_BASE && r.tip == LWR4PLUS_TIP {
         lwr4plus()
     } else {
@@ -619,7 +753,9 @@ fn build_models(r: &RobotSpec, base_dir: &Path) -> Result<(Model<7>, Model<7>), 
     }
     non_negative("robot.payload_kg", r.payload_kg)?;
     finite_all("robot.payload_point", &r.payload_point)?;
-    let plant = nominal.with_inertial_error(&r.mass_scale, r.payload_kg, &Vector3::from(r.payload_point));
+    let last_body = nominal.body_masses()[6] * r.mass_scale[6] + r.payload_kg;
+    let payload = r.payload_kg + payload_error * last_body;
+    let plant = nominal.with_inertial_error(&r.mass_scale, payload, &Vector3::from(r.payload_point));
     Ok((nominal, plant))
 }
 
@@ -657,7 +793,18 @@ fn validate_krc(k: &KrcSpec) -> Result<(), ScenarioError> {
     if k.encoder_resolution_rad > 0.01 {
         return err("krc.encoder_resolution_rad", "must be ≤ 0.01 rad");
     }
-    non_negative("krc.torque_noise_nm", k.torque_noise_nm)
+    non_negative("krc.torque_noise_nm", k.torque_noise_nm)?;
+    non_negative("krc.torque_bias_nm", k.torque_bias_nm)?;
+    if k.command_delay_cycles > MAX_COMMAND_DELAY {
+        return err(
+            "krc.command_delay_cycles",
+            format!("must be ≤ {MAX_COMMAND_DELAY} (got {})", k.command_delay_cycles),
+        );
+    }
+    for i in 0..7 {
+        positive(&format!("krc.max_delta_torque_nm[{i}]"), k.max_delta_torque_nm[i])?;
+    }
+    Ok(())
 }
 
 fn validate_trocar(t: &TrocarSpec) -> Result<(), ScenarioError> {

@@ -6,14 +6,15 @@
 //!    τ̂_ext), the teleoperator gives X_d, Ẋ_d, the vision gives the trocar; the *true* quantities
 //!    (tip, trocar, F_e, d, ψ) are stored in [`Truth`] for the metrics only.
 //! 2. The controller computes τ_cmd from what `observe` returned.
-//! 3. [`World::advance`]: τ_motor = τ_cmd + KRC compensation (zero-order hold); per sub-step the
+//! 3. [`World::advance`]: τ_motor = τ_cmd of `krc.command_delay_cycles` cycles ago + KRC
+//!    compensation (zero-order hold; the FRI command path); per sub-step the
 //!    breathing moves the trocar's rest position, the wall, tissue and hand act on the arm, the
 //!    plant and the trocar integrate.
 
 use super::breathing::Breathing;
-use super::krc::{Krc, KrcConfig, NormalSource};
+use super::krc::{Krc, NormalSource};
 use super::nurse::{Nurse, NurseFrames};
-use super::plant::{JointLoad, Plant, PlantConfig};
+use super::plant::{DriveModel, JointLoad, Plant};
 use super::scenario::{Scenario, ScenarioError};
 use super::teleoperator::Teleoperator;
 use super::tissue::Tissue;
@@ -61,10 +62,16 @@ pub struct World {
     cycle: u64,
     time: f64,
     tau_motor: Joints,
+    /// What the sensor bias takes off the torque loop's output (Nm).
+    loop_bias: Joints,
     pub truth: Truth,
     /// Per-cycle flags of the last [`World::advance`].
     pub torque_saturated: bool,
     pub end_stop: bool,
+    /// The KRC's supervision saw a command step above `axismaxdeltatrq` in the last cycle, and
+    /// in how many cycles of the run so far (the real KRC would have dropped to monitor mode).
+    pub krc_torque_step: bool,
+    pub krc_torque_steps: u64,
 }
 
 impl World {
@@ -72,32 +79,21 @@ impl World {
         let spec = &s.spec;
         let r = &spec.robot;
         let q0 = SVector::<f64, 7>::from(r.q0);
-        let plant_config = PlantConfig {
-            physics_hz: spec.rates.physics_hz,
-            friction_scale: r.friction_scale,
-            coulomb_velocity: r.coulomb_velocity_rad_s,
-            armature: SVector::from(r.armature),
-            end_stop_stiffness: r.end_stop_stiffness,
-            end_stop_damping: r.end_stop_damping,
-            saturate_torque: r.saturate_torque,
-        };
+        let plant_config = s.plant_config;
         let bad_frame = |e: trocar_model::ModelError| ScenarioError {
             field: "robot".into(),
             message: e.to_string(),
         };
         let mut plant = Plant::new(s.plant_model.clone(), &r.flange, plant_config, q0).map_err(bad_frame)?;
         let control_dt = 1.0 / spec.rates.control_hz;
-        let krc = Krc::new(
-            s.nominal.clone(),
-            KrcConfig {
-                gravity: spec.krc.gravity,
-                coriolis: spec.krc.coriolis,
-                encoder_resolution_rad: spec.krc.encoder_resolution_rad,
-                torque_noise_nm: spec.krc.torque_noise_nm,
-            },
-            control_dt,
-            spec.seed,
-        );
+        let krc = Krc::new(s.nominal.clone(), s.krc_config, control_dt, spec.seed);
+        // The torque loop regulates the *measured* joint torque: a sensor bias b makes it
+        // deliver u − b·K_T/(1+K_T) (plant module doc).
+        let d = &plant_config.drive;
+        let loop_bias = match d.model {
+            DriveModel::Elastic => krc.torque_bias * (d.torque_gain / (1.0 + d.torque_gain)),
+            DriveModel::Rigid => Joints::zeros(),
+        };
         let trocar = s.trocar_position();
         let w = &spec.wall;
         let wall = Wall::new(
@@ -169,9 +165,12 @@ impl World {
             cycle: 0,
             time: 0.0,
             tau_motor: Joints::zeros(),
+            loop_bias,
             truth: Truth::default(),
             torque_saturated: false,
             end_stop: false,
+            krc_torque_step: false,
+            krc_torque_steps: 0,
         })
     }
 
@@ -229,14 +228,19 @@ impl World {
         };
     }
 
-    /// The motor torque applied in the last cycle (τ_cmd + KRC compensation, before saturation).
+    /// The desired joint torque applied in the last cycle (the delayed τ_cmd + KRC
+    /// compensation, before saturation).
     pub fn tau_motor(&self) -> Joints {
         self.tau_motor
     }
 
-    /// Apply `tau_cmd` (FRI addJntTrq) for one control cycle.
+    /// Hand `tau_cmd` (FRI addJntTrq, computed from the last [`World::observe`]) to the KRC and
+    /// run one control cycle; the command acts from `krc.command_delay_cycles` cycles on.
     pub fn advance(&mut self, tau_cmd: &Joints) {
+        self.krc_torque_step = self.krc.supervise(tau_cmd).torque_step;
+        self.krc_torque_steps += u64::from(self.krc_torque_step);
         self.tau_motor = self.krc.motor_torque(tau_cmd);
+        let u = self.tau_motor - self.loop_bias;
         self.plant.clear_flags();
         let h = self.plant.dt();
         for k in 0..self.substeps {
@@ -245,7 +249,7 @@ impl World {
             self.wall.set_rest(rest, rest_velocity);
             let (wall, tissue, nurse) = (&mut self.wall, &mut self.tissue, &mut self.nurse);
             let (flange, tool_body) = (self.plant.flange, self.plant.tool_body);
-            self.plant.substep(&self.tau_motor, |model, data, _q, qd| {
+            self.plant.substep(&u, |model, data, _q, qd| {
                 let mut load = JointLoad::zero();
                 wall.apply(model, data, qd, flange, tool_body, &mut load);
                 if let Some(tissue) = tissue.as_mut() {

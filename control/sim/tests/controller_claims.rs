@@ -1,5 +1,12 @@
 //! Each paper's claim on the simulator: the compensated controller beats its baseline on the
 //! paper's own metric, with the papers' gains and the shipped scenarios.
+//!
+//! The claims were established on Simulator I's rigid plant (same-cycle torque, no rotor
+//! inertia, link-side friction 0.1 × Jubien) and are asserted there in full. On the default
+//! hardware-faithful plant (elastic joints, rotor inertia through the torque loop, next-cycle
+//! FRI command) the tip / RCM / force parts of 001's and 002's claims still hold and are asserted
+//! too; what does not hold there yet (000's RBF advantage; 001's and 002's swivel-band bounds) is
+//! Controllers II's (docs/simulator.md §2, "What changed for the controllers").
 
 use std::path::PathBuf;
 use trocar_controllers::registry;
@@ -7,15 +14,35 @@ use trocar_sim::metrics::Metrics;
 use trocar_sim::runner::run_with_controller;
 use trocar_sim::{RunOptions, Scenario};
 
-fn run(scenario: &str, controller: &str) -> Metrics {
+#[derive(Clone, Copy, PartialEq)]
+enum Plant {
+    /// Simulator I: rigid joints, torque acting in the cycle it was computed for.
+    Rigid,
+    /// The default: elastic joints, rotor inertia, the KRC torque loop, next-cycle command.
+    Hardware,
+}
+
+fn run_on(plant: Plant, scenario: &str, controller: &str) -> Metrics {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../../scenarios")
         .join(scenario);
-    let scenario = Scenario::from_file(&path).unwrap();
+    let mut scenario = Scenario::from_file(&path).unwrap();
+    if plant == Plant::Rigid {
+        let mut spec = scenario.spec.clone();
+        spec.drive.model = trocar_sim::plant::DriveModel::Rigid;
+        spec.robot.friction_scale = 0.1;
+        spec.krc.command_delay_cycles = 0;
+        spec.krc.torque_bias_nm = 0.0;
+        scenario = Scenario::from_spec(spec, scenario.source.clone(), &scenario.base_dir).unwrap();
+    }
     let mut c = registry::build(controller, None, scenario.nominal.clone()).unwrap();
     run_with_controller(&scenario, c.as_mut(), &RunOptions::default())
         .unwrap()
         .metrics
+}
+
+fn run(scenario: &str, controller: &str) -> Metrics {
+    run_on(Plant::Rigid, scenario, controller)
 }
 
 #[test]
@@ -101,5 +128,46 @@ fn secs_beats_ccc_on_tip_and_rcm_error_and_keeps_the_swivel_in_band() {
     assert_eq!(
         secs.swivel_rad.time_outside_band_s, 0.0,
         "SECS keeps ψ in the safe band"
+    );
+}
+
+#[test]
+fn on_the_hardware_plant_ihrcc_and_secs_still_beat_their_baselines_on_tip_rcm_and_force() {
+    let dcac = run_on(Plant::Hardware, "001_nurse_push.toml", "dcac");
+    let ihrcc = run_on(Plant::Hardware, "001_nurse_push.toml", "ihrcc");
+    for (what, c, b) in [
+        ("tip", ihrcc.tip_error_m.rmse, dcac.tip_error_m.rmse),
+        ("rcm", ihrcc.rcm_error_m.rmse, dcac.rcm_error_m.rmse),
+        ("force", ihrcc.wall_force_n.rmse, dcac.wall_force_n.rmse),
+    ] {
+        assert!(c < b, "001 nurse push, {what} RMSE: ihrcc {c} vs dcac {b}");
+    }
+    // The swivel spring still holds ψ far closer to the band than DCAC's free null space (which
+    // swings > 2 rad), though no longer within 0.1 rad of its edge (Controllers II).
+    assert!(
+        ihrcc.swivel_rad.max + 1.0 < dcac.swivel_rad.max,
+        "ψ max ihrcc {} dcac {}",
+        ihrcc.swivel_rad.max,
+        dcac.swivel_rad.max
+    );
+    let ccc = run_on(Plant::Hardware, "002_fixed_pose_hand.toml", "ccc");
+    let secs = run_on(Plant::Hardware, "002_fixed_pose_hand.toml", "secs");
+    assert!(
+        secs.tip_error_m.rmse < ccc.tip_error_m.rmse,
+        "002 tip: {} vs {}",
+        secs.tip_error_m.rmse,
+        ccc.tip_error_m.rmse
+    );
+    assert!(
+        secs.rcm_error_m.rmse < ccc.rcm_error_m.rmse,
+        "002 rcm: {} vs {}",
+        secs.rcm_error_m.rmse,
+        ccc.rcm_error_m.rmse
+    );
+    assert!(
+        secs.swivel_rad.range + 1.0 < ccc.swivel_rad.range,
+        "ψ range secs {} ccc {}",
+        secs.swivel_rad.range,
+        ccc.swivel_rad.range
     );
 }

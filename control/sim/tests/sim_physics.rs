@@ -3,14 +3,14 @@
 
 use nalgebra::{SVector, Vector3};
 use trocar_model::{lwr4plus, Data};
-use trocar_sim::plant::{JointLoad, Plant, PlantConfig};
+use trocar_sim::plant::{DriveConfig, JointLoad, Plant, PlantConfig};
 use trocar_sim::scenario::DEFAULT_Q0;
 use trocar_sim::wall::{shaft_closest_point, Wall, WallConfig};
 use trocar_sim::Scenario;
 
 type J = SVector<f64, 7>;
 
-fn free_plant(physics_hz: f64) -> Plant {
+fn free_plant(physics_hz: f64, drive: DriveConfig) -> Plant {
     let mut model = lwr4plus();
     model.gravity = Vector3::zeros();
     let config = PlantConfig {
@@ -19,16 +19,25 @@ fn free_plant(physics_hz: f64) -> Plant {
         end_stop_stiffness: 0.0,
         end_stop_damping: 0.0,
         saturate_torque: false,
+        drive,
         ..PlantConfig::default()
     };
     let mut p = Plant::new(model, "lwr_flange", config, J::from(DEFAULT_Q0)).unwrap();
     p.qd = J::from([0.4, -0.3, 0.5, 0.4, -0.6, 0.5, 0.8]);
+    // The motors turn with the links, the springs relaxed.
+    p.theta_d = p.qd;
     p
 }
 
+/// The elastic LWR4+ drive without joint damping: only the integrator can lose energy.
+fn undamped_elastic() -> DriveConfig {
+    let d = DriveConfig::lwr4plus();
+    DriveConfig::with(d.stiffness, d.rotor_inertia, d.torque_gain, 0.0)
+}
+
 /// Largest relative energy deviation over 1 s of free motion.
-fn energy_drift(physics_hz: f64) -> f64 {
-    let mut p = free_plant(physics_hz);
+fn energy_drift(physics_hz: f64, drive: DriveConfig) -> f64 {
+    let mut p = free_plant(physics_hz, drive);
     let e0 = p.kinetic_energy();
     let steps = physics_hz as usize;
     let mut worst: f64 = 0.0;
@@ -41,8 +50,8 @@ fn energy_drift(physics_hz: f64) -> f64 {
 
 #[test]
 fn energy_is_conserved_without_torque_friction_or_gravity() {
-    let drift_5k = energy_drift(5000.0);
-    let drift_10k = energy_drift(10000.0);
+    let drift_5k = energy_drift(5000.0, DriveConfig::rigid());
+    let drift_10k = energy_drift(10000.0, DriveConfig::rigid());
     eprintln!("max relative energy error over 1 s: {drift_5k:.3e} at 5 kHz, {drift_10k:.3e} at 10 kHz");
     assert!(drift_5k < 1e-3, "energy drift {drift_5k:e} at 5 kHz");
     // First-order integrator: halving the step roughly halves the energy error.
@@ -50,6 +59,23 @@ fn energy_is_conserved_without_torque_friction_or_gravity() {
         drift_10k < 0.7 * drift_5k,
         "drift at 10 kHz {drift_10k:e} vs 5 kHz {drift_5k:e}"
     );
+}
+
+#[test]
+fn elastic_joints_conserve_energy_to_first_order_without_damping() {
+    // Link + apparent motor kinetic energy + joint springs; the springs are implicit, so their
+    // error is first order in h too.
+    let drift_5k = energy_drift(5000.0, undamped_elastic());
+    let drift_20k = energy_drift(20000.0, undamped_elastic());
+    eprintln!("elastic: max relative energy error over 1 s: {drift_5k:.3e} at 5 kHz, {drift_20k:.3e} at 20 kHz");
+    assert!(drift_5k < 1e-3, "energy drift {drift_5k:e} at 5 kHz");
+    // A 4× smaller step: first order predicts ¼; asserted with a factor-2 margin.
+    assert!(
+        drift_20k < 0.5 * drift_5k,
+        "drift at 20 kHz {drift_20k:e} vs 5 kHz {drift_5k:e}"
+    );
+    // With the default joint damping the same motion loses energy (the check above is not vacuous).
+    assert!(energy_drift(5000.0, DriveConfig::lwr4plus()) > 2.0 * drift_5k);
 }
 
 #[test]

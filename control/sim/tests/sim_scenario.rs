@@ -83,14 +83,29 @@ fn each_bad_field_is_refused_with_its_name() {
         (d.replace("log_hz = 200.0", "log_hz = 300.0"), "rates.log_hz"),
         (d.replace("q0 = [-1.13,", "q0 = [-3.5,"), "robot.q0[0]"),
         (
-            d.replace("friction_scale = 0.1", "friction_scale = 2.0"),
+            d.replace("friction_scale = 1.0", "friction_scale = 2.0"),
             "robot.friction_scale",
         ),
         (
-            d.replace("friction_scale = 0.1", "friction_scale = -0.1"),
+            d.replace("friction_scale = 1.0", "friction_scale = -0.1"),
             "robot.friction_scale",
         ),
         (d.replace("payload_kg = 0.1", "payload_kg = -0.1"), "robot.payload_kg"),
+        (format!("{d}\n[drive]\ntorque_gain = -1.0\n"), "drive.torque_gain"),
+        (
+            format!("{d}\n[drive]\nstiffness_nm_rad = [1e4, 1e4, 0.0, 1e4, 1e4, 1e3, 1e3]\n"),
+            "drive.stiffness_nm_rad[2]",
+        ),
+        (format!("{d}\n[drive]\ndamping_ratio = -0.1\n"), "drive.damping_ratio"),
+        (
+            format!("{d}\n[drive]\nrotor_inertia_kg_m2 = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, -1.0]\n"),
+            "drive.rotor_inertia_kg_m2[6]",
+        ),
+        (
+            format!("{d}\n[krc]\ncommand_delay_cycles = 9\n"),
+            "krc.command_delay_cycles",
+        ),
+        (format!("{d}\n[krc]\ntorque_bias_nm = -0.1\n"), "krc.torque_bias_nm"),
         (
             set("robot", "mass_scale = [1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0]"),
             "robot.mass_scale[2]",
