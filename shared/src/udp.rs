@@ -20,11 +20,16 @@
 //! `udp.max_clock_offset_ms` of its wall clock, or not newer than the last accepted one
 //! ([`crate::replay`]) — which makes a replay fail across restarts of either end.
 //!
-//! **Budget.** Each receive call reads at most [`MAX_DRAIN`] datagrams and verifies at most a
-//! [`VerifyBudget`] of HMACs (default [`VERIFY_PER_RECEIVE`] per port, or one budget shared by
-//! every port of a tick via [`UdpSubscriber::receive_within`]); well-formed frames beyond it are
-//! dropped as [`DropReason::OverBudget`] without hashing. A flood of valid-header, bad-tag
-//! frames then costs a bounded time per tick instead of 64 HMACs per port.
+//! **Newest first, within a budget.** A receive call reads every waiting datagram (at most
+//! [`MAX_DRAIN`]) into fixed slots, screens each header (cheap, no hashing), then verifies the
+//! candidates *newest first* and stops at the first accepted one: a latest-value subscriber
+//! has no use for older frames (they would be `out_of_order` after it), so they are skipped
+//! unverified and counted as [`UdpSubscriber::superseded`], not as drops — one HMAC per call
+//! for genuine traffic, however long the caller was away. At most a [`VerifyBudget`] of HMACs
+//! is spent per call (default [`VERIFY_PER_RECEIVE`] per port, or one budget shared by every
+//! port of a tick via [`UdpSubscriber::receive_within`]); candidates beyond it are dropped as
+//! [`DropReason::OverBudget`] without hashing. A flood of valid-header, bad-tag frames then
+//! costs a bounded time per tick instead of 64 HMACs per port.
 //!
 //! **Age.** Machines do not share `CLOCK_MONOTONIC`, so the subscriber's age of a sample counts
 //! from its *arrival* ([`Latest`]); network delay between machines is not included.
@@ -43,8 +48,12 @@ use crate::staleness::{AgeLimit, Latest};
 use crate::transport::TransportError;
 
 /// Most datagrams one [`UdpSubscriber::receive`] reads: bounds its system calls under a flood
-/// (the rest wait in the socket buffer for the next tick, or the kernel drops them).
-pub const MAX_DRAIN: usize = 32;
+/// (the rest wait in the socket buffer for the next tick, or the kernel drops them). 64 lets a
+/// subscriber polled at 30 Hz (vision) keep up with a 1 kHz stream (telemetry).
+pub const MAX_DRAIN: usize = 64;
+
+/// One receive slot: a byte longer than the largest frame, so an oversized datagram is seen.
+const SLOT_LEN: usize = MAX_FRAME_LEN + 1;
 
 /// HMAC verifications one [`UdpSubscriber::receive`] may spend when no shared budget is given.
 /// Sized from `cargo bench -p trocar-shared --bench flood` (docs/safety.md): 4 ports × 8
@@ -168,10 +177,32 @@ impl<T: Message> FrameFilter<T> {
         now: Now,
         budget: &mut VerifyBudget,
     ) -> Result<(FrameHeader, T), DropReason> {
-        match self.check(datagram, from, now, budget) {
-            Ok((header, msg)) => {
+        let header = self.screen(datagram, now)?;
+        self.accept_screened(datagram, &header, from, now, budget)
+    }
+
+    /// The cheap first half of [`FrameFilter::accept_within`]: every header check (no hashing,
+    /// no budget). A failure is counted and returned.
+    pub fn screen(&mut self, datagram: &[u8], now: Now) -> Result<FrameHeader, DropReason> {
+        self.codec
+            .check_header(datagram, T::KIND, self.payload_len)
+            .inspect_err(|r| self.drops.record(*r, None, now.monotonic_ns))
+    }
+
+    /// The second half: budget, tag, wall clock, replay window, decode, validate, for a
+    /// `datagram` whose `header` came from [`FrameFilter::screen`].
+    pub fn accept_screened(
+        &mut self,
+        datagram: &[u8],
+        header: &FrameHeader,
+        from: SocketAddr,
+        now: Now,
+        budget: &mut VerifyBudget,
+    ) -> Result<(FrameHeader, T), DropReason> {
+        match self.check(datagram, header, from, now, budget) {
+            Ok(msg) => {
                 self.senders.commit(self.identity(from), header.seq, now.monotonic_ns);
-                Ok((header, msg))
+                Ok((*header, msg))
             }
             Err((reason, detail)) => {
                 self.drops.record(reason, detail, now.monotonic_ns);
@@ -183,14 +214,11 @@ impl<T: Message> FrameFilter<T> {
     fn check(
         &mut self,
         datagram: &[u8],
+        header: &FrameHeader,
         from: SocketAddr,
         now: Now,
         budget: &mut VerifyBudget,
-    ) -> Result<(FrameHeader, T), (DropReason, Option<ValidationError>)> {
-        let header = self
-            .codec
-            .check_header(datagram, T::KIND, self.payload_len)
-            .map_err(|r| (r, None))?;
+    ) -> Result<T, (DropReason, Option<ValidationError>)> {
         if self.codec.needs_verification() {
             if !budget.take() {
                 return Err((DropReason::OverBudget, None));
@@ -198,7 +226,7 @@ impl<T: Message> FrameFilter<T> {
             self.verifications += 1;
         }
         // Only authenticated fields below: the sequence is not trusted before the tag.
-        self.codec.verify_tag(datagram, &header).map_err(|r| (r, None))?;
+        self.codec.verify_tag(datagram, header).map_err(|r| (r, None))?;
         self.clock.check(header.seq, now.wall_us).map_err(|r| (r, None))?;
         self.senders
             .check(self.identity(from), header.seq)
@@ -206,7 +234,7 @@ impl<T: Message> FrameFilter<T> {
         let payload = &datagram[HEADER_LEN..HEADER_LEN + header.payload_len];
         let msg = decode::<T>(payload).map_err(|_| (DropReason::Undecodable, None))?;
         msg.validate().map_err(|e| (DropReason::Invalid, Some(e)))?;
-        Ok((header, msg))
+        Ok(msg)
     }
 
     /// Drops so far.
@@ -325,7 +353,11 @@ pub struct UdpSubscriber<T: Message> {
     filter: FrameFilter<T>,
     latest: Latest<T>,
     last_frame: Option<FrameHeader>,
-    buf: [u8; MAX_FRAME_LEN + 1],
+    /// `MAX_DRAIN` receive slots of `SLOT_LEN` bytes (allocated once, at bind).
+    slots: Box<[u8]>,
+    /// Per slot holding a screened candidate of this call: its length, sender and header.
+    candidates: [(usize, SocketAddr, Option<FrameHeader>); MAX_DRAIN],
+    superseded: u64,
     verify_per_receive: u32,
     max_verifications_per_call: u32,
     receive_calls: u64,
@@ -352,31 +384,35 @@ impl<T: Message> UdpSubscriber<T> {
             filter: FrameFilter::new(codec, FrameClock::new(realtime_us(), max_clock_offset_us)),
             latest: Latest::new(age_limit),
             last_frame: None,
-            buf: [0; MAX_FRAME_LEN + 1],
+            slots: vec![0; MAX_DRAIN * SLOT_LEN].into_boxed_slice(),
+            candidates: [(0, SocketAddr::from(([0, 0, 0, 0], 0)), None); MAX_DRAIN],
+            superseded: 0,
             verify_per_receive: VERIFY_PER_RECEIVE,
             max_verifications_per_call: 0,
             receive_calls: 0,
         })
     }
 
-    /// Read waiting datagrams (at most [`MAX_DRAIN`], at most [`VERIFY_PER_RECEIVE`] HMACs)
-    /// and keep the newest accepted message; returns it if there was one. Never blocks, never
-    /// allocates.
+    /// Read waiting datagrams (at most [`MAX_DRAIN`]), verify them newest first (at most
+    /// [`VERIFY_PER_RECEIVE`] HMACs) and keep the newest accepted message; returns it if there
+    /// was one. Never blocks, never allocates.
     pub fn receive(&mut self) -> Result<Option<&T>, TransportError> {
         let mut budget = VerifyBudget::new(self.verify_per_receive);
         self.receive_within(&mut budget)
     }
 
     /// [`UdpSubscriber::receive`] spending HMAC verifications from `budget`, which the caller
-    /// may share across every subscriber of its tick (one bound for the whole tick). Frames
+    /// may share across every subscriber of its tick (one bound for the whole tick). Candidates
     /// beyond the budget are read, dropped and counted as [`DropReason::OverBudget`].
     pub fn receive_within(&mut self, budget: &mut VerifyBudget) -> Result<Option<&T>, TransportError> {
-        let mut fresh = false;
         let now = Now::read();
         let used_before = budget.used();
         self.receive_calls += 1;
+        // 1. Read everything waiting (bounded) and screen the headers.
+        let mut n = 0;
         for _ in 0..MAX_DRAIN {
-            let (n, from) = match self.socket.recv_from(&mut self.buf) {
+            let slot = &mut self.slots[n * SLOT_LEN..(n + 1) * SLOT_LEN];
+            let (len, from) = match self.socket.recv_from(slot) {
                 Ok(got) => got,
                 Err(e) if e.kind() == ErrorKind::WouldBlock => break,
                 Err(e) if e.kind() == ErrorKind::Interrupted => continue,
@@ -384,9 +420,24 @@ impl<T: Message> UdpSubscriber<T> {
                 Err(e) if e.kind() == ErrorKind::ConnectionRefused => continue,
                 Err(e) => return Err(TransportError::UdpReceive(e.kind())),
             };
-            // `n == buf.len()` means the datagram was at least one byte longer than a frame
-            // can be; `open` sees the extra byte and reports `Oversized`.
-            if let Ok((header, msg)) = self.filter.accept_within(&self.buf[..n], from, now, budget) {
+            // `len == SLOT_LEN` means the datagram was at least one byte longer than a frame
+            // can be; `screen` sees the extra byte and reports `Oversized`.
+            if let Ok(header) = self.filter.screen(&slot[..len], now) {
+                self.candidates[n] = (len, from, Some(header));
+                n += 1;
+            }
+        }
+        // 2. Verify newest first; the first accepted one is the latest value.
+        let mut fresh = false;
+        for i in (0..n).rev() {
+            let (len, from, header) = self.candidates[i];
+            let Some(header) = header else { continue };
+            if fresh {
+                self.superseded += 1;
+                continue;
+            }
+            let frame = &self.slots[i * SLOT_LEN..i * SLOT_LEN + len];
+            if let Ok((header, msg)) = self.filter.accept_screened(frame, &header, from, now, budget) {
                 self.latest.store(msg, now.monotonic_ns);
                 self.last_frame = Some(header);
                 fresh = true;
@@ -394,6 +445,12 @@ impl<T: Message> UdpSubscriber<T> {
         }
         self.max_verifications_per_call = self.max_verifications_per_call.max(budget.used() - used_before);
         Ok(if fresh { self.latest.get() } else { None })
+    }
+
+    /// Well-formed frames skipped unverified because a newer one in the same receive call was
+    /// accepted (latest-value semantics; not drops).
+    pub fn superseded(&self) -> u64 {
+        self.superseded
     }
 
     /// Change the per-call HMAC budget of [`UdpSubscriber::receive`] (at least 1).

@@ -79,11 +79,33 @@ fn iceoryx2_latest_value_receive_allocates_nothing() {
     assert_eq!(allocated, 0, "iceoryx2 receive allocated");
 }
 
+/// Receive with counting on until `done` says the drops arrived (nothing genuine is sent).
+fn count_allocations_until(
+    sub: &mut Subscriber<TrocarEstimate>,
+    shared: bool,
+    done: impl Fn(&Subscriber<TrocarEstimate>) -> bool,
+) -> usize {
+    let deadline = Instant::now() + TIMEOUT;
+    let before = allocations();
+    while !done(sub) {
+        assert!(Instant::now() < deadline, "the attack frames never arrived");
+        if shared {
+            let mut budget = VerifyBudget::new(16);
+            assert!(sub.receive_within(&mut budget).unwrap().is_none());
+        } else {
+            assert!(sub.receive().unwrap().is_none());
+        }
+        let _ = sub.latest().fresh(monotonic_ns());
+        std::thread::sleep(Duration::from_micros(300));
+    }
+    allocations() - before
+}
+
 #[test]
 fn udp_receive_decode_verify_and_drop_allocate_nothing() {
     let test = "noalloc_udp";
     // A wide clock window so that the frame from before the start is counted as such however
-    // long the publisher took to start (the expired one is 100 s old).
+    // long the test took to get there (the expired one is 100 s old).
     let toml = format!(
         "transport = \"udp\"\n[udp]\nkey_file = \"{}\"\nmax_clock_offset_ms = 60000\n",
         write_key(test)
@@ -95,53 +117,58 @@ fn udp_receive_decode_verify_and_drop_allocate_nothing() {
     let mut sub = transport.subscriber::<TrocarEstimate>().unwrap();
     let Subscriber::Udp(udp) = &sub else { unreachable!() };
     let addr = udp.local_addr();
-    let _child = start_publisher(&path, Some(addr.port()));
-    warm_up(&mut sub);
-
+    let started_us = udp.accepts_from_us();
     let key = load_key(write_key(test).as_ref()).unwrap();
     let codec = FrameCodec::for_message(&key, MessageKind::TrocarEstimate).unwrap();
+    let sealed = |seq: u64, scramble: bool| {
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let msg = TrocarEstimate::example(9).stamped(1, monotonic_ns());
+        let n = encode(&msg, &mut buf[HEADER_LEN..]).unwrap();
+        let len = codec.seal(MessageKind::TrocarEstimate, seq, 1, n, &mut buf);
+        if scramble {
+            buf[len - 1] ^= 1;
+        }
+        buf[..len].to_vec()
+    };
     let attacker = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let Subscriber::Udp(udp) = &sub else { unreachable!() };
-    let started_us = udp.accepts_from_us();
-    for shared in [false, true] {
-        // Waiting in the socket when the armed receive runs: garbage, a genuine frame from before
-        // the subscriber started, an expired one, a bad-tag burst beyond the HMAC budget.
+
+    // 1. The drop paths, before any genuine sender exists: garbage, a bad-tag burst beyond the
+    //    HMAC budget, then (newest, so verified first) a genuine frame from before the
+    //    subscriber started and an expired one — all queued when the counted receive runs.
+    for (round, shared) in [false, true].into_iter().enumerate() {
         for i in 0..20u8 {
             attacker.send_to(&[i; 100], addr).unwrap();
         }
-        let sealed = |seq: u64, scramble: bool| {
-            let mut buf = [0u8; MAX_FRAME_LEN];
-            let msg = TrocarEstimate::example(9).stamped(1, monotonic_ns());
-            let n = encode(&msg, &mut buf[HEADER_LEN..]).unwrap();
-            let len = codec.seal(MessageKind::TrocarEstimate, seq, 1, n, &mut buf);
-            if scramble {
-                buf[len - 1] ^= 1;
-            }
-            buf[..len].to_vec()
-        };
-        // (Ahead of the burst, which leaves no budget for what follows it in the same call.)
+        for _ in 0..40 {
+            attacker.send_to(&sealed(realtime_us(), true), addr).unwrap();
+        }
         attacker.send_to(&sealed(started_us - 1, false), addr).unwrap();
         attacker
             .send_to(&sealed(realtime_us() - 100_000_000, false), addr)
             .unwrap();
-        for _ in 0..40 {
-            attacker.send_to(&sealed(realtime_us(), true), addr).unwrap();
-        }
-        let (allocated, received) = count_allocations_while_receiving(&mut sub, 100, shared);
-        assert_eq!(received, 100);
-        assert_eq!(allocated, 0, "UDP receive allocated (shared budget: {shared})");
+        let want = round as u64 + 1;
+        let allocated = count_allocations_until(&mut sub, shared, |s| {
+            s.drops().count(DropReason::Expired) >= want
+                && s.drops().count(DropReason::BeforeStart) >= want
+                && s.drops().count(DropReason::BadMagic) >= 20 * want
+                && s.drops().count(DropReason::BadTag) + s.drops().count(DropReason::OverBudget) >= 40 * want
+        });
+        assert_eq!(allocated, 0, "UDP drop paths allocated (shared budget: {shared})");
     }
     let d = sub.drops();
-    assert!(
-        d.count(DropReason::BadMagic) >= 40,
-        "the junk went through the drop path"
-    );
     assert!(d.count(DropReason::BadTag) >= 1, "bad tags were verified");
     assert!(
         d.count(DropReason::OverBudget) >= 1,
         "the budget ran out: {:?}",
         d.nonzero().collect::<Vec<_>>()
     );
-    assert_eq!(d.count(DropReason::BeforeStart), 2);
-    assert_eq!(d.count(DropReason::Expired), 2);
+
+    // 2. The accept path: a genuine 1 kHz publisher.
+    let _child = start_publisher(&path, Some(addr.port()));
+    warm_up(&mut sub);
+    for shared in [false, true] {
+        let (allocated, received) = count_allocations_while_receiving(&mut sub, 100, shared);
+        assert_eq!(received, 100);
+        assert_eq!(allocated, 0, "UDP receive allocated (shared budget: {shared})");
+    }
 }

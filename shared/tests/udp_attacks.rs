@@ -405,3 +405,30 @@ fn a_bad_tag_flood_at_100k_datagrams_per_second_stays_within_the_hmac_budget_and
         assert_eq!(total, bad_tag + over);
     }
 }
+
+#[test]
+fn a_backlog_of_genuine_frames_costs_one_hmac_and_yields_the_newest() {
+    use trocar_shared::frame::FrameCodec;
+    use trocar_shared::udp::{UdpPublisher, UdpSubscriber};
+    let key = [0x3c; 32];
+    let codec = FrameCodec::for_message(&key, MessageKind::ControlTelemetry).unwrap();
+    let mut sub = UdpSubscriber::<trocar_shared::ControlTelemetry>::bind(
+        "127.0.0.1:0".parse().unwrap(),
+        codec.clone(),
+        trocar_shared::AgeLimit::from_ms(100),
+        500_000,
+    )
+    .unwrap();
+    let mut publisher = UdpPublisher::new(sub.local_addr(), codec).unwrap();
+    // A slow reader (vision at 30 Hz) finds 33 telemetry frames of a 1 kHz stream waiting;
+    // loopback delivers each into the socket before `send_to` returns.
+    let mut last = None;
+    for i in 1..=33 {
+        last = Some(publisher.publish(&trocar_shared::ControlTelemetry::example(i)).unwrap());
+    }
+    let got = *sub.receive().unwrap().expect("the newest frame");
+    assert_eq!(got, last.unwrap(), "the newest of the backlog");
+    assert_eq!(sub.verifications(), 1, "one HMAC for the whole backlog");
+    assert_eq!(sub.superseded(), 32);
+    assert_eq!(sub.drops().total(), 0, "older genuine frames are not drops");
+}
