@@ -60,7 +60,14 @@ pub enum BoardError {
     #[error("board file {path}: {reason}")]
     File { path: String, reason: String },
     #[error("board: OpenCV: {0}")]
-    OpenCv(#[from] opencv::Error),
+    OpenCv(String),
+}
+
+// The OpenCV message only (not a `source`): anyhow's `{:#}` would otherwise print it twice.
+impl From<opencv::Error> for BoardError {
+    fn from(e: opencv::Error) -> Self {
+        BoardError::OpenCv(e.message)
+    }
 }
 
 /// The names OpenCV 4.6 knows (`cv::aruco::PREDEFINED_DICTIONARY_NAME`), in enum order.

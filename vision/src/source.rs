@@ -41,7 +41,14 @@ pub enum SourceError {
     #[error("source.world: {0}")]
     World(String),
     #[error("source: OpenCV: {0}")]
-    OpenCv(#[from] opencv::Error),
+    OpenCv(String),
+}
+
+// The OpenCV message only (not a `source`): anyhow's `{:#}` would otherwise print it twice.
+impl From<opencv::Error> for SourceError {
+    fn from(e: opencv::Error) -> Self {
+        SourceError::OpenCv(e.message)
+    }
 }
 
 /// Where frames come from. `Ok(None)` is the end of the stream.
