@@ -56,9 +56,9 @@ pub const MAX_DRAIN: usize = 64;
 const SLOT_LEN: usize = MAX_FRAME_LEN + 1;
 
 /// HMAC verifications one [`UdpSubscriber::receive`] may spend when no shared budget is given.
-/// Sized from `cargo bench -p trocar-shared --bench flood` (docs/safety.md): 4 ports × 8
-/// verifications of the largest frame plus 4 × [`MAX_DRAIN`] reads stay far inside a 1 ms tick,
-/// and at 1 kHz it still verifies 8000 frames/s per port, 8× the fastest genuine stream.
+/// Sized from `cargo bench -p trocar-shared --bench flood` (docs/safety.md): one verification
+/// costs 0.2–0.9 µs with SHA-NI (≈ 4–5× that without), so 4 ports × 8 stay below 30 µs (≈ 150 µs
+/// without SHA-NI) per tick; genuine traffic needs one per call (newest first).
 pub const VERIFY_PER_RECEIVE: u32 = 8;
 
 /// How many HMACs may still be computed in this receive call (or this tick, if shared by

@@ -7,7 +7,7 @@ mod common;
 use common::*;
 use trocar_shared::clock::monotonic_ns;
 use trocar_shared::sample::Example;
-use trocar_shared::{Config, ControlTelemetry, Message, Transport, TransportKind, TrocarEstimate};
+use trocar_shared::{Command, Config, ControlTelemetry, Message, Transport, TransportKind, TrocarEstimate};
 
 #[test]
 fn bridge_forwards_trocar_estimate_to_udp_and_telemetry_from_udp_with_hmac() {
@@ -61,4 +61,83 @@ fn bridge_forwards_trocar_estimate_to_udp_and_telemetry_from_udp_with_hmac() {
     // The bridge restamps on arrival: the age downstream is measured on this machine's clock.
     assert!(iox_telemetry.latest().freshness(monotonic_ns()).is_fresh());
     assert_eq!(udp_estimates.drops().total(), 0);
+}
+
+#[test]
+fn a_restarted_bridge_rejects_commands_captured_before_its_restart() {
+    let test = "bridge_restart";
+    let port = free_port();
+    let prefix = unique_prefix(test);
+    let keys = write_family_keys(test);
+    // A minute-wide clock window: only "not before this bridge started" can stop the replay.
+    let toml = format!(
+        "[iceoryx2]\nservice_prefix = \"{prefix}\"\n[udp]\nmax_clock_offset_ms = 60000\n{keys}\
+         [udp.ports]\ncommand = {port}\n[bridge]\nfrom_udp = [\"command\"]\n"
+    );
+    let path = write_config(test, "bridge.toml", &toml);
+    let transport = Transport::new(&Config::load(path.as_ref()).unwrap()).unwrap();
+    let mut commands = transport.subscriber_on::<Command>(TransportKind::Iceoryx2).unwrap();
+    let bridge_args = args(&["--config", &path, "--poll-us", "100", "--report-drops"]);
+
+    let mut relay = Peer::spawn(ATTACKER, &args(&["relay", "--to", &port.to_string()]));
+    let relay_port = relay.ready();
+    let mut first = Peer::spawn(BRIDGE, &bridge_args);
+    first.ready();
+    let operator = Peer::spawn(
+        PROBE,
+        &args(&[
+            "--config",
+            &path,
+            "--transport",
+            "udp",
+            "--message",
+            "command",
+            "--udp-port",
+            &relay_port,
+            "publish",
+            "--rate-hz",
+            "100",
+            "--count",
+            "5",
+        ]),
+    );
+    operator.ready();
+    let genuine = poll_until("a command through the bridge", || commands.receive().unwrap().copied());
+    assert!(
+        (1..=5).any(|i| Command::example(i).request_id == genuine.request_id),
+        "a genuine command"
+    );
+    loop {
+        let n: u64 = relay.line_starting("captured").parse().unwrap();
+        if n >= 5 {
+            break;
+        }
+    }
+    first.kill9();
+    // What the first bridge forwarded before it died is not the question: drain it.
+    while commands.receive().unwrap().is_some() {}
+
+    let second = Peer::spawn(BRIDGE, &bridge_args);
+    second.ready();
+    relay.send_line("replay");
+    let replayed: u64 = relay.line_starting("replayed").parse().unwrap();
+    loop {
+        let rest = second.line_starting("drops command");
+        let d = parse_drops(&rest);
+        let n = |r: &str| d.get(r).copied().unwrap_or(0);
+        if n("before_start") + n("over_budget") >= replayed {
+            assert!(n("before_start") >= 1, "{d:?}");
+            break;
+        }
+    }
+    // Had the bridge accepted a replay, it would have published it before counting the later
+    // drops: nothing new is on iceoryx2.
+    let mut drained = Vec::new();
+    while let Some(c) = commands.receive().unwrap() {
+        drained.push(*c);
+    }
+    assert!(
+        drained.is_empty(),
+        "the restarted bridge forwarded a replayed command: {drained:?}"
+    );
 }

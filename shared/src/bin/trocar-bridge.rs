@@ -12,7 +12,8 @@
 //! Forwarding keeps latest-value semantics: each poll forwards the newest message that arrived
 //! since the last one. The republishing publisher restamps the header with this machine's
 //! clock, so downstream age checks measure time since arrival here. Prints `ready` on stdout
-//! once every port exists.
+//! once every port exists (and with `--report-drops` a `drops …` line per change). A restarted
+//! bridge rejects UDP frames captured before its restart (`before_start`, see `replay`).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -34,6 +35,9 @@ struct Cli {
     /// Log forwarding and drop counts this often, s.
     #[arg(long, default_value_t = 10)]
     stats_s: u64,
+    /// Print `drops <message> <reason>=<n> …` on stdout whenever a drop counter changes (tests).
+    #[arg(long)]
+    report_drops: bool,
 }
 
 /// One forwarded direction of one message type.
@@ -42,6 +46,10 @@ trait Pipe {
     fn pump(&mut self) -> Result<bool>;
     /// For the stats line.
     fn describe(&self) -> String;
+    /// Drops so far, all reasons.
+    fn drops_total(&self) -> u64;
+    /// `drops <message> <reason>=<n> …`.
+    fn drops_line(&self) -> String;
 }
 
 struct Forward<T: Message> {
@@ -66,20 +74,34 @@ impl<T: Message> Pipe for Forward<T> {
     }
 
     fn describe(&self) -> String {
-        let drops: Vec<String> = self
-            .from
-            .drops()
-            .nonzero()
-            .map(|(r, n)| format!("{}={n}", r.name()))
-            .collect();
         format!(
             "{} {}: forwarded={} send_failures={} drops=[{}]",
             T::KIND.name(),
             self.direction,
             self.forwarded,
             self.send_failures,
-            drops.join(" ")
+            self.nonzero_drops()
         )
+    }
+
+    fn drops_total(&self) -> u64 {
+        self.from.drops().total()
+    }
+
+    fn drops_line(&self) -> String {
+        format!("drops {} {}", T::KIND.name(), self.nonzero_drops())
+    }
+}
+
+impl<T: Message> Forward<T> {
+    fn nonzero_drops(&self) -> String {
+        let drops: Vec<String> = self
+            .from
+            .drops()
+            .nonzero()
+            .map(|(r, n)| format!("{}={n}", r.name()))
+            .collect();
+        drops.join(" ")
     }
 }
 
@@ -143,10 +165,17 @@ fn main() -> Result<()> {
     let poll = Duration::from_micros(cli.poll_us);
     let stats_every = Duration::from_secs(cli.stats_s);
     let mut next_stats = Instant::now() + stats_every;
+    let mut reported: Vec<u64> = vec![0; pipes.len()];
     loop {
         let mut busy = false;
-        for p in pipes.iter_mut() {
+        for (p, reported) in pipes.iter_mut().zip(reported.iter_mut()) {
             busy |= p.pump()?;
+            if cli.report_drops && p.drops_total() != *reported {
+                *reported = p.drops_total();
+                let mut out = std::io::stdout().lock();
+                writeln!(out, "{}", p.drops_line())?;
+                out.flush()?;
+            }
         }
         if !busy {
             std::thread::sleep(poll);
