@@ -207,17 +207,25 @@ fn transport_config(options: &PipelineOptions, dir: &Path) -> Result<trocar_shar
         for (kind, s) in MessageKind::ALL.iter().zip(&sockets) {
             t.udp.ports.set(*kind, s.local_addr()?.port());
         }
-        let mut key = [0u8; 32];
-        rand::rng().fill_bytes(&mut key);
-        let hex: String = key.iter().map(|b| format!("{b:02x}")).collect();
-        let key_path = dir.join("psk.hex");
-        std::fs::write(&key_path, hex + "\n")?;
-        #[cfg(unix)]
-        {
-            use std::os::unix::fs::PermissionsExt;
-            std::fs::set_permissions(&key_path, std::fs::Permissions::from_mode(0o600))?;
-        }
-        t.udp.key_file = Some(key_path);
+        // A fresh random key per family, each readable by its owner only (refused otherwise):
+        // `psk.hex` is the shared `udp.key_file` (vision and telemetry only — the attacks test
+        // swaps it for a wrong key or removes it); commands and master state have their own.
+        let write_key = |name: &str| -> Result<std::path::PathBuf> {
+            let mut key = [0u8; 32];
+            rand::rng().fill_bytes(&mut key);
+            let hex: String = key.iter().map(|b| format!("{b:02x}")).collect();
+            let path = dir.join(name);
+            std::fs::write(&path, hex + "\n")?;
+            #[cfg(unix)]
+            {
+                use std::os::unix::fs::PermissionsExt;
+                std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600))?;
+            }
+            Ok(path)
+        };
+        t.udp.key_file = Some(write_key("psk.hex")?);
+        t.udp.keys.command = Some(write_key("command.key")?);
+        t.udp.keys.master = Some(write_key("master.key")?);
     }
     t.validate().map_err(|e| anyhow::anyhow!("transport: {e}"))?;
     Ok(t)
