@@ -15,4 +15,10 @@ if [ ! -x .venv/bin/python ] || ! .venv/bin/python -c "import pinocchio, cv2" >/
   .venv/bin/pip install -q -r scripts/requirements-test.txt
 fi
 
+# Ray: the distributed engine of `trocar-control sweep --plan` (control/cli/tests/sweep_cli.rs
+# runs a plan on a local single-node Ray cluster; docs/simulator.md §Robustness sweep).
+if ! .venv/bin/python -c "import ray" >/dev/null 2>&1; then
+  .venv/bin/pip install -q "ray==2.61.0"
+fi
+
 cargo test --workspace --locked "$@"

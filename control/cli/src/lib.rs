@@ -4,8 +4,9 @@
 pub mod commands;
 pub mod plots;
 pub mod reproduce;
+pub mod sweep;
 
-use commands::{model, reproduce as reproduce_cmd, sim, sim_robot};
+use commands::{model, reproduce as reproduce_cmd, sim, sim_robot, sweep as sweep_cmd};
 use trocar_daemon::{cli as daemon, ctl};
 
 use anyhow::Result;
@@ -38,6 +39,8 @@ enum Command {
     VisionStub(sim_robot::VisionStubArgs),
     /// Run every paper's experiment and write a Markdown report with figures.
     Reproduce(reproduce_cmd::ReproduceArgs),
+    /// Robustness sweep: controllers across randomised situations (sweep.json, sweep.png).
+    Sweep(sweep_cmd::SweepArgs),
 }
 
 /// Parses the command line and runs the subcommand; exits with status 1 on error.
@@ -51,6 +54,7 @@ pub fn main() {
         Command::Ctl(args) => ctl::run(args),
         Command::VisionStub(args) => sim_robot::run_vision_stub(args),
         Command::Reproduce(args) => reproduce_cmd::run(args),
+        Command::Sweep(args) => sweep_cmd::run(args),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -70,9 +70,11 @@ const NEURAL: &[Variant] = &[paper("decoupled"), paper("neural-admittance")];
 const HUMAN_ROBOT: &[Variant] = &[paper("dcac"), paper("ihrcc")];
 const SAFETY: &[Variant] = &[paper("ccc"), paper("secs")];
 const SECS: &[Variant] = &[paper("secs")];
-/// Every controller with the papers' gains, the two best with gains tuned on this scenario
-/// (a stiffer swivel spring, a larger fuzzy bound), and `ihrcc` with stiff tasks
-/// (docs/results.md says which goals they meet).
+/// Every controller with the papers' gains and the two best with gains tuned on this scenario
+/// (a stiffer swivel spring, a larger fuzzy bound); docs/results.md says which goals they meet.
+/// `ihrcc (stiff)` ([`IHRCC_STIFF`]) was removed: in the hardware envelope it saturates the
+/// torque in 95 % of the cycles (tip error 60 mm; control/cli/tests/envelope_gains.rs), and so
+/// does the same structure at the KRC's 5 000 N/m.
 const GOALS: &[Variant] = &[
     paper("decoupled"),
     paper("neural-admittance"),
@@ -86,11 +88,6 @@ const GOALS: &[Variant] = &[
         gains: "rcm_stiffness = [3000.0, 3000.0, 3000.0]\nrcm_damping = [30.0, 30.0, 30.0]\nfuzzy.bound = [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n",
     },
     Variant {
-        label: "ihrcc (stiff)",
-        name: "ihrcc",
-        gains: IHRCC_STIFF,
-    },
-    Variant {
         label: "secs (tuned)",
         name: "secs",
         gains: "swivel.k_psi = 600.0\nswivel.d_psi = 20.0\nfuzzy.bound = [5.0, 5.0, 5.0, 0.5, 0.5, 0.5]\n",
@@ -98,7 +95,9 @@ const GOALS: &[Variant] = &[
 ];
 
 /// `ihrcc` with stiff tip and RCM tasks, critically damped for ≈ 2 kg / 1 kg: the gains of the
-/// pipeline demo (scenarios/pipeline.toml, docs/pipeline.md).
+/// pipeline demo (scenarios/pipeline.toml, docs/pipeline.md, tests/src/setup.rs). Not a shipped
+/// `reproduce` variant any more: it diverges in the hardware envelope (see `GOALS`); kept only
+/// for the pipeline until its owner replaces it.
 pub const IHRCC_STIFF: &str = "tip_stiffness = [15000.0, 15000.0, 15000.0]\ntip_damping = [346.0, 346.0, 346.0]\nrcm_stiffness = [15000.0, 15000.0, 15000.0]\nrcm_damping = [245.0, 245.0, 245.0]\nfuzzy.bound = [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n";
 
 /// The experiments, in report order.

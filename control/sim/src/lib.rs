@@ -16,6 +16,7 @@
 //! | `metrics` | RMSE / max / p95, safety events, metrics.json, timeseries.csv |
 //! | `plots` | errors.png, path.png, swivel.png |
 //! | `runner` | [`run_scenario`], [`write_run`] |
+//! | `sweep` | robustness sweep: divergence rule, randomised situations, run summaries, distributions |
 
 pub mod breathing;
 pub mod fri_emulator;
@@ -25,6 +26,7 @@ pub mod nurse;
 pub mod plant;
 pub mod runner;
 pub mod scenario;
+pub mod sweep;
 pub mod teleoperator;
 pub mod tissue;
 pub mod wall;

@@ -4,3 +4,4 @@ pub mod model;
 pub mod reproduce;
 pub mod sim;
 pub mod sim_robot;
+pub mod sweep;
