@@ -38,7 +38,12 @@ fn arg<T: std::str::FromStr>(name: &str) -> Option<T> {
 
 fn main() {
     let views_per_level: usize = arg("--views").unwrap_or(40);
-    let plot: String = arg("--plot").unwrap_or_else(|| "target/vision-robustness.png".into());
+    // Relative to the workspace root (cargo runs benches in the package folder).
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let plot: String = root
+        .join(arg::<String>("--plot").unwrap_or_else(|| "target/vision-robustness.png".into()))
+        .display()
+        .to_string();
     let intr = camera_720p();
     let board = Board::new(&BoardSpec::default_grid()).unwrap();
     let edges = BoardEdges::new(&board).unwrap();
@@ -348,6 +353,8 @@ fn draw_plot(rows: &[Row], path: &str) -> opencv::Result<()> {
         }
         let _ = rs.first().map(|r| r.x);
     }
-    opencv::imgcodecs::imwrite_def(path, &img)?;
+    if !opencv::imgcodecs::imwrite_def(path, &img)? {
+        panic!("cannot write the plot {path}");
+    }
     Ok(())
 }

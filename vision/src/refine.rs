@@ -32,8 +32,10 @@
 //! docs/vision.md).
 //!
 //! Verification: among the samples of the detected markers, at least `min_inlier_fraction` must
-//! measure an edge within 1 px of the refined prediction; otherwise the pose is rejected
-//! ([`RefineError::EdgesDisagree`]) — a pose from wrong corners (an occluder mistaken for a
+//! measure an edge within 1 px of the refined prediction ([`RefineError::EdgesDisagree`]), the
+//! robust residual scale must be ≤ `max_residual_px` ([`RefineError::Residual`]) and the fit may
+//! not move the board more than `max_shift_px` from the PnP pose ([`RefineError::Moved`]);
+//! otherwise the pose is rejected — a pose from wrong corners (an occluder mistaken for a
 //! marker border) does not line up with the board's bits.
 
 use nalgebra::{
@@ -67,6 +69,11 @@ pub struct RefineConfig {
     pub min_inlier_fraction: f64,
     /// κ: multiplies σ̂²(JᵀWJ)⁻¹ (see the module doc).
     pub covariance_scale: f64,
+    /// Reject when the refinement moves the board (its marker corners) further than this in the
+    /// image from the PnP pose, px: the edges then do not fit the model (smeared, occluded).
+    pub max_shift_px: f64,
+    /// Reject when the robust residual scale of the edge fit is above this, px.
+    pub max_residual_px: f64,
 }
 
 impl Default for RefineConfig {
@@ -75,11 +82,13 @@ impl Default for RefineConfig {
             enabled: true,
             window_px: 3.0,
             step_px: 2.0,
-            max_samples: 6000,
-            iterations: 4,
+            max_samples: 2500,
+            iterations: 3,
             min_contrast: 20.0,
             min_inlier_fraction: 0.5,
             covariance_scale: 4.0,
+            max_shift_px: 1.5,
+            max_residual_px: 0.5,
         }
     }
 }
@@ -109,6 +118,14 @@ impl RefineConfig {
             "min_inlier_fraction: must be in [0, 1]",
         )?;
         check(
+            self.max_shift_px.is_finite() && self.max_shift_px > 0.0,
+            "max_shift_px: must be > 0",
+        )?;
+        check(
+            self.max_residual_px.is_finite() && self.max_residual_px > 0.0,
+            "max_residual_px: must be > 0",
+        )?;
+        check(
             self.covariance_scale.is_finite() && self.covariance_scale > 0.0,
             "covariance_scale: must be > 0",
         )
@@ -123,6 +140,12 @@ pub enum RefineError {
     TooFewSamples(usize),
     #[error("pose rejected: only {agree:.0} % of the detected markers' edges agree with it (need {need:.0} %)")]
     EdgesDisagree { agree: f64, need: f64 },
+    #[error("pose rejected: the edge fit moved the board {shift_px:.2} px from the PnP pose (limit {limit_px:.2} px)")]
+    Moved { shift_px: f64, limit_px: f64 },
+    #[error(
+        "pose rejected: edge residuals {residual_px:.2} px (limit {limit_px:.2} px): edges smeared or not the board's"
+    )]
+    Residual { residual_px: f64, limit_px: f64 },
 }
 
 /// A straight edge of the board texture: `fixed` coordinate (x for a vertical edge), running from
@@ -504,6 +527,27 @@ pub fn refine_pose(
         return Err(RefineError::EdgesDisagree {
             agree: agree * 100.0,
             need: cfg.min_inlier_fraction * 100.0,
+        });
+    }
+    if sigma > cfg.max_residual_px {
+        return Err(RefineError::Residual {
+            residual_px: sigma,
+            limit_px: cfg.max_residual_px,
+        });
+    }
+    let mut shift = 0.0f64;
+    for s in samples.iter().step_by(16) {
+        if let (Some(a), Some(b)) = (
+            intr.project(&(pose.t_cam_board * s.p).coords),
+            intr.project(&(t * s.p).coords),
+        ) {
+            shift = shift.max((a - b).norm());
+        }
+    }
+    if shift > cfg.max_shift_px {
+        return Err(RefineError::Moved {
+            shift_px: shift,
+            limit_px: cfg.max_shift_px,
         });
     }
     // Covariance of (δt, δθ) → of (rvec, tvec): tvec' = exp(δθ) t + δt, rvec' = log(exp(δθ) R).

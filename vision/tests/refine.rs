@@ -141,10 +141,11 @@ fn a_start_one_pixel_off_converges_and_a_wrong_pose_is_rejected() {
     let img = s.renderer.render(&truth, &noisy(5)).unwrap();
     let (p, ids) = corner_pose(&mut s, &img).unwrap();
     let c = s.board.centre_m();
-    // ≈ 1.5 px shift and 0.3° turn of the start pose.
+    // A start ≈ 1–2 px off everywhere (PnP is normally within 0.3 px): 0.5 mm sideways, 1 mm
+    // in depth, 0.06° turn (0.45 mm at 0.45 m).
     let kick = Isometry3::from_parts(
-        Translation3::new(0.0007, -0.0005, 0.002),
-        UnitQuaternion::from_scaled_axis(Vector3::new(0.004, -0.003, 0.002)),
+        Translation3::new(0.0005, -0.0003, 0.001),
+        UnitQuaternion::from_scaled_axis(Vector3::new(0.0008, -0.0006, 0.0005)),
     );
     let start = BoardPose {
         t_cam_board: kick * p.t_cam_board,
@@ -152,7 +153,7 @@ fn a_start_one_pixel_off_converges_and_a_wrong_pose_is_rejected() {
     };
     let r = refine_pose(&img, &start, &ids, &s.edges, &intr, &RefineConfig::default()).unwrap();
     let e = (r.pose.t_cam_board * c - truth * c).norm() * 1e3;
-    assert!(e < 0.05, "converged to {e} mm from a 2 mm / 0.3° start");
+    assert!(e < 0.05, "converged to {e} mm from a 1–2 px start");
     // A pose one bit cell (30 mm / 7) off along x does not line up with the bits: rejected.
     let wrong = BoardPose {
         t_cam_board: p.t_cam_board * Translation3::new(0.03 / 7.0, 0.0, 0.0),
