@@ -181,7 +181,9 @@ fn write_distributions(report: &SweepReport, path: &Path) -> Result<(), Box<dyn 
                 v
             })
             .collect();
-        let hi = per.iter().flatten().copied().fold(0.0f64, f64::max).max(1e-6) * 1.05;
+        let top = per.iter().flatten().copied().fold(0.0f64, f64::max);
+        // All zero (e.g. no run left the swivel band): a unit axis, not a degenerate one.
+        let hi = if top > 0.0 { top * 1.05 } else { 1.0 };
         let mut chart = ChartBuilder::on(area)
             .margin(12)
             .caption(format!("{name}: fraction of runs ≤ value"), ("sans-serif", 18))

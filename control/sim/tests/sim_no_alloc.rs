@@ -1,4 +1,5 @@
-//! The simulator's hot path — plant + KRC + wall + breathing + tissue + nurse + teleoperator +
+//! The simulator's hot path — plant (elastic drives behind the torque loop) + KRC (command delay
+//! line, supervision, sensor bias and noise) + wall + breathing + tissue + nurse + teleoperator +
 //! the default controller — allocates nothing per control cycle (counting global allocator,
 //! per-thread counter; its own test binary).
 
@@ -19,7 +20,11 @@ fn a_control_cycle_allocates_nothing() {
         "[breathing]\nprofile = \"lujan\"\namplitude_m = 0.01\nperiod_s = 4.0\n\n[tissue]\ndepth_below_tip_m = -0.001\n\n[reference]",
     );
     let text = text.replace("start_s = 2.0", "start_s = 0.2");
+    // The hardware envelope on top: a two-cycle delay line and the payload error.
+    let text = format!("envelope = \"hardware\"\n{text}");
     let s = Scenario::from_toml_str(&text, Path::new(".")).unwrap();
+    assert_eq!(s.plant_config.drive.model, trocar_sim::plant::DriveModel::Elastic);
+    assert_eq!(s.krc_config.command_delay_cycles, 2);
     let mut world = World::new(&s).unwrap();
     let mut controller = JointPdGravity::new(
         s.nominal.clone(),
