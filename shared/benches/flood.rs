@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use trocar_shared::frame::{FrameCodec, HEADER_LEN, MAX_FRAME_LEN};
 use trocar_shared::messages::{encode, encoded_len};
 use trocar_shared::sample::Example;
-use trocar_shared::udp::{UdpSubscriber, VerifyBudget, MAX_DRAIN, VERIFY_PER_RECEIVE};
+use trocar_shared::udp::{UdpSubscriber, VerifyBudget, MAX_DRAIN, VERIFY_BURST, VERIFY_PER_MS};
 use trocar_shared::{
     with_message_type, AgeLimit, Command as Cmd, MasterState, Message, MessageKind, TaskPath, TrocarEstimate,
 };
@@ -58,16 +58,20 @@ fn hmac_cost<T: Example>() -> (usize, f64, f64) {
 
 #[derive(Clone, Copy)]
 enum Budget {
-    PerPort(u32),
+    /// The default token bucket of `receive()`.
+    Default,
+    /// One `VerifyBudget` of n per tick over the four ports.
     Shared(u32),
+    /// Every datagram read is verified.
+    None,
 }
 
 impl Budget {
     fn describe(self) -> String {
         match self {
-            Budget::PerPort(n) if n as usize >= MAX_DRAIN => format!("none (all {MAX_DRAIN} reads verified)"),
-            Budget::PerPort(n) => format!("{n} per port"),
-            Budget::Shared(n) => format!("{n} shared by 4 ports"),
+            Budget::Default => format!("default: {VERIFY_PER_MS}/ms per port, burst {VERIFY_BURST}"),
+            Budget::Shared(n) => format!("{n} per tick shared by 4 ports"),
+            Budget::None => format!("none (all ≤ {MAX_DRAIN} reads verified)"),
         }
     }
 }
@@ -79,10 +83,13 @@ struct Ports {
     command: UdpSubscriber<Cmd>,
 }
 
-fn bind<T: Message>(cap: u32) -> UdpSubscriber<T> {
+fn bind<T: Message>(budget: Budget) -> UdpSubscriber<T> {
     let codec = FrameCodec::for_message(&KEY, T::KIND).unwrap();
     let mut s = UdpSubscriber::bind("127.0.0.1:0".parse().unwrap(), codec, AgeLimit::from_ms(100), 500_000).unwrap();
-    s.set_verify_per_receive(cap);
+    match budget {
+        Budget::None | Budget::Shared(_) => s.set_verify_rate(MAX_DRAIN as u32, MAX_DRAIN as u32),
+        Budget::Default => {}
+    }
     s
 }
 
@@ -99,15 +106,11 @@ struct FloodRow {
 }
 
 fn flood(budget: Budget, seconds: f64, pps: u64) -> FloodRow {
-    let cap = match budget {
-        Budget::PerPort(n) => n,
-        Budget::Shared(_) => MAX_DRAIN as u32,
-    };
     let mut p = Ports {
-        trocar: bind(cap),
-        path: bind(cap),
-        master: bind(cap),
-        command: bind(cap),
+        trocar: bind(budget),
+        path: bind(budget),
+        master: bind(budget),
+        command: bind(budget),
     };
     let targets = [
         format!("trocar_estimate={}", p.trocar.local_addr().port()),
@@ -147,7 +150,7 @@ fn flood(budget: Budget, seconds: f64, pps: u64) -> FloodRow {
         let before = verified(&p);
         let t = Instant::now();
         match budget {
-            Budget::PerPort(_) => {
+            Budget::Default | Budget::None => {
                 let _ = p.trocar.receive().unwrap();
                 let _ = p.path.receive().unwrap();
                 let _ = p.master.receive().unwrap();
@@ -220,11 +223,7 @@ fn main() {
     )
     .unwrap();
     writeln!(out, "|---|---|---|---|---|---|---|---|---|").unwrap();
-    for budget in [
-        Budget::PerPort(VERIFY_PER_RECEIVE),
-        Budget::Shared(2 * VERIFY_PER_RECEIVE),
-        Budget::PerPort(MAX_DRAIN as u32),
-    ] {
+    for budget in [Budget::Default, Budget::Shared(2 * VERIFY_PER_MS), Budget::None] {
         let r = flood(budget, seconds, pps);
         writeln!(
             out,

@@ -62,6 +62,17 @@ pub struct FrameHeader {
     pub payload_len: usize,
 }
 
+impl FrameHeader {
+    /// A placeholder for fixed arrays of headers (never a checked frame's header).
+    pub const EMPTY: FrameHeader = FrameHeader {
+        kind: MessageKind::TrocarEstimate,
+        tagged: false,
+        seq: 0,
+        stamp_ns: 0,
+        payload_len: 0,
+    };
+}
+
 /// Writes and checks frames, with or without a pre-shared key.
 ///
 /// The HMAC key schedule is computed once here; each frame clones the keyed state on the stack.

@@ -22,6 +22,7 @@ impl DeadlineClock {
         }
     }
 
+    /// Tick period (ns), e.g. 1 000 000 for the 1 kHz control loop.
     pub fn period_ns(&self) -> u64 {
         self.period_ns
     }

@@ -217,7 +217,7 @@ pub enum Subscriber<T: Message> {
 impl<T: Message> Subscriber<T> {
     /// Take everything that arrived since the last call (bounded), keep the newest valid
     /// message and return it if there was a new one. Never blocks, never allocates. Over UDP
-    /// at most [`crate::udp::VERIFY_PER_RECEIVE`] HMACs per call.
+    /// at most [`crate::udp::VERIFY_PER_MS`] HMACs per elapsed ms (≤ [`crate::udp::VERIFY_BURST`] per call).
     pub fn receive(&mut self) -> Result<Option<&T>, TransportError> {
         match self {
             Subscriber::Iceoryx2(s) => s.receive(),

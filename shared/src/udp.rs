@@ -20,16 +20,16 @@
 //! `udp.max_clock_offset_ms` of its wall clock, or not newer than the last accepted one
 //! ([`crate::replay`]) — which makes a replay fail across restarts of either end.
 //!
-//! **Newest first, within a budget.** A receive call reads every waiting datagram (at most
-//! [`MAX_DRAIN`]) into fixed slots, screens each header (cheap, no hashing), then verifies the
-//! candidates *newest first* and stops at the first accepted one: a latest-value subscriber
-//! has no use for older frames (they would be `out_of_order` after it), so they are skipped
-//! unverified and counted as [`UdpSubscriber::superseded`], not as drops — one HMAC per call
-//! for genuine traffic, however long the caller was away. At most a [`VerifyBudget`] of HMACs
-//! is spent per call (default [`VERIFY_PER_RECEIVE`] per port, or one budget shared by every
-//! port of a tick via [`UdpSubscriber::receive_within`]); candidates beyond it are dropped as
-//! [`DropReason::OverBudget`] without hashing. A flood of valid-header, bad-tag frames then
-//! costs a bounded time per tick instead of 64 HMACs per port.
+//! **Budget.** A receive call reads every waiting datagram (at most [`MAX_DRAIN`]) into fixed
+//! slots and screens each header (cheap, no hashing). It then verifies, in arrival order, at
+//! most a [`VerifyBudget`] of HMACs — the *newest* candidates, since a latest-value subscriber
+//! wants those; older candidates beyond the budget are dropped as [`DropReason::OverBudget`]
+//! without hashing. The default budget of [`UdpSubscriber::receive`] is a token bucket:
+//! [`VERIFY_PER_MS`] per elapsed millisecond, at most [`VERIFY_BURST`] per call — 8 per 1 ms
+//! tick for the daemon, enough for a 30 Hz reader (vision) to verify the 33 frames a 1 kHz
+//! stream left since its last call. A tick can instead share one budget over every port
+//! ([`UdpSubscriber::receive_within`]). A flood of valid-header, bad-tag frames then costs a
+//! bounded time per tick instead of 64 HMACs per port.
 //!
 //! **Age.** Machines do not share `CLOCK_MONOTONIC`, so the subscriber's age of a sample counts
 //! from its *arrival* ([`Latest`]); network delay between machines is not included.
@@ -55,11 +55,19 @@ pub const MAX_DRAIN: usize = 64;
 /// One receive slot: a byte longer than the largest frame, so an oversized datagram is seen.
 const SLOT_LEN: usize = MAX_FRAME_LEN + 1;
 
-/// HMAC verifications one [`UdpSubscriber::receive`] may spend when no shared budget is given.
-/// Sized from `cargo bench -p trocar-shared --bench flood` (docs/safety.md): one verification
-/// costs 0.2–0.9 µs with SHA-NI (≈ 4–5× that without), so 4 ports × 8 stay below 30 µs (≈ 150 µs
-/// without SHA-NI) per tick; genuine traffic needs one per call (newest first).
-pub const VERIFY_PER_RECEIVE: u32 = 8;
+/// HMAC verifications [`UdpSubscriber::receive`] earns per elapsed millisecond (its default
+/// budget is a token bucket). Sized from `cargo bench -p trocar-shared --bench flood`
+/// (docs/safety.md): one verification costs 0.2–0.9 µs with SHA-NI (≈ 4–5× that without), so
+/// a 1 kHz tick over 4 ports spends at most 4 × 8 × 0.9 ≈ 30 µs (≈ 150 µs without SHA-NI) on
+/// HMACs under a flood, and a port still verifies 8000 frames/s, 8× the fastest genuine stream.
+pub const VERIFY_PER_MS: u32 = 8;
+
+/// Most HMAC verifications one [`UdpSubscriber::receive`] spends (the bucket's size): what a
+/// caller polling every few ms (or stalled) may catch up on in one call.
+pub const VERIFY_BURST: u32 = 64;
+
+/// The per-call budget the tests and docs quote for a 1 kHz caller: [`VERIFY_PER_MS`].
+pub const VERIFY_PER_RECEIVE: u32 = VERIFY_PER_MS;
 
 /// How many HMACs may still be computed in this receive call (or this tick, if shared by
 /// every subscriber). Plain counter on the stack: no allocation, no lock.
@@ -237,6 +245,11 @@ impl<T: Message> FrameFilter<T> {
         Ok(msg)
     }
 
+    /// Count a screened frame dropped unverified because the budget was spent.
+    pub fn over_budget(&mut self, now: Now) {
+        self.drops.record(DropReason::OverBudget, None, now.monotonic_ns);
+    }
+
     /// Drops so far.
     pub fn drops(&self) -> &DropCounters {
         &self.drops
@@ -356,9 +369,12 @@ pub struct UdpSubscriber<T: Message> {
     /// `MAX_DRAIN` receive slots of `SLOT_LEN` bytes (allocated once, at bind).
     slots: Box<[u8]>,
     /// Per slot holding a screened candidate of this call: its length, sender and header.
-    candidates: [(usize, SocketAddr, Option<FrameHeader>); MAX_DRAIN],
-    superseded: u64,
-    verify_per_receive: u32,
+    candidates: [(usize, SocketAddr, FrameHeader); MAX_DRAIN],
+    /// Token bucket of the default budget, in thousandths of a verification.
+    milli_tokens: u64,
+    last_refill_ns: u64,
+    verify_per_ms: u32,
+    verify_burst: u32,
     max_verifications_per_call: u32,
     receive_calls: u64,
 }
@@ -385,26 +401,40 @@ impl<T: Message> UdpSubscriber<T> {
             latest: Latest::new(age_limit),
             last_frame: None,
             slots: vec![0; MAX_DRAIN * SLOT_LEN].into_boxed_slice(),
-            candidates: [(0, SocketAddr::from(([0, 0, 0, 0], 0)), None); MAX_DRAIN],
-            superseded: 0,
-            verify_per_receive: VERIFY_PER_RECEIVE,
+            candidates: [(0, SocketAddr::from(([0, 0, 0, 0], 0)), FrameHeader::EMPTY); MAX_DRAIN],
+            milli_tokens: VERIFY_BURST as u64 * 1000,
+            last_refill_ns: monotonic_ns(),
+            verify_per_ms: VERIFY_PER_MS,
+            verify_burst: VERIFY_BURST,
             max_verifications_per_call: 0,
             receive_calls: 0,
         })
     }
 
-    /// Read waiting datagrams (at most [`MAX_DRAIN`]), verify them newest first (at most
-    /// [`VERIFY_PER_RECEIVE`] HMACs) and keep the newest accepted message; returns it if there
-    /// was one. Never blocks, never allocates.
+    /// Read waiting datagrams (at most [`MAX_DRAIN`]), verify the newest of them within the
+    /// token-bucket budget ([`VERIFY_PER_MS`], at most [`VERIFY_BURST`]) in arrival order and keep
+    /// the newest accepted message; returns it if there was one. Never blocks, never allocates.
     pub fn receive(&mut self) -> Result<Option<&T>, TransportError> {
-        let mut budget = VerifyBudget::new(self.verify_per_receive);
-        self.receive_within(&mut budget)
+        let now_ns = monotonic_ns();
+        let elapsed_us = now_ns.saturating_sub(self.last_refill_ns) / 1_000;
+        self.last_refill_ns += elapsed_us * 1_000;
+        let cap = self.verify_burst as u64 * 1000;
+        self.milli_tokens = (self.milli_tokens + elapsed_us.saturating_mul(self.verify_per_ms as u64)).min(cap);
+        let mut budget = VerifyBudget::new((self.milli_tokens / 1000) as u32);
+        let fresh = self.drain(&mut budget);
+        self.milli_tokens -= budget.used() as u64 * 1000;
+        Ok(if fresh? { self.latest.get() } else { None })
     }
 
     /// [`UdpSubscriber::receive`] spending HMAC verifications from `budget`, which the caller
     /// may share across every subscriber of its tick (one bound for the whole tick). Candidates
     /// beyond the budget are read, dropped and counted as [`DropReason::OverBudget`].
     pub fn receive_within(&mut self, budget: &mut VerifyBudget) -> Result<Option<&T>, TransportError> {
+        Ok(if self.drain(budget)? { self.latest.get() } else { None })
+    }
+
+    /// Read, screen and verify what is waiting; whether a new message was accepted.
+    fn drain(&mut self, budget: &mut VerifyBudget) -> Result<bool, TransportError> {
         let now = Now::read();
         let used_before = budget.used();
         self.receive_calls += 1;
@@ -423,20 +453,20 @@ impl<T: Message> UdpSubscriber<T> {
             // `len == SLOT_LEN` means the datagram was at least one byte longer than a frame
             // can be; `screen` sees the extra byte and reports `Oversized`.
             if let Ok(header) = self.filter.screen(&slot[..len], now) {
-                self.candidates[n] = (len, from, Some(header));
+                self.candidates[n] = (len, from, header);
                 n += 1;
             }
         }
-        // 2. Verify newest first; the first accepted one is the latest value.
+        // 2. Verify in arrival order, but only as many of the newest as the budget allows.
         let mut fresh = false;
-        for i in (0..n).rev() {
+        let first = n.saturating_sub(budget.remaining() as usize);
+        for i in 0..n {
             let (len, from, header) = self.candidates[i];
-            let Some(header) = header else { continue };
-            if fresh {
-                self.superseded += 1;
+            let frame = &self.slots[i * SLOT_LEN..i * SLOT_LEN + len];
+            if i < first {
+                self.filter.over_budget(now);
                 continue;
             }
-            let frame = &self.slots[i * SLOT_LEN..i * SLOT_LEN + len];
             if let Ok((header, msg)) = self.filter.accept_screened(frame, &header, from, now, budget) {
                 self.latest.store(msg, now.monotonic_ns);
                 self.last_frame = Some(header);
@@ -444,18 +474,15 @@ impl<T: Message> UdpSubscriber<T> {
             }
         }
         self.max_verifications_per_call = self.max_verifications_per_call.max(budget.used() - used_before);
-        Ok(if fresh { self.latest.get() } else { None })
+        Ok(fresh)
     }
 
-    /// Well-formed frames skipped unverified because a newer one in the same receive call was
-    /// accepted (latest-value semantics; not drops).
-    pub fn superseded(&self) -> u64 {
-        self.superseded
-    }
-
-    /// Change the per-call HMAC budget of [`UdpSubscriber::receive`] (at least 1).
-    pub fn set_verify_per_receive(&mut self, limit: u32) {
-        self.verify_per_receive = limit.max(1);
+    /// Change the token bucket of [`UdpSubscriber::receive`]: `per_ms` verifications earned per
+    /// elapsed millisecond, at most `burst` per call (each at least 1; the bucket refills).
+    pub fn set_verify_rate(&mut self, per_ms: u32, burst: u32) {
+        self.verify_per_ms = per_ms.max(1);
+        self.verify_burst = burst.max(1);
+        self.milli_tokens = self.verify_burst as u64 * 1000;
     }
 
     /// HMAC verifications computed so far.

@@ -115,7 +115,9 @@ fn udp_receive_decode_verify_and_drop_allocate_nothing() {
         .unwrap()
         .with_udp_port(trocar_shared::MessageKind::TrocarEstimate, 0);
     let mut sub = transport.subscriber::<TrocarEstimate>().unwrap();
-    let Subscriber::Udp(udp) = &sub else { unreachable!() };
+    let Subscriber::Udp(udp) = &mut sub else { unreachable!() };
+    // A small bucket, so that the burst below overruns it within one call.
+    udp.set_verify_rate(8, 8);
     let addr = udp.local_addr();
     let started_us = udp.accepts_from_us();
     let key = load_key(write_key(test).as_ref()).unwrap();
@@ -133,7 +135,7 @@ fn udp_receive_decode_verify_and_drop_allocate_nothing() {
     let attacker = UdpSocket::bind("127.0.0.1:0").unwrap();
 
     // 1. The drop paths, before any genuine sender exists: garbage, a bad-tag burst beyond the
-    //    HMAC budget, then (newest, so verified first) a genuine frame from before the
+    //    HMAC budget, then (newest, so within the budget) a genuine frame from before the
     //    subscriber started and an expired one — all queued when the counted receive runs.
     for (round, shared) in [false, true].into_iter().enumerate() {
         for i in 0..20u8 {

@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use common::*;
 use trocar_shared::drops::DropReason;
 use trocar_shared::sample::Example;
-use trocar_shared::udp::{VerifyBudget, VERIFY_PER_RECEIVE};
+use trocar_shared::udp::{VerifyBudget, VERIFY_BURST, VERIFY_PER_MS};
 use trocar_shared::{
     Command, Config, MasterState, Message, MessageKind, Subscriber, TaskPath, Transport, TrocarEstimate,
 };
@@ -97,7 +97,12 @@ fn captured_frames_replayed_after_a_restart_are_rejected<T: Example>(test: &str,
     before.ready();
     let _sender = publisher(&path, name, &relay_port, Some(frames), 0);
     let first: T = before.recv();
-    assert_eq!(first.header().seq, 1, "the subscriber accepted the genuine stream");
+    let h = *first.header();
+    assert_eq!(
+        first,
+        T::example(h.seq).stamped(h.seq, h.stamp_ns),
+        "the subscriber accepted the genuine stream"
+    );
     loop {
         let n: u64 = relay.line_starting("captured").parse().unwrap();
         if n >= frames {
@@ -329,7 +334,7 @@ impl Inputs {
 fn a_bad_tag_flood_at_100k_datagrams_per_second_stays_within_the_hmac_budget_and_is_counted() {
     let test = "flood";
     let path = keyed_config(test, 500);
-    for shared in [None, Some(2 * VERIFY_PER_RECEIVE)] {
+    for shared in [None, Some(2 * VERIFY_PER_MS)] {
         let transport = Transport::new(&Config::load(path.as_ref()).unwrap())
             .unwrap()
             .with_udp_port(MessageKind::TrocarEstimate, 0)
@@ -348,7 +353,10 @@ fn a_bad_tag_flood_at_100k_datagrams_per_second_stays_within_the_hmac_budget_and
         }
         let attacker = Peer::spawn(ATTACKER, &a);
         assert_eq!(attacker.line(), "ready");
-        let per_tick_limit = shared.unwrap_or(4 * VERIFY_PER_RECEIVE) as u64;
+        // Shared: the tick's budget. Per port: a token bucket, 8 per elapsed ms, ≤ 64 per call
+        // (a late tick may catch up); checked per tick against the burst and over the run
+        // against the rate below.
+        let per_tick_limit = shared.unwrap_or(4 * VERIFY_BURST) as u64;
         let start = Instant::now();
         let mut ticks = 0u32;
         let sent = loop {
@@ -385,9 +393,15 @@ fn a_bad_tag_flood_at_100k_datagrams_per_second_stays_within_the_hmac_budget_and
             inputs.max_per_call()
         );
         if shared.is_none() {
+            let elapsed_ms = start.elapsed().as_millis() as u64 + 1;
             for m in inputs.max_per_call() {
-                assert!(m <= VERIFY_PER_RECEIVE, "{m} HMACs in one receive call");
+                assert!(m <= VERIFY_BURST, "{m} HMACs in one receive call");
             }
+            let rate_limit = 4 * (VERIFY_PER_MS as u64 * elapsed_ms + VERIFY_BURST as u64);
+            assert!(
+                verified <= rate_limit,
+                "{verified} HMACs in {elapsed_ms} ms over 4 ports (limit {rate_limit})"
+            );
         }
         assert_eq!(bad_tag, verified, "every verified flood frame failed its tag");
         assert!(bad_tag > 1000, "the flood reached the HMAC check: {bad_tag}");
@@ -407,7 +421,7 @@ fn a_bad_tag_flood_at_100k_datagrams_per_second_stays_within_the_hmac_budget_and
 }
 
 #[test]
-fn a_backlog_of_genuine_frames_costs_one_hmac_and_yields_the_newest() {
+fn a_slow_reader_verifies_a_1khz_backlog_within_its_burst_and_keeps_the_newest() {
     use trocar_shared::frame::FrameCodec;
     use trocar_shared::udp::{UdpPublisher, UdpSubscriber};
     let key = [0x3c; 32];
@@ -420,15 +434,14 @@ fn a_backlog_of_genuine_frames_costs_one_hmac_and_yields_the_newest() {
     )
     .unwrap();
     let mut publisher = UdpPublisher::new(sub.local_addr(), codec).unwrap();
-    // A slow reader (vision at 30 Hz) finds 33 telemetry frames of a 1 kHz stream waiting;
-    // loopback delivers each into the socket before `send_to` returns.
+    // A 30 Hz reader (vision) finds the 33 telemetry frames a 1 kHz stream sent since its last
+    // call; loopback delivers each into the socket before `send_to` returns.
     let mut last = None;
     for i in 1..=33 {
         last = Some(publisher.publish(&trocar_shared::ControlTelemetry::example(i)).unwrap());
     }
     let got = *sub.receive().unwrap().expect("the newest frame");
     assert_eq!(got, last.unwrap(), "the newest of the backlog");
-    assert_eq!(sub.verifications(), 1, "one HMAC for the whole backlog");
-    assert_eq!(sub.superseded(), 32);
-    assert_eq!(sub.drops().total(), 0, "older genuine frames are not drops");
+    assert_eq!(sub.verifications(), 33, "all verified, in order");
+    assert_eq!(sub.drops().total(), 0, "genuine traffic is never over budget");
 }
