@@ -151,7 +151,17 @@ fn a_start_one_pixel_off_converges_and_a_wrong_pose_is_rejected() {
         t_cam_board: kick * p.t_cam_board,
         ..p.clone()
     };
-    let r = refine_pose(&img, &start, &ids, &s.edges, &intr, &RefineConfig::default()).unwrap();
+    // The default refuses a fit that moves the board > 1.5 px from its PnP start…
+    match refine_pose(&img, &start, &ids, &s.edges, &intr, &RefineConfig::default()) {
+        Err(RefineError::Moved { shift_px, .. }) => assert!(shift_px > 1.5),
+        other => panic!("expected Moved, got {other:?}"),
+    }
+    // …with the limit raised, the same start converges onto the truth.
+    let loose = RefineConfig {
+        max_shift_px: 3.0,
+        ..RefineConfig::default()
+    };
+    let r = refine_pose(&img, &start, &ids, &s.edges, &intr, &loose).unwrap();
     let e = (r.pose.t_cam_board * c - truth * c).norm() * 1e3;
     assert!(e < 0.05, "converged to {e} mm from a 1–2 px start");
     // A pose one bit cell (30 mm / 7) off along x does not line up with the bits: rejected.
@@ -160,7 +170,7 @@ fn a_start_one_pixel_off_converges_and_a_wrong_pose_is_rejected() {
         ..p
     };
     match refine_pose(&img, &wrong, &ids, &s.edges, &intr, &RefineConfig::default()) {
-        Err(RefineError::EdgesDisagree { .. }) => {}
+        Err(RefineError::EdgesDisagree { .. } | RefineError::Moved { .. } | RefineError::Residual { .. }) => {}
         Ok(r) => {
             // It may only be accepted if it pulled itself back onto the true pose.
             let e = (r.pose.t_cam_board * c - truth * c).norm() * 1e3;
