@@ -2,7 +2,8 @@
 # Runs every test of trocar on a fresh Debian 12 machine with Rust: installs the system packages
 # (C toolchain, libclang for iceoryx2's and OpenCV's bindings, OpenCV 4.6 with contrib) and a
 # Python venv with the reference libraries the oracle tests compare against (Pinocchio, OpenCV),
-# then runs `cargo test` over the whole workspace. CI (.ci/run) calls exactly this.
+# then checks formatting, clippy (warnings denied) and the docs, and runs `cargo test` over the
+# whole workspace. CI (.ci/run) calls exactly this.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/lib/ensure-packages.sh
@@ -20,5 +21,11 @@ fi
 if ! .venv/bin/python -c "import ray" >/dev/null 2>&1; then
   .venv/bin/pip install -q "ray==2.61.0"
 fi
+
+# The habits CI keeps: formatted, clippy-clean (warnings are errors, missing docs of model,
+# controllers and shared included), docs that build without broken links.
+cargo fmt --all -- --check
+cargo clippy --workspace --all-targets --locked -- -D warnings
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --locked
 
 cargo test --workspace --locked "$@"

@@ -1,7 +1,7 @@
 //! (a) Vision → control over iceoryx2 with rendered boards: three real processes (sim-robot,
 //! daemon, vision on the synthetic camera of the breathing board). The daemon's trocar follows
 //! the rendered breathing motion and the true RCM error stays within the controllers issue's
-//! goals; the latency from capture to torque is measured.
+//! goals; the latency from capture to torque is measured; the daemon's run replays bit for bit.
 
 use trocar_pipeline::harness::*;
 
@@ -13,7 +13,8 @@ fn vision_over_iceoryx2_tracks_the_breathing_trocar_and_keeps_the_rcm_within_the
         TransportChoice::Iceoryx2,
         15.0,
     );
-    let pipeline = Pipeline::start(&options, programs!()).expect("start the pipeline");
+    let pipeline_programs = programs!();
+    let pipeline = Pipeline::start(&options, pipeline_programs.clone()).expect("start the pipeline");
     let folder = pipeline.finish().expect("run the pipeline");
     let run = Finished::read(&folder).expect("read the run");
     let s = &run.summary;
@@ -47,4 +48,30 @@ fn vision_over_iceoryx2_tracks_the_breathing_trocar_and_keeps_the_rcm_within_the
         "capture→torque p50 {p50} µs, capture→publish {hop} µs"
     );
     assert!(run.dir.join("report.md").is_file() && run.dir.join("truth.png").is_file());
+
+    // Replay: the daemon recorded every input of its tick (robot samples, vision's estimates
+    // and AR paths as they arrived, the clock); re-running the tick on them reproduces every
+    // commanded torque bit for bit — vision in the loop included.
+    let replay = trocar_daemon::replay::replay_run(&folder.daemon_dir).expect("replay the daemon's run");
+    assert_eq!(replay.divergence, None, "{replay:?}");
+    assert!(
+        replay.torques as f64 > 1000.0 * s.teleop_s,
+        "only {} torques compared over {} s of teleop",
+        replay.torques,
+        s.teleop_s
+    );
+    assert_eq!(
+        run.metrics["replay"]["dropped"], 0,
+        "the recorder dropped records: {}",
+        run.metrics["replay"]
+    );
+    // The same through the command line a user runs.
+    let out = std::process::Command::new(&pipeline_programs.control)
+        .arg("replay")
+        .arg(&folder.daemon_dir)
+        .output()
+        .expect("run trocar-control replay");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("reproduced bit for bit"), "{stdout}");
 }

@@ -119,6 +119,8 @@ fn forged_and_replayed_udp_datagrams_never_move_the_trocar() {
     // Signed with the wrong key.
     let wrong_key = pipeline.folder.dir.join("wrong.hex");
     std::fs::write(&wrong_key, "ab".repeat(32)).unwrap();
+    // Owner-only, as the transport requires of every key file.
+    std::fs::set_permissions(&wrong_key, std::os::unix::fs::PermissionsExt::from_mode(0o600)).unwrap();
     let mut forged = tp.clone();
     forged.udp.key_file = Some(wrong_key);
     send_estimates(&forged, elsewhere, EACH);
@@ -141,7 +143,8 @@ fn forged_and_replayed_udp_datagrams_never_move_the_trocar() {
     let drops = &run.metrics["transport_drops"]["trocar_estimate"];
     let count = |k: &str| drops[k].as_u64().unwrap_or(0);
     assert!(
-        count("replayed") + count("out_of_order") >= EACH as u64,
+        // Captured seconds earlier, a replay is also older than the clock window (`expired`).
+        count("replayed") + count("out_of_order") + count("expired") >= EACH as u64,
         "replays not all dropped: {drops}"
     );
     assert!(

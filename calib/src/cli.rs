@@ -109,7 +109,7 @@ pub enum Command {
         /// Camera file format.
         #[arg(long, value_enum, default_value = "ros")]
         format: CameraFormat,
-        /// Report (TOML) with per-view errors and rejections; default: <out>.report.toml.
+        /// Report (TOML) with per-view errors and rejections; default: `<out>.report.toml`.
         #[arg(long)]
         report: Option<PathBuf>,
         /// Distortion coefficients to estimate.

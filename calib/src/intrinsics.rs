@@ -1,6 +1,6 @@
 //! Camera intrinsics from ChArUco or chessboard views.
 //!
-//! Per image: detect the target, turn it into object/image point pairs ([`extract_view`]), or
+//! Per image: detect the target, turn it into object/image point pairs (`extract_view`), or
 //! reject the view with the reason (unreadable, wrong size, board not found, too few corners,
 //! corners on one line). Then `calibrateCameraCharuco` (ChArUco, OpenCV 4.6 contrib) or
 //! `calibrateCamera` (chessboard), both with per-view errors; views whose RMS reprojection error

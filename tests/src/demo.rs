@@ -29,8 +29,8 @@ pub struct DemoArgs {
     pub task: PathSpec,
     /// Teleop controller (default: scenarios/pipeline.toml's `ihrcc` with its gains); any
     /// other name runs with the paper's gains.
-    #[arg(long)]
-    pub controller: Option<String>,
+    #[arg(long, value_enum)]
+    pub controller: Option<trocar_controllers::ControllerName>,
     /// Run the daemon's loop and the simulated KRC with SCHED_FIFO at this priority (1–99;
     /// needs CAP_SYS_NICE or root, warns otherwise): less wake-up jitter on a busy machine.
     #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
@@ -56,7 +56,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let programs = Programs::beside_current_exe(args.vision_bin.clone())?;
     let mut options = PipelineOptions::new(args.out.clone(), args.transport);
     options.duration_s = args.duration_s;
-    options.controller = args.controller.clone();
+    options.controller = args.controller;
     options.task = args.task;
     options.fifo_priority = args.fifo_priority;
     println!(

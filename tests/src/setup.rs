@@ -6,6 +6,7 @@ use super::rig::{PathSpec, Rig, CAMERA_YAML};
 use anyhow::{bail, Context, Result};
 use rand::RngCore;
 use std::path::{Path, PathBuf};
+use trocar_controllers::ControllerName;
 use trocar_daemon::config::{Backend, DaemonConfig, OperatorSource, StartMode, TrocarSource};
 use trocar_shared::{MessageKind, TransportKind};
 use trocar_sim::Scenario;
@@ -30,7 +31,7 @@ pub struct PipelineOptions {
     /// Length of the daemon's run (s).
     pub duration_s: f64,
     /// Teleop controller (None: the scenario's `[controller]`, with its gains).
-    pub controller: Option<String>,
+    pub controller: Option<ControllerName>,
     /// Scenario TOML text (the plant and the trocar); relative paths in it resolve against `.`.
     #[serde(skip)]
     pub scenario_toml: String,
@@ -245,13 +246,14 @@ fn daemon_config(
     // A shared 2-core machine stalls processes for up to ~150 ms; a real KRC link would use 10.
     c.robot.comm_timeout_ms = 250.0;
     let spec = &scenario.spec.controller;
-    match &options.controller {
-        Some(name) if *name != spec.name => {
-            c.controller.name = name.clone();
+    let scenario_controller = ControllerName::parse(&spec.name).context("the pipeline scenario's controller.name")?;
+    match options.controller {
+        Some(name) if name != scenario_controller => {
+            c.controller.name = name;
             c.controller.gains = None;
         }
         _ => {
-            c.controller.name = spec.name.clone();
+            c.controller.name = scenario_controller;
             c.controller.gains = (!spec.gains.is_empty()).then(|| spec.gains.clone());
         }
     }

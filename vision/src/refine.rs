@@ -23,7 +23,7 @@
 //!    ν = (I − I₋)/(I₊ − I₋) normalised by the profile's two end levels — unbiased for any
 //!    symmetric blur (defocus, pixel integration), linear in noise. A sample is dropped if its
 //!    contrast has the wrong polarity or is below `min_contrast`.
-//! 4. **Gauss–Newton** on r = n̂ᵀ(û − π(T p)) with J = −n̂ᵀ ∂π/∂X [I | −[X]×] (left perturbation),
+//! 4. **Gauss–Newton** on `r = n̂ᵀ(û − π(T p))` with `J = −n̂ᵀ ∂π/∂X [I | −[X]×]` (left perturbation),
 //!    Tukey weights on the MAD scale.
 //!
 //! Covariance: Σ = κ · σ̂² (JᵀWJ)⁻¹ with σ̂² the weighted residual variance; κ

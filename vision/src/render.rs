@@ -28,7 +28,7 @@ pub const DEFAULT_BACKGROUND: u8 = 110;
 
 /// A piecewise-constant colouring of the board plane on the rectangles of a grid whose lines are
 /// at `xs` (board x, sorted) and `ys` (board y, sorted); cell (i, j) covers
-/// [xs[i−1], xs[i]) × [ys[j−1], ys[j]) with xs[−1] = −∞, xs[len] = +∞.
+/// `[xs[i−1], xs[i]) × [ys[j−1], ys[j])` with `xs[−1] = −∞`, `xs[len] = +∞`.
 #[derive(Debug, Clone)]
 pub struct BoardTexture {
     xs: Vec<f64>,

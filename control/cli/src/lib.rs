@@ -6,7 +6,7 @@ pub mod plots;
 pub mod reproduce;
 pub mod sweep;
 
-use commands::{model, reproduce as reproduce_cmd, sim, sim_robot, sweep as sweep_cmd};
+use commands::{fri_attack, model, reproduce as reproduce_cmd, sim, sim_robot, sweep as sweep_cmd};
 use trocar_daemon::{cli as daemon, ctl};
 
 use anyhow::Result;
@@ -37,8 +37,14 @@ enum Command {
     /// Test helper: publish a constant TrocarEstimate like a vision process.
     #[command(hide = true)]
     VisionStub(sim_robot::VisionStubArgs),
+    /// Test helper: a second FRI sender forging command-mode measurements (safety tests).
+    #[command(hide = true)]
+    FriAttack(fri_attack::FriAttackArgs),
     /// Run every paper's experiment and write a Markdown report with figures.
     Reproduce(reproduce_cmd::ReproduceArgs),
+    /// Re-run the daemon's tick on a recorded run (RUN_DIR/inputs.bin) and check that every
+    /// commanded torque comes out bit for bit; reports the first divergence.
+    Replay(daemon::ReplayArgs),
     /// Robustness sweep: controllers across randomised situations (sweep.json, sweep.png).
     Sweep(sweep_cmd::SweepArgs),
 }
@@ -53,8 +59,10 @@ pub fn main() {
         Command::SimRobot(args) => sim_robot::run(args),
         Command::Ctl(args) => ctl::run(args),
         Command::VisionStub(args) => sim_robot::run_vision_stub(args),
+        Command::FriAttack(args) => fri_attack::run(args),
         Command::Reproduce(args) => reproduce_cmd::run(args),
         Command::Sweep(args) => sweep_cmd::run(args),
+        Command::Replay(args) => trocar_daemon::replay::run_cli(&args.run_dir),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -84,14 +84,15 @@ service_prefix = "{prefix}"
     assert_eq!(metrics["registrations"][0]["accepted"], false);
 }
 
-/// A UDP transport config on free loopback ports with `key_file`.
+/// A UDP transport config on free loopback ports with `key_file` as the command key (commands
+/// and replies need the command family's own key, docs/transport.md).
 fn udp_transport(key_file: &std::path::Path) -> String {
     let sockets: Vec<std::net::UdpSocket> = (0..6)
         .map(|_| std::net::UdpSocket::bind("127.0.0.1:0").unwrap())
         .collect();
     let port = |i: usize| sockets[i].local_addr().unwrap().port();
     format!(
-        "transport = \"udp\"\n[udp]\nkey_file = \"{}\"\n[udp.ports]\ntrocar_estimate = {}\ntask_path = {}\n\
+        "transport = \"udp\"\n[udp.keys]\ncommand = \"{}\"\n[udp.ports]\ntrocar_estimate = {}\ntask_path = {}\n\
          control_telemetry = {}\nmaster_state = {}\ncommand = {}\nreply = {}\n",
         key_file.display(),
         port(0),
@@ -107,8 +108,12 @@ fn udp_transport(key_file: &std::path::Path) -> String {
 fn ctl_reaches_a_daemon_over_authenticated_udp_and_a_wrong_key_does_not() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = temp_dir("ctl-udp");
-    std::fs::write(dir.join("psk.hex"), "5a".repeat(32)).unwrap();
-    std::fs::write(dir.join("wrong.hex"), "a5".repeat(32)).unwrap();
+    for (name, byte) in [("psk.hex", "5a"), ("wrong.hex", "a5")] {
+        let path = dir.join(name);
+        std::fs::write(&path, byte.repeat(32)).unwrap();
+        // Key files readable by their owner only (the transport refuses others).
+        std::fs::set_permissions(&path, std::os::unix::fs::PermissionsExt::from_mode(0o600)).unwrap();
+    }
     let transport = udp_transport(&dir.join("psk.hex"));
     std::fs::write(dir.join("transport.toml"), &transport).unwrap();
     std::fs::write(dir.join("wrong.toml"), transport.replace("psk.hex", "wrong.hex")).unwrap();

@@ -7,7 +7,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{SVector, Vector3};
 use std::hint::black_box;
 use trocar_controllers::interface::{ControlInputs, RobotState, SwivelBand, TrocarEstimate};
-use trocar_controllers::registry::{self, CONTROLLERS};
+use trocar_controllers::ControllerName;
 use trocar_model::lwr4plus;
 
 fn bench_controllers(c: &mut Criterion) {
@@ -32,8 +32,8 @@ fn bench_controllers(c: &mut Criterion) {
         swivel_band: SwivelBand { min: -0.3, max: 0.3 },
         dt: 1e-3,
     };
-    for (name, _) in CONTROLLERS {
-        let mut controller = registry::build(name, None, model.clone()).unwrap();
+    for name in ControllerName::all() {
+        let mut controller = name.build(None, model.clone()).unwrap();
         let mut k = 0usize;
         c.bench_function(&format!("step_{name}"), |b| {
             b.iter(|| {

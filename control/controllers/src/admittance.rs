@@ -5,22 +5,28 @@
 
 use nalgebra::Vector3;
 
+/// Diagonal M_d, D_d, K_d of the admittance model (000 eq. 14), per base-frame axis.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdmittanceGains {
-    /// Desired inertia (kg), damping (N·s/m) and stiffness (N/m), diagonal.
+    /// M_d: desired inertia (kg).
     pub mass: Vector3<f64>,
+    /// D_d (N·s/m).
     pub damping: Vector3<f64>,
+    /// K_d (N/m).
     pub stiffness: Vector3<f64>,
 }
 
 /// State of the admittance model: the offset r_e and its rate.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct AdmittanceModel {
+    /// r_e = r_1c − r_1d, base frame (m).
     pub offset: Vector3<f64>,
+    /// ṙ_e (m/s).
     pub offset_rate: Vector3<f64>,
 }
 
 impl AdmittanceModel {
+    /// Back to rest: r_e = ṙ_e = 0, so r_1c = r_1d.
     pub fn reset(&mut self) {
         *self = Self::default();
     }

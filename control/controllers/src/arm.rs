@@ -7,6 +7,7 @@ use trocar_model::{
     Data, FrameId, Model, Swivel, SwivelFrames, LWR4PLUS_ELBOW, LWR4PLUS_SHOULDER, LWR4PLUS_TIP, LWR4PLUS_WRIST,
 };
 
+/// Joint-space vector of the 7-DoF LWR4+ (rad, rad/s or Nm by context), base to tip.
 pub type Joints = SVector<f64, 7>;
 
 /// Frames of the arm the controllers use. On the LWR4+ the wrist centre (origin of
@@ -14,14 +15,21 @@ pub type Joints = SVector<f64, 7>;
 /// point r₂ of 000 eq. 1 and the "wrist" N₁ of 001 Fig. 4.
 #[derive(Clone, Copy, Debug)]
 pub struct ArmFrames {
+    /// The tool tip X (`tool_tip`).
     pub tip: FrameId,
+    /// The wrist centre (`lwr_link_6`): holder point r₂ of 000, N₁ of 001.
     pub wrist: FrameId,
+    /// The elbow E (`lwr_link_4`), where the swivel safety force F_ψ acts.
     pub elbow: FrameId,
+    /// The shoulder S (`lwr_link_2`).
     pub shoulder: FrameId,
+    /// Shoulder, elbow and wrist again, as [`Model::swivel`] takes them.
     pub swivel: SwivelFrames,
 }
 
 impl ArmFrames {
+    /// The frames of the shipped LWR4+ (the `LWR4PLUS_*` link names) in `model`; fails with
+    /// `UnknownFrame` if the model lacks one of them.
     pub fn lwr4plus(model: &Model<7>) -> Result<Self, trocar_model::ModelError> {
         let swivel = model.swivel_frames(LWR4PLUS_SHOULDER, LWR4PLUS_ELBOW, LWR4PLUS_WRIST)?;
         Ok(Self {
@@ -37,24 +45,36 @@ impl ArmFrames {
 /// Everything about the arm at one state.
 #[derive(Clone, Copy, Debug)]
 pub struct ArmState {
+    /// Tip position X (000: r₁), base frame (m).
     pub tip: Vector3<f64>,
+    /// Tip orientation R: the tip frame's axes as columns in the base frame.
     pub tip_rotation: Matrix3<f64>,
     /// (linear; angular) velocity of the tip.
     pub tip_twist: Vector6<f64>,
+    /// Tip Jacobian J (6×7, rows linear then angular, base frame): `tip_twist = J q̇`.
     pub j_tip: SMatrix<f64, 6, 7>,
+    /// Wrist centre r₂ (000) / N₁ (001), base frame (m).
     pub wrist: Vector3<f64>,
+    /// Wrist velocity ṙ₂ = J_W q̇, base frame (m/s).
     pub wrist_velocity: Vector3<f64>,
+    /// Position Jacobian J_W of the wrist centre (3×7, base frame).
     pub j_wrist: SMatrix<f64, 3, 7>,
+    /// Elbow position E, base frame (m).
     pub elbow: Vector3<f64>,
+    /// Position Jacobian J_E of the elbow (3×7, base frame): the swivel force enters as J_Eᵀ F_ψ.
     pub j_elbow: SMatrix<f64, 3, 7>,
+    /// Shoulder position S, base frame (m).
     pub shoulder: Vector3<f64>,
     /// Unit tool axis, wrist → tip.
     pub tool_axis: Vector3<f64>,
+    /// Swivel angle ψ, its gradient ∂ψ/∂q and conditioning (002 Fig. 2).
     pub swivel: Swivel<7>,
+    /// ψ̇ = (∂ψ/∂q) · q̇ (rad/s).
     pub swivel_rate: f64,
 }
 
 impl ArmState {
+    /// Linear tip velocity Ẋ, base frame (m/s): the first three rows of `tip_twist`.
     pub fn tip_velocity(&self) -> Vector3<f64> {
         self.tip_twist.fixed_rows::<3>(0).into_owned()
     }
@@ -105,12 +125,14 @@ pub fn mass_and_inverse(model: &Model<7>, data: &mut Data<7>, q: &Joints) -> (SM
 /// quantisation out of the damping terms.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Differentiator {
+    /// Cut-off frequency f_c of the first-order low-pass (Hz).
     pub cutoff_hz: f64,
     last: Option<Vector3<f64>>,
     rate: Vector3<f64>,
 }
 
 impl Differentiator {
+    /// A differentiator with cut-off `cutoff_hz` and no previous sample.
     pub fn new(cutoff_hz: f64) -> Self {
         Self {
             cutoff_hz,
@@ -119,11 +141,14 @@ impl Differentiator {
         }
     }
 
+    /// Forget the previous sample and the rate: the next [`Differentiator::update`] returns 0.
     pub fn reset(&mut self) {
         self.last = None;
         self.rate = Vector3::zeros();
     }
 
+    /// Feed the sample `x` taken `dt` (s) after the previous one and return the filtered rate
+    /// ẋ ← ẋ + α ((x − x_prev)/dt − ẋ), α = 1 − e^{−2π f_c dt} (zero on the first sample).
     pub fn update(&mut self, x: &Vector3<f64>, dt: f64) -> Vector3<f64> {
         if let Some(last) = self.last {
             let raw = (x - last) / dt;

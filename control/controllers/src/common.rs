@@ -1,8 +1,8 @@
 //! Small pieces every composed controller uses.
 
 use super::arm::Joints;
-use super::swivel_force::SwivelBand;
-use crate::interface::SwivelBand as SafeBand;
+use super::swivel_force::SwivelSpring;
+use crate::interface::SwivelBand;
 use nalgebra::SMatrix;
 use trocar_model::projector::task_projection;
 use trocar_model::{Data, Model};
@@ -34,8 +34,8 @@ pub fn nullspace_or_identity<const M: usize>(
 }
 
 /// The swivel band of the inputs with the controller's spring-damper.
-pub fn swivel_band(band: &SafeBand, gains: &super::gains::SwivelGains) -> SwivelBand {
-    SwivelBand {
+pub fn swivel_spring(band: &SwivelBand, gains: &super::gains::SwivelGains) -> SwivelSpring {
+    SwivelSpring {
         min: band.min,
         max: band.max,
         margin: gains.rho,

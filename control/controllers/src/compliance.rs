@@ -11,7 +11,7 @@
 //! N = I − Jᵀ(J⁺_M)⁻¹; the projector is N₆ᵀ = I − Jᵀ J̄ᵀ. τ_F's sign: see fuzzy.rs.
 
 use super::arm::{mass_and_inverse, ArmFrames, ArmState, Joints};
-use super::common::{coriolis_feedforward, null_space_damping, nullspace_or_identity, swivel_band, MM};
+use super::common::{coriolis_feedforward, null_space_damping, nullspace_or_identity, swivel_spring, MM};
 use super::fuzzy::{fuzzy_basis, AdaptiveFuzzy};
 use super::gains::PoseGains;
 use super::impedance::{orientation_error, pose_wrench, Gains3};
@@ -21,17 +21,24 @@ use crate::interface::{ControlInputs, Controller, RobotState};
 use nalgebra::{Rotation3, SVector, Vector3, Vector6};
 use trocar_model::{Data, Model};
 
+/// The `ccc` / `secs` controller: 6-D tip compliance toward the RCM-respecting pose, plus (for
+/// `secs`) the swivel safety force in the null space and the MIMO fuzzy compensator.
 pub struct PoseCompliance {
     safety: bool,
+    /// Gains (002 Table I by default).
     pub gains: PoseGains,
     model: Model<7>,
     data: Data<7>,
     frames: ArmFrames,
+    /// The MIMO fuzzy compensator's weights Θ (6 × 7; adapted by `secs` only).
     pub fuzzy: AdaptiveFuzzy<6>,
+    /// The swivel force F_ψ on the elbow of the last step (N, base frame; zero for `ccc`).
     pub swivel_force: Vector3<f64>,
 }
 
 impl PoseCompliance {
+    /// `secs` when `safety`, else `ccc`, on the controller's own `model` (must have the LWR4+
+    /// frames, see [`ArmFrames::lwr4plus`]).
     pub fn new(model: Model<7>, gains: PoseGains, safety: bool) -> Result<Self, trocar_model::ModelError> {
         Ok(Self {
             safety,
@@ -92,7 +99,7 @@ impl Controller for PoseCompliance {
         let mut tau_null = Joints::zeros();
 
         if self.safety {
-            let band = swivel_band(&inputs.swivel_band, &g.swivel);
+            let band = swivel_spring(&inputs.swivel_band, &g.swivel);
             self.swivel_force = swivel_force(
                 &band,
                 arm.swivel.angle,

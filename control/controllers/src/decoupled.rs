@@ -1,4 +1,4 @@
-//! `decoupled` — 000's baseline (Sandoval et al., ref. [10]): Cartesian admittance on the tip and
+//! `decoupled` — 000's baseline (Sandoval et al., ref. \[10\]): Cartesian admittance on the tip and
 //! a wrist spring toward the RCM wrist target, projected into the tip's null space.
 //! `neural-admittance` — 000 eqs. 32–33: the same plus the RBF offset r_nn on the reference.
 //!
@@ -23,8 +23,11 @@ use crate::interface::{ControlInputs, Controller, RobotState};
 use nalgebra::{SVector, Vector3};
 use trocar_model::{Data, Model};
 
+/// The `decoupled` / `neural-admittance` controller: tip admittance on the observed tip force,
+/// wrist spring to the RCM wrist target in the tip's null space, and (neural) the RBF offsets.
 pub struct DecoupledAdmittance {
     name: &'static str,
+    /// Gains (000 Sec. 3 by default).
     pub gains: DecoupledGains,
     model: Model<7>,
     data: Data<7>,
@@ -39,6 +42,8 @@ pub struct DecoupledAdmittance {
 }
 
 impl DecoupledAdmittance {
+    /// `neural-admittance` when `neural`, else `decoupled`, on the controller's own `model` (must
+    /// have the LWR4+ frames, see [`ArmFrames::lwr4plus`]).
     pub fn new(model: Model<7>, gains: DecoupledGains, neural: bool) -> Result<Self, trocar_model::ModelError> {
         let frames = ArmFrames::lwr4plus(&model)?;
         let rbf = neural.then(|| {

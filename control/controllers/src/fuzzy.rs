@@ -83,6 +83,7 @@ pub struct FuzzyGains<const O: usize> {
 /// Adaptive weights Θ (O × 7): the compensator's explicit state.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdaptiveFuzzy<const O: usize> {
+    /// Θ: row θ_iᵀ gives compensated axis i's force f_i = θ_iᵀ ξ (N, or Nm for an orientation row).
     pub theta: SMatrix<f64, O, RULES>,
 }
 
@@ -95,6 +96,7 @@ impl<const O: usize> Default for AdaptiveFuzzy<O> {
 }
 
 impl<const O: usize> AdaptiveFuzzy<O> {
+    /// Forget what was learnt: Θ = 0.
     pub fn reset(&mut self) {
         self.theta = SMatrix::zeros();
     }

@@ -4,14 +4,52 @@
 use serde::Deserialize;
 use thiserror::Error;
 
+/// Why a scenario's `[controller]` table was refused; [`GainsError::field`] and
+/// [`GainsError::rule`] give the two halves of the message.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum GainsError {
+    /// `[controller.gains]` does not deserialise into the controller's gains struct (an unknown
+    /// key, a wrong type, an array of the wrong length); carries the TOML parser's message.
     #[error("controller.gains: {0}")]
     Parse(String),
+    /// A gain that parsed but breaks its rule (e.g. a stiffness not finite and > 0, λ outside
+    /// (0, 1]), or a model the controller cannot use.
     #[error("controller.gains.{field}: {rule}")]
-    Invalid { field: String, rule: String },
-    #[error("controller.name: unknown controller '{0}' (known: gravity-comp, joint-pd-gravity, decoupled, neural-admittance, dcac, ihrcc, ccc, secs)")]
+    Invalid {
+        /// The key under `controller.gains` (e.g. `tip_stiffness`, `swivel.k_psi`), or `model`
+        /// when the model lacks a frame the controller needs.
+        field: String,
+        /// The rule it broke, with the value (e.g. `must be finite and > 0, got -1`).
+        rule: String,
+    },
+    /// `controller.name` is not a [`ControllerName`](crate::ControllerName); carries the name given.
+    #[error("controller.name: unknown controller '{0}' (known: {known})", known = crate::ControllerName::known())]
     UnknownController(String),
+}
+
+impl GainsError {
+    /// The field at fault, relative to the `[controller]` table (`name`, `gains`,
+    /// `gains.<key>`).
+    pub fn field(&self) -> String {
+        match self {
+            GainsError::Parse(_) => "gains".into(),
+            GainsError::Invalid { field, .. } => format!("gains.{field}"),
+            GainsError::UnknownController(_) => "name".into(),
+        }
+    }
+
+    /// The rule that failed, without the field.
+    pub fn rule(&self) -> String {
+        match self {
+            GainsError::Parse(rule) | GainsError::Invalid { rule, .. } => rule.clone(),
+            GainsError::UnknownController(name) => {
+                format!(
+                    "unknown controller '{name}' (known: {})",
+                    crate::ControllerName::known()
+                )
+            }
+        }
+    }
 }
 
 fn positive(field: &str, values: &[f64]) -> Result<(), GainsError> {
@@ -48,7 +86,10 @@ pub fn parse_gains<T: for<'de> Deserialize<'de> + Default + Validate>(
     Ok(gains)
 }
 
+/// The rules a gains struct must satisfy once parsed (signs, finiteness, ranges).
 pub trait Validate {
+    /// `Ok` if every gain satisfies its rule, else [`GainsError::Invalid`] naming the first field
+    /// that does not.
     fn validate(&self) -> Result<(), GainsError>;
 }
 
@@ -61,8 +102,11 @@ pub const DEFAULT_NULL_DAMPING: [f64; 7] = [2.0, 2.0, 1.0, 1.0, 0.3, 0.1, 0.02];
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct SwivelGains {
+    /// k_ψ: stiffness of the swivel spring (N of elbow force per rad of ψ); ≥ 0.
     pub k_psi: f64,
+    /// d_ψ: its damping (N·s/rad); ≥ 0.
     pub d_psi: f64,
+    /// ρ: margin inside the band edges where the force starts (rad); ≥ 0.
     pub rho: f64,
 }
 
@@ -82,7 +126,10 @@ impl Default for SwivelGains {
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct FuzzyConfig {
+    /// γ per output row; rows 0–2 compensate the tip position, rows 3–5 the RCM task (`ihrcc`)
+    /// or the tip orientation (`secs`).
     pub rate: [f64; 6],
+    /// P = (p₁, p₂): weights of the error (mm or mrad) and its rate in s_i = γ_i (p₁ e_i + p₂ ė_i).
     pub p: [f64; 2],
     /// M_Θ per output row; 0 or negative = unbounded (002's plain law).
     pub bound: [f64; 6],
@@ -117,19 +164,23 @@ impl Default for FuzzyConfig {
     }
 }
 
-/// `decoupled` (000's baseline, ref. [10]) and `neural-admittance` (000 eqs. 32–33).
+/// `decoupled` (000's baseline, ref. \[10\]) and `neural-admittance` (000 eqs. 32–33).
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct DecoupledGains {
     /// K₁, D₁ (000 Sec. 3: 3000 N/m, 30 N·s/m).
     pub tip_stiffness: [f64; 3],
+    /// D₁: tip damping (N·s/m).
     pub tip_damping: [f64; 3],
     /// K₂, D₂ of the wrist (000 Sec. 3: 300, 3.5).
     pub wrist_stiffness: [f64; 3],
+    /// D₂: wrist damping toward the RCM wrist target (N·s/m).
     pub wrist_damping: [f64; 3],
     /// Admittance model M_d, D_d, K_d (000 eq. 14; the paper gives no values).
     pub admittance_mass: [f64; 3],
+    /// D_d: admittance damping (N·s/m).
     pub admittance_damping: [f64; 3],
+    /// K_d: admittance stiffness pulling r_1c back to r_1d (N/m).
     pub admittance_stiffness: [f64; 3],
     /// Tip forces below this magnitude (N) do not move the reference: the observer also sees the
     /// wall force on the shaft and model error, which must not drive the admittance.
@@ -138,11 +189,14 @@ pub struct DecoupledGains {
     pub observer_gain: f64,
     /// RBF compensator (000 Sec. 3.0.2: γ = 0.2, ς = 0.05); used by `neural-admittance` only.
     pub rbf_rate: f64,
+    /// ς: leakage of the RBF update Ω̇ = γ (e ξᵀ − ς Ω) (dimensionless).
     pub rbf_leakage: f64,
     /// Also compensate the wrist (RCM) task with its own RBF network (docs/controllers.md, 20).
     pub rbf_on_wrist: bool,
     /// Add Ĉ(q, q̇) q̇ from the controller's model (000 eq. 27; the KRC adds ĝ).
     pub coriolis_compensation: bool,
+    /// Joint damping in the null space of the tip and the wrist's lateral rows (Nm·s/rad); see
+    /// [`DEFAULT_NULL_DAMPING`].
     pub null_damping: [f64; 7],
 }
 
@@ -190,14 +244,22 @@ impl Validate for DecoupledGains {
 pub struct HierarchicalGains {
     /// K_X, D_X: 3000, 30.
     pub tip_stiffness: [f64; 3],
+    /// D_X: tip damping (N·s/m).
     pub tip_damping: [f64; 3],
     /// K_N, D_N: 800, 10; λ = 0.5.
     pub rcm_stiffness: [f64; 3],
+    /// D_N: damping of the RCM wrist task (N·s/m).
     pub rcm_damping: [f64; 3],
+    /// λ ∈ (0, 1] of 001 eq. 16: the tip-to-trocar over tip-to-holder distance ratio; the wrist
+    /// error e_N1 is the trocar's lateral offset from the shaft divided by λ.
     pub lambda: f64,
+    /// Swivel safety force in the second null space (`ihrcc` only).
     pub swivel: SwivelGains,
+    /// Fuzzy compensators (`ihrcc` only): rows 0–2 the tip task θ_X, rows 3–5 the RCM task θ_N.
     pub fuzzy: FuzzyConfig,
+    /// Add Ĉ(q, q̇) q̇ from the controller's model (the KRC adds ĝ).
     pub coriolis_compensation: bool,
+    /// Joint damping in N_{T,W}ᵀ, the deepest null space (Nm·s/rad); see [`DEFAULT_NULL_DAMPING`].
     pub null_damping: [f64; 7],
 }
 
@@ -252,10 +314,17 @@ impl Validate for HierarchicalGains {
 pub struct PoseGains {
     /// K_x = diag[3000 ×3, 300 ×3], D_x = diag[30 ×3, 3.5 ×3].
     pub stiffness: [f64; 6],
+    /// D_x: tip damping, N·s/m on the position rows and Nm·s/rad on the rotation rows.
     pub damping: [f64; 6],
+    /// Swivel safety force in the tip's null space (`secs` only).
     pub swivel: SwivelGains,
+    /// MIMO fuzzy compensator (`secs` only): rows 0–2 position (errors in mm), rows 3–5
+    /// orientation (mrad); unbounded by default (002 eq. 13).
     pub fuzzy: FuzzyConfig,
+    /// Add Ĉ(q, q̇) q̇ from the controller's model (the KRC adds ĝ).
     pub coriolis_compensation: bool,
+    /// Joint damping in N₆ᵀ, the null space of the 6-D tip task (Nm·s/rad); see
+    /// [`DEFAULT_NULL_DAMPING`].
     pub null_damping: [f64; 7],
 }
 

@@ -14,7 +14,7 @@
 
 use super::arm::{mass_and_inverse, ArmFrames, ArmState, Differentiator, Joints};
 use super::common::{
-    coriolis_feedforward, lateral_rows, null_space_damping, nullspace_or_identity, stack_lateral, swivel_band, MM,
+    coriolis_feedforward, lateral_rows, null_space_damping, nullspace_or_identity, stack_lateral, swivel_spring, MM,
 };
 use super::fuzzy::{fuzzy_basis, AdaptiveFuzzy};
 use super::gains::HierarchicalGains;
@@ -24,14 +24,19 @@ use crate::interface::{ControlInputs, Controller, RobotState};
 use nalgebra::{SVector, Vector3};
 use trocar_model::{Data, Model};
 
+/// The `dcac` / `ihrcc` controller: tip impedance, RCM wrist task in the tip's null space and,
+/// for `ihrcc`, the two fuzzy compensators and the swivel safety force in the second null space.
 pub struct HierarchicalRcm {
     compensated: bool,
+    /// Gains (001 Table I by default).
     pub gains: HierarchicalGains,
     model: Model<7>,
     data: Data<7>,
     frames: ArmFrames,
     rcm_error_rate: Differentiator,
+    /// θ_X: fuzzy compensator of the tip task (001 eq. 22; adapted by `ihrcc` only).
     pub fuzzy_tip: AdaptiveFuzzy<3>,
+    /// θ_N: fuzzy compensator of the RCM wrist task (001 eq. 23; adapted by `ihrcc` only).
     pub fuzzy_rcm: AdaptiveFuzzy<3>,
     /// The swivel force of the last step (N), for telemetry.
     pub swivel_force: Vector3<f64>,
@@ -53,6 +58,8 @@ fn fuzzy_input(
 }
 
 impl HierarchicalRcm {
+    /// `ihrcc` when `compensated`, else `dcac`, on the controller's own `model` (must have the
+    /// LWR4+ frames, see [`ArmFrames::lwr4plus`]).
     pub fn new(model: Model<7>, gains: HierarchicalGains, compensated: bool) -> Result<Self, trocar_model::ModelError> {
         Ok(Self {
             compensated,
@@ -123,7 +130,7 @@ impl Controller for HierarchicalRcm {
                 .update(&g.fuzzy.rows::<3>(3), &xi_n, &(-e_n * MM), &(-e_n_rate * MM), dt);
             f_n += self.fuzzy_rcm.output(&xi_n);
             // Swivel safety in the second null space (001 eq. 18).
-            let band = swivel_band(&inputs.swivel_band, &g.swivel);
+            let band = swivel_spring(&inputs.swivel_band, &g.swivel);
             self.swivel_force = swivel_force(
                 &band,
                 arm.swivel.angle,

@@ -14,11 +14,14 @@ use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector3, Vector6};
 /// Diagonal stiffness and damping of a 3-D spring-damper.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Gains3 {
+    /// K per base-frame axis (N/m, or Nm/rad for an orientation).
     pub stiffness: Vector3<f64>,
+    /// D per base-frame axis (N·s/m, or Nm·s/rad for an orientation).
     pub damping: Vector3<f64>,
 }
 
 impl Gains3 {
+    /// The same stiffness and damping on all three axes.
     pub fn uniform(stiffness: f64, damping: f64) -> Self {
         Self {
             stiffness: Vector3::repeat(stiffness),

@@ -1,5 +1,5 @@
 //! What a controller sees and returns: the plug between the simulator (or, later, FRI) and the
-//! control laws of `control::controller`.
+//! control laws of this crate.
 //!
 //! **Torque split (FRI joint-impedance mode with stiffness 0, `shared/reference/fri-lwr4.md`
 //! §1.9).** The KRC applies `τ_motor = τ_cmd + ĝ_KRC(q_msr) [+ Ĉ_KRC q̇]` where `ĝ_KRC` comes from
@@ -18,7 +18,7 @@ use trocar_model::{Data, Model};
 pub type Joints = SVector<f64, 7>;
 
 /// The measured robot state at one control cycle (what an FRI `msr` packet carries).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RobotState {
     /// Time since the start of the run (s).
     pub time: f64,
@@ -40,6 +40,7 @@ pub struct RobotState {
 }
 
 impl RobotState {
+    /// The arm standing still at `q` at t = 0: every velocity and torque zero.
     pub fn at_rest(q: Joints) -> Self {
         Self {
             time: 0.0,
@@ -54,33 +55,53 @@ impl RobotState {
 }
 
 /// The trocar as the vision system reports it (base frame).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TrocarEstimate {
+    /// Trocar (incision point) P_t, base frame (m).
     pub position: Vector3<f64>,
+    /// Its velocity Ṗ_t (a moving RCM, 000), base frame (m/s).
     pub velocity: Vector3<f64>,
 }
 
 /// The safe swivel band `[ψ_minf, ψ_maxf]` of 001 Sec. II-A.4 / 002 eq. 6 (rad).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SwivelBand {
+    /// Lower edge ψ_minf (rad).
     pub min: f64,
+    /// Upper edge ψ_maxf (rad).
     pub max: f64,
 }
 
 impl SwivelBand {
+    /// Half-width of the band around the swivel angle where teleop starts, when a scenario
+    /// fixes no band (rad): the simulator and the daemon both use ψ₀ ± this.
+    pub const DEFAULT_HALF_WIDTH_RAD: f64 = 0.35;
+
+    /// The band ψ ± [`SwivelBand::DEFAULT_HALF_WIDTH_RAD`].
+    pub fn around(psi: f64) -> Self {
+        Self {
+            min: psi - Self::DEFAULT_HALF_WIDTH_RAD,
+            max: psi + Self::DEFAULT_HALF_WIDTH_RAD,
+        }
+    }
+
+    /// Whether ψ (rad) lies in the band, edges included.
     pub fn contains(&self, psi: f64) -> bool {
         psi >= self.min && psi <= self.max
     }
 }
 
 /// Task inputs of one control cycle.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ControlInputs {
     /// Desired tip position X_d and velocity Ẋ_d in the robot base frame, after the master→slave
     /// mapping and the interpolation of 001 eq. 15 (m, m/s).
     pub tip_position: Vector3<f64>,
+    /// Desired tip velocity Ẋ_d, base frame (m/s).
     pub tip_velocity: Vector3<f64>,
+    /// Where the trocar is now (vision estimate).
     pub trocar: TrocarEstimate,
+    /// The safe swivel band the swivel safety force defends.
     pub swivel_band: SwivelBand,
     /// Control period (s).
     pub dt: f64,
@@ -89,13 +110,17 @@ pub struct ControlInputs {
 /// A control law: measured state and task inputs in, `τ_cmd` (FRI `addJntTrq`, Nm) out.
 /// `step` runs once per control cycle on the hot path and must not allocate.
 pub trait Controller {
+    /// The controller's kebab-case name, as in [`ControllerName`](crate::ControllerName)
+    /// (e.g. `ihrcc`).
     fn name(&self) -> &str;
     /// Forget all internal (adaptive, filter) state; called before a run.
     fn reset(&mut self);
+    /// One control cycle: the torque `τ_cmd` (Nm) to send as `addJntTrq`; the KRC adds its own
+    /// ĝ(q) on top (see the module docs).
     fn step(&mut self, state: &RobotState, inputs: &ControlInputs) -> Joints;
 }
 
-/// The default controller until `control::controller` lands: hold the initial joint
+/// The simulator's and the safe stop's joint hold: hold the initial joint
 /// configuration with a joint PD, `τ_cmd = K_p (q_ref − q) − K_d q̇ [+ ĝ(q)]`.
 ///
 /// Gravity: by default the KRC adds it ([`RobotState::gravity_krc`]), so `τ_cmd` is the PD
@@ -103,8 +128,11 @@ pub trait Controller {
 /// model's `ĝ(q)`: the "gravity" half of the name.
 #[derive(Clone, Debug)]
 pub struct JointPdGravity {
+    /// Joint stiffness K_p (Nm/rad).
     pub kp: Joints,
+    /// Joint damping K_d (Nm·s/rad).
     pub kd: Joints,
+    /// Add the model's ĝ(q) to τ_cmd (only with the KRC's gravity compensation off).
     pub add_gravity: bool,
     /// Configured reference (`None`: the first measured configuration).
     reference: Option<Joints>,
@@ -118,6 +146,7 @@ impl JointPdGravity {
     /// little inertia (joint 7 ≈ 2·10⁻⁴ kg·m² with the tool), so their explicit (zero-order-hold)
     /// damping must stay below ≈ 2·I/dt.
     pub const DEFAULT_KP: [f64; 7] = [400.0, 400.0, 200.0, 200.0, 40.0, 20.0, 4.0];
+    /// Default K_d (Nm·s/rad) to go with [`JointPdGravity::DEFAULT_KP`] (Nm/rad).
     pub const DEFAULT_KD: [f64; 7] = [20.0, 20.0, 6.0, 6.0, 0.8, 0.3, 0.06];
 
     /// `model` is the controller's own model (used only when `add_gravity`).

@@ -13,16 +13,21 @@ use nalgebra::{Matrix3, Vector3};
 /// Master→slave transform with motion scaling (001 eq. 15): x_slave = origin + scale · R x_master.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MasterToSlave {
+    /// R = ˢR_m: the master's axes expressed in the robot base frame.
     pub rotation: Matrix3<f64>,
+    /// Base-frame point the master's origin maps to (m).
     pub origin: Vector3<f64>,
+    /// Motion scaling: slave metres per master metre (0.5 halves the surgeon's motion).
     pub scale: f64,
 }
 
 impl MasterToSlave {
+    /// Slave position x_slave = origin + scale · R x_master (base frame, m).
     pub fn position(&self, master: &Vector3<f64>) -> Vector3<f64> {
         self.origin + self.rotation * master * self.scale
     }
 
+    /// Slave velocity ẋ_slave = scale · R ẋ_master (base frame, m/s).
     pub fn velocity(&self, master_velocity: &Vector3<f64>) -> Vector3<f64> {
         self.rotation * master_velocity * self.scale
     }
@@ -31,12 +36,16 @@ impl MasterToSlave {
 /// The reference filter state r_1d.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ReferenceFilter {
+    /// k₀ (1/s): rate at which an initial offset from the master fades.
     pub k0: f64,
+    /// Filtered reference r_1d, base frame (m).
     pub position: Vector3<f64>,
+    /// Its rate ṙ_1d from the last step (m/s).
     pub velocity: Vector3<f64>,
 }
 
 impl ReferenceFilter {
+    /// A filter with gain `k0` (1/s) at rest at `start` (m).
     pub fn new(k0: f64, start: Vector3<f64>) -> Self {
         Self {
             k0,
@@ -45,6 +54,7 @@ impl ReferenceFilter {
         }
     }
 
+    /// Put the filter at rest at `start` (m).
     pub fn reset(&mut self, start: Vector3<f64>) {
         self.position = start;
         self.velocity = Vector3::zeros();

@@ -13,7 +13,7 @@
 //!
 //! Null-space projection and the inertia-weighted pseudoinverse are in `trocar_model::projector`.
 //!
-//! Composed controllers (names as in `registry::CONTROLLERS`): `gravity-comp`, `decoupled` and
+//! Composed controllers (names as in [`ControllerName`]): `gravity-comp`, `decoupled` and
 //! `neural-admittance` (000, `decoupled.rs`), `dcac` and `ihrcc` (001, `hierarchical.rs`), `ccc`
 //! and `secs` (002, `compliance.rs`). Each is a plain struct with explicit adaptive state and
 //! `reset()`, does no I/O and allocates nothing per step.
@@ -29,8 +29,11 @@ pub mod hierarchical;
 pub mod impedance;
 pub mod interface;
 pub mod interpolator;
+mod name;
 pub mod observer;
 pub mod rbf;
 pub mod rcm;
 pub mod registry;
 pub mod swivel_force;
+
+pub use name::ControllerName;

@@ -7,6 +7,7 @@
 
 use nalgebra::{SMatrix, SVector};
 
+/// The observer's state: the residual r ≈ τ_ext (Nm) and the momentum integral behind it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MomentumObserver<const N: usize> {
     /// K_O (1/s) per joint.
@@ -18,6 +19,7 @@ pub struct MomentumObserver<const N: usize> {
 }
 
 impl<const N: usize> MomentumObserver<N> {
+    /// An observer with bandwidth K_O = `gain` (1/s per joint); p(0) is taken at the first step.
     pub fn new(gain: SVector<f64, N>) -> Self {
         Self {
             gain,
@@ -28,6 +30,7 @@ impl<const N: usize> MomentumObserver<N> {
         }
     }
 
+    /// Restart: r = 0, and p(0) is taken again at the next step.
     pub fn reset(&mut self) {
         *self = Self::new(self.gain);
     }

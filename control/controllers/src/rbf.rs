@@ -11,12 +11,16 @@
 
 use nalgebra::{SMatrix, SVector};
 
+/// Shape and learning law of an RBF network with `L` nodes (000 eqs. 21, 31).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RbfSettings<const L: usize> {
+    /// c_i: centre of node i, the same in every input dimension (000 Sec. 3.0.2: −3 … 3.5).
     pub centres: SVector<f64, L>,
+    /// b_i: width of node i (000: 2), in the units of the input Z.
     pub widths: SVector<f64, L>,
-    /// γ (learning rate) and ς (leakage).
+    /// γ: learning rate of the weight update.
     pub rate: f64,
+    /// ς: leakage (σ-modification) of Ω̇ = γ (e ξᵀ − ς Ω), dimensionless.
     pub leakage: f64,
 }
 
@@ -44,6 +48,7 @@ pub fn rbf_basis<const I: usize, const L: usize>(settings: &RbfSettings<L>, z: &
 /// Weights Ω (3 × L): the network's explicit state.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RbfNetwork<const L: usize> {
+    /// Ω: one row per Cartesian axis, so r_nn = Ω ξ is a base-frame offset (m).
     pub weights: SMatrix<f64, 3, L>,
 }
 
@@ -56,6 +61,7 @@ impl<const L: usize> Default for RbfNetwork<L> {
 }
 
 impl<const L: usize> RbfNetwork<L> {
+    /// Forget what was learnt: Ω = 0.
     pub fn reset(&mut self) {
         self.weights = SMatrix::zeros();
     }

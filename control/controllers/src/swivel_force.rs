@@ -14,18 +14,20 @@ use nalgebra::Vector3;
 
 /// The safe swivel band and the spring-damper that defends it.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SwivelBand {
-    /// ψ_minf, ψ_maxf (rad).
+pub struct SwivelSpring {
+    /// ψ_minf (rad): lower edge of the safe band.
     pub min: f64,
+    /// ψ_maxf (rad): upper edge of the safe band.
     pub max: f64,
     /// ρ (rad): margin inside the band where the force starts.
     pub margin: f64,
-    /// k_ψ (N/rad) and d_ψ (N·s/rad), 002 Table I: 150 and 5.
+    /// k_ψ (N of elbow force per rad), 002 Table I: 150 (and d_ψ = 5).
     pub stiffness: f64,
+    /// d_ψ (N·s/rad): damping on ψ̇ outside the active band.
     pub damping: f64,
 }
 
-impl SwivelBand {
+impl SwivelSpring {
     /// Signed swivel force f (N along ê_ψ): 0 inside the active band, restoring outside.
     pub fn force_magnitude(&self, psi: f64, psi_dot: f64) -> f64 {
         let low = self.min + self.margin;
@@ -60,7 +62,7 @@ pub fn elbow_swivel_direction(shoulder: &Vector3<f64>, elbow: &Vector3<f64>, wri
 
 /// F_ψ on the elbow (N, base frame).
 pub fn swivel_force(
-    band: &SwivelBand,
+    band: &SwivelSpring,
     psi: f64,
     psi_dot: f64,
     shoulder: &Vector3<f64>,
@@ -74,8 +76,8 @@ pub fn swivel_force(
 mod tests {
     use super::*;
 
-    fn band() -> SwivelBand {
-        SwivelBand {
+    fn band() -> SwivelSpring {
+        SwivelSpring {
             min: -0.5,
             max: 0.5,
             margin: 0.06,

@@ -4,12 +4,12 @@
 //! the tick body (p50/p99/max) and the wake-up jitter; the plant step (`World::advance`) is
 //! timed separately because on the real robot it happens in the KRC, not here.
 //!
-//! `cargo bench -p trocar-control --bench daemon_loop -- --seconds 10`
+//! `cargo bench -p trocar-daemon --bench daemon_loop -- --seconds 10`
 
 use std::path::Path;
 use trocar_daemon::log::log_ring;
 use trocar_daemon::stats::Histogram;
-use trocar_daemon::{DaemonConfig, Robot, SimRobot, Tick, Wait};
+use trocar_daemon::{DaemonConfig, Robot, SimRobot, Tick, TickInput, Wait};
 use trocar_shared::clock::monotonic_ns;
 use trocar_sim::{Scenario, World};
 
@@ -33,7 +33,7 @@ fn main() {
         std::thread::sleep(std::time::Duration::from_millis(2));
     });
     let mut robot = SimRobot::new(World::new(&scenario).unwrap(), true);
-    let mut tick = Tick::new(&config, &scenario, None, producer, robot.period_s()).unwrap();
+    let mut tick = Tick::new(&config, &scenario, producer, robot.period_s()).unwrap();
     let mut plant = Histogram::default();
     let cycles = (seconds * 1000.0) as u64;
     for _ in 0..cycles {
@@ -41,7 +41,7 @@ fn main() {
             unreachable!()
         };
         let t0 = monotonic_ns();
-        let tau = tick.tick(&sample);
+        let tau = tick.step(&TickInput::sample(t0, sample)).torque.unwrap();
         let t1 = monotonic_ns();
         robot.write_torque(&tau).unwrap();
         plant.record(monotonic_ns() - t1);

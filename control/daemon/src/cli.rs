@@ -57,3 +57,10 @@ pub fn run(args: DaemonArgs) -> Result<()> {
     println!("final mode: {}", summary.metrics["final_mode"]);
     Ok(())
 }
+
+/// `replay RUN_DIR`.
+#[derive(Args, Debug)]
+pub struct ReplayArgs {
+    /// A daemon run folder (with config.toml, scenario.toml and inputs.bin).
+    pub run_dir: PathBuf,
+}

@@ -4,6 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use trocar_controllers::ControllerName;
 
 /// A config that failed to load: the dotted field and the rule.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -79,12 +80,20 @@ pub enum StartMode {
     Teleop,
 }
 
+/// Longest FRI receive timeout (ms): a wait longer than this is no longer a control loop.
+pub const MAX_RECV_TIMEOUT_MS: f64 = 1000.0;
+/// CPUs a pinning may name (`CPU_SETSIZE`).
+pub const MAX_CPUS: usize = 1024;
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RobotConfig {
     pub backend: Backend,
     /// FRI: where to bind (the KRC's `FRIHOST`/`FRISOCK`); port 0 = ephemeral (tests).
     pub fri_bind: String,
+    /// FRI: the KRC's address (`ip:port`); only its datagrams are read. Unset: the source of the
+    /// first valid measurement, latched for the run (set it on the lab's network).
+    pub krc_addr: Option<String>,
     /// FRI: longest wait for one measurement before the cycle counts as missed (ms).
     pub recv_timeout_ms: f64,
     /// FRI: silence longer than this is a communication loss → SafeStop (ms).
@@ -99,6 +108,7 @@ impl Default for RobotConfig {
         Self {
             backend: Backend::Sim,
             fri_bind: "0.0.0.0:49938".into(),
+            krc_addr: None,
             recv_timeout_ms: 5.0,
             comm_timeout_ms: 10.0,
             scenario: PathBuf::from("scenarios/001_teleop.toml"),
@@ -110,8 +120,8 @@ impl Default for RobotConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerConfig {
-    /// A name of `controller::registry::CONTROLLERS` (the teleop controller).
-    pub name: String,
+    /// The teleop controller.
+    pub name: ControllerName,
     /// Its gains (`None`: the controller's defaults).
     pub gains: Option<toml::Table>,
 }
@@ -119,7 +129,7 @@ pub struct ControllerConfig {
 impl Default for ControllerConfig {
     fn default() -> Self {
         Self {
-            name: "ihrcc".into(),
+            name: ControllerName::Ihrcc,
             gains: None,
         }
     }
@@ -283,6 +293,8 @@ pub struct RunConfig {
     /// Capacity of the RT → writer log ring (records).
     pub log_ring_capacity: usize,
     pub mcap: bool,
+    /// Record every input of the tick to `inputs.bin` for `replay RUN_DIR` (≈ 0.7 MB/s).
+    pub record_inputs: bool,
     /// Use the transport (telemetry, commands, vision, master). Off: no iceoryx2/UDP at all.
     pub transport: bool,
 }
@@ -297,6 +309,7 @@ impl Default for RunConfig {
             log_every: 5,
             log_ring_capacity: 16384,
             mcap: true,
+            record_inputs: true,
             transport: true,
         }
     }
@@ -334,7 +347,8 @@ impl DaemonConfig {
     /// Parse and validate; relative paths are resolved against `base_dir`.
     pub fn from_toml_str(text: &str, base_dir: &Path) -> Result<Self, ConfigError> {
         let mut config: DaemonConfig = toml::from_str(text).map_err(|e| {
-            // toml names the key ("unknown field `blend`"); the table comes from the span.
+            // toml names the key ("unknown field `blend`") or the value's line; the table and the
+            // key come from the span: a bad value names `table.key`, an unknown key its table.
             let at = e.span().map_or(0, |s| s.start).min(text.len());
             let line = text[..at].lines().count().max(1);
             let table = text[..at]
@@ -342,8 +356,17 @@ impl DaemonConfig {
                 .rev()
                 .find_map(|l| l.trim().strip_prefix('[').and_then(|l| l.split(']').next()))
                 .unwrap_or("(top level)");
+            let line_start = text[..at].rfind('\n').map_or(0, |i| i + 1);
+            let key = text[line_start..]
+                .split_once('=')
+                .map(|(k, _)| k.trim())
+                .filter(|k| !k.is_empty() && !k.starts_with('['));
+            let field = match key {
+                Some(key) if !e.message().starts_with("unknown field") => format!("{table}.{key}"),
+                _ => table.to_string(),
+            };
             ConfigError {
-                field: table.to_string(),
+                field,
                 rule: format!("{} (line {line})", e.message().trim()),
             }
         })?;
@@ -369,23 +392,30 @@ impl DaemonConfig {
             return fail("robot.fri_bind", format!("'{}' is not ip:port", r.fri_bind));
         }
         positive("robot.recv_timeout_ms", r.recv_timeout_ms)?;
+        if r.recv_timeout_ms > MAX_RECV_TIMEOUT_MS {
+            return fail(
+                "robot.recv_timeout_ms",
+                format!("must be ≤ {MAX_RECV_TIMEOUT_MS} ms (got {})", r.recv_timeout_ms),
+            );
+        }
+        if let Some(krc) = &r.krc_addr {
+            if krc.parse::<std::net::SocketAddr>().is_err() {
+                return fail(
+                    "robot.krc_addr",
+                    format!("must be ip:port, e.g. 192.168.0.20:49938 (got {krc:?})"),
+                );
+            }
+        }
+        if let Some(cpu) = self.rt.cpu {
+            if cpu >= MAX_CPUS {
+                return fail("rt.cpu", format!("must be < {MAX_CPUS} (got {cpu})"));
+            }
+        }
         positive("robot.comm_timeout_ms", r.comm_timeout_ms)?;
         if r.model_source == ModelSource::Krc && r.backend == Backend::Sim {
             return fail(
                 "robot.model_source",
                 "\"krc\" needs the fri backend (the packet carries M and g)",
-            );
-        }
-        let known = trocar_controllers::registry::CONTROLLERS.iter().map(|(n, _)| *n);
-        if !known.clone().any(|n| n == self.controller.name) {
-            let names: Vec<&str> = known.collect();
-            return fail(
-                "controller.name",
-                format!(
-                    "unknown controller '{}' (one of {})",
-                    self.controller.name,
-                    names.join(", ")
-                ),
             );
         }
         positive("operator.scale", self.operator.scale)?;

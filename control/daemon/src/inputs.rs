@@ -4,6 +4,7 @@
 //! arrived and keeps the newest valid sample.
 
 use super::path_follower::PathFollower;
+use super::tick_io::{Arrivals, Stamped, TickOutput};
 use anyhow::{Context, Result};
 use nalgebra::{Matrix3, Vector3};
 use trocar_shared::{
@@ -73,6 +74,39 @@ impl TransportIo {
             "master_state": counts(self.master.drops()),
             "command": counts(self.command.drops()),
         })
+    }
+
+    /// What arrived on each port since the last call, stamped with its arrival. Never blocks,
+    /// never allocates; a port error counts as nothing arrived (the subscriber counted it).
+    pub fn poll(&mut self) -> Arrivals {
+        fn take<T: trocar_shared::messages::Message>(sub: &mut Subscriber<T>) -> Option<Stamped<T>> {
+            match sub.receive() {
+                Ok(Some(_)) => {
+                    let latest = sub.latest();
+                    Some(Stamped {
+                        value: *latest.get()?,
+                        arrival_ns: latest.stamp_ns()?,
+                    })
+                }
+                _ => None,
+            }
+        }
+        Arrivals {
+            trocar: take(&mut self.trocar),
+            master: take(&mut self.master),
+            command: take(&mut self.command),
+            path: take(&mut self.paths),
+        }
+    }
+
+    /// Hand a tick's telemetry and replies to the publisher thread.
+    pub fn send_output(&mut self, out: &TickOutput) {
+        for reply in out.replies.iter().flatten() {
+            self.send(Outgoing::Reply(*reply));
+        }
+        if let Some(t) = out.telemetry {
+            self.send(Outgoing::Telemetry(t));
+        }
     }
 
     /// Hand a message to the publisher thread; never blocks (full: dropped and counted).

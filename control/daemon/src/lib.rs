@@ -7,19 +7,25 @@
 //! | `robot` | the `Robot` trait (wait for state / write torque): FRI over UDP, in-process simulator |
 //! | `inputs` | transport ports, trocar tracker (freeze at last good), scripted / master operator |
 //! | `state_machine` | modes, command table, trocar-registration recorder |
-//! | `supervisor` | typed reasons and reactions, torque shaper (clamp, rate, blend), black box |
+//! | `supervisor` | typed reasons and reactions, the table that joins them, latches and throttles |
+//! | `torque` | the torque shaper: NaN guard, hand-over blend, rate limit, clamp |
+//! | `blackbox` | the last cycles, dumped on every stop |
 //! | `stats` | fixed-bucket histograms of compute time and wake-up jitter |
 //! | `log` | `Copy` log records through a bounded lock-free SPSC ring (`rtrb`) |
 //! | `writer` | non-RT writer thread: MCAP (Foxglove JSON), events.jsonl, black-box dumps |
-//! | `tick` | the allocation-free loop body |
+//! | `tick_io` | what one tick reads (`TickInput`: sample, arrivals, clock) and writes (`TickOutput`) |
+//! | `tick` | the allocation-free loop body: observe → supervise → mode → command → emit |
+//! | `replay` | the replay log (`inputs.bin`) and `replay RUN_DIR`: re-run the tick, compare torques |
 //! | `run` | run folder, loop driver, metrics.json |
 
+pub mod blackbox;
 pub mod cli;
 pub mod config;
 pub mod ctl;
 pub mod inputs;
 pub mod log;
 pub mod path_follower;
+pub mod replay;
 pub mod robot;
 pub mod rt;
 pub mod run;
@@ -27,6 +33,8 @@ pub mod state_machine;
 pub mod stats;
 pub mod supervisor;
 pub mod tick;
+pub mod tick_io;
+pub mod torque;
 pub mod writer;
 
 pub use config::DaemonConfig;
@@ -34,3 +42,4 @@ pub use robot::{FriRobot, Robot, Sample, SimRobot, Wait};
 pub use run::{run_daemon, RunSummary};
 pub use supervisor::{Reaction, Reason, SafetyEvent};
 pub use tick::Tick;
+pub use tick_io::{Arrivals, Stamped, TickInput, TickOutput};

@@ -2,7 +2,8 @@
 //! only ever `push`es; a full ring drops the record and counts it — logging never blocks or
 //! allocates in the tick. The writer thread (`writer.rs`) drains it.
 
-use super::supervisor::{CycleRecord, SafetyEvent};
+use super::blackbox::CycleRecord;
+use super::supervisor::SafetyEvent;
 
 /// Loop statistics snapshot, logged every `run.stats_every_s` and at exit.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]

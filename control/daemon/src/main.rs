@@ -21,12 +21,16 @@ enum Command {
     Run(cli::DaemonArgs),
     /// Send a command to a running daemon (hands-on, register-trocar, teleop, stop, status).
     Ctl(ctl::CtlArgs),
+    /// Re-run the tick of a recorded run (RUN_DIR/inputs.bin) and check that every commanded
+    /// torque comes out bit for bit; reports the first divergence.
+    Replay(cli::ReplayArgs),
 }
 
 fn main() {
     let result = match Args::parse().command {
         Command::Run(args) => cli::run(args),
         Command::Ctl(args) => ctl::run(args),
+        Command::Replay(args) => trocar_daemon::replay::run_cli(&args.run_dir),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

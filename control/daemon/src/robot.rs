@@ -3,19 +3,20 @@
 //! by absolute-deadline sleeps). The loop, the controllers and the supervisor never know which
 //! one they drive (Drake's "same diagram, one block swapped").
 
+use serde::{Deserialize, Serialize};
 use std::io;
 use std::net::SocketAddr;
 use std::time::Duration;
 use trocar_controllers::interface::{Joints, RobotState, TrocarEstimate};
 use trocar_fri::codec::{FriQuality, MsrPacket, JOINTS};
-use trocar_fri::remote::FriRemote;
+use trocar_fri::remote::{FriRemote, SequenceStep};
 use trocar_fri::server::{FriServer, Received};
 use trocar_shared::clock::monotonic_ns;
 use trocar_shared::timing::DeadlineClock;
 use trocar_sim::World;
 
 /// The link as the robot reports it with one sample.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LinkStatus {
     /// Our torque is applied (FRI: command mode, drives on, quality above UNACCEPTABLE).
     pub commanding: bool,
@@ -27,6 +28,17 @@ pub struct LinkStatus {
     pub duplicate: bool,
     /// Non-FRI datagrams refused since the previous sample.
     pub rejected: u64,
+    /// Datagrams from an address other than the KRC's since the previous sample (dropped).
+    pub foreign: u64,
+    /// Measurements whose sequence went backwards since the previous sample (dropped).
+    pub regressed: u64,
+    /// The KRC's `desiredMsrSampleTime` is the configured control period (else the daemon
+    /// must not command: its q̇ and every rate would be wrong).
+    pub sample_time_ok: bool,
+    /// `desiredMsrSampleTime` as the packet says (s).
+    pub sample_time_s: f32,
+    /// `intf.quality` as on the wire (a value FRI does not define reads as UNACCEPTABLE).
+    pub quality_wire: u16,
     /// The KRC's own link statistics (s, s, ratio).
     pub krc_latency_s: f32,
     pub krc_jitter_s: f32,
@@ -42,6 +54,11 @@ impl Default for LinkStatus {
             lost: 0,
             duplicate: false,
             rejected: 0,
+            foreign: 0,
+            regressed: 0,
+            sample_time_ok: true,
+            sample_time_s: 0.001,
+            quality_wire: FriQuality::Perfect.to_wire(),
             krc_latency_s: 0.0,
             krc_jitter_s: 0.0,
             krc_miss_rate: 0.0,
@@ -50,12 +67,10 @@ impl Default for LinkStatus {
 }
 
 /// One cycle's input from the robot.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
     pub state: RobotState,
     pub link: LinkStatus,
-    /// The KRC's joint-space mass matrix from the packet (FRI only; row-major 7×7).
-    pub krc_mass_matrix: Option<[f32; 49]>,
     /// The simulator's vision stand-in (sim backend only).
     pub sim_trocar: Option<TrocarEstimate>,
     /// How late this sample arrived against its expected time (wake-up jitter), ns.
@@ -67,13 +82,19 @@ pub struct Sample {
 /// What [`Robot::wait_state`] produced.
 // Inline on purpose: boxing the large variant would put a heap allocation on the hot path.
 #[allow(clippy::large_enum_variant)]
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Wait {
     Sample(Sample),
-    /// Nothing within the receive timeout; `silence_ns` since the last sample.
+    /// Nothing usable within the receive timeout; `silence_ns` since the last sample. What
+    /// arrived instead and was dropped is counted.
     Silence {
         silence_ns: u64,
+        /// Non-FRI datagrams.
         rejected: u64,
+        /// Datagrams from another address than the KRC's.
+        foreign: u64,
+        /// Measurements whose sequence went backwards.
+        regressed: u64,
     },
 }
 
@@ -101,15 +122,20 @@ pub struct FriRobot {
     last_rx_ns: u64,
     last_lost: u64,
     last_rejected: u64,
+    last_foreign: u64,
+    last_regressed: u64,
     start_ns: u64,
+    /// The configured control period (s): the KRC must run at it.
     period_s: f64,
 }
 
 impl FriRobot {
-    pub fn bind(addr: SocketAddr, recv_timeout: Duration) -> io::Result<Self> {
+    /// Bind the FRI port. `krc`: the KRC's address (`None`: latched at its first measurement);
+    /// `period_s`: the control period the KRC must send at (`desiredMsrSampleTime`).
+    pub fn bind(addr: SocketAddr, recv_timeout: Duration, krc: Option<SocketAddr>, period_s: f64) -> io::Result<Self> {
         let now = monotonic_ns();
         Ok(Self {
-            server: FriServer::bind(addr, recv_timeout)?,
+            server: FriServer::bind(addr, recv_timeout, krc)?,
             remote: FriRemote::new(),
             msr: None,
             q_prev: None,
@@ -118,8 +144,10 @@ impl FriRobot {
             last_rx_ns: now,
             last_lost: 0,
             last_rejected: 0,
+            last_foreign: 0,
+            last_regressed: 0,
             start_ns: now,
-            period_s: 0.001,
+            period_s,
         })
     }
 
@@ -135,16 +163,28 @@ impl FriRobot {
         &self.server
     }
 
-    fn sample(&mut self, msr: &MsrPacket, now: u64) -> Sample {
-        let prev_duplicates = self.remote.stats.duplicates;
-        self.remote.observe(msr);
+    /// Dropped datagrams since the last call: (rejected, foreign, regressed).
+    fn dropped_since(&mut self) -> (u64, u64, u64) {
+        let c = self.server.counters;
+        let regressed = self.remote.stats.regressed;
+        let out = (
+            c.rejected - self.last_rejected,
+            c.foreign - self.last_foreign,
+            regressed - self.last_regressed,
+        );
+        (self.last_rejected, self.last_foreign, self.last_regressed) = (c.rejected, c.foreign, regressed);
+        out
+    }
+
+    fn sample(&mut self, msr: &MsrPacket, now: u64, duplicate: bool) -> Sample {
         let lost = self.remote.stats.lost - self.last_lost;
         self.last_lost = self.remote.stats.lost;
-        let duplicate = self.remote.stats.duplicates > prev_duplicates;
-        let rejected = self.server.counters.rejected - self.last_rejected;
-        self.last_rejected = self.server.counters.rejected;
-        let dt = f64::from(msr.intf.desired_msr_sample_time);
-        self.period_s = if dt.is_finite() && dt > 0.0 { dt } else { 0.001 };
+        let (rejected, foreign, regressed) = self.dropped_since();
+        // The packet's own period is checked, never used: a forged or misconfigured value must
+        // not scale q̇ (tiny: huge velocities; huge: blind velocity supervision).
+        let sample_time_s = msr.intf.desired_msr_sample_time;
+        let sample_time_ok =
+            ((f64::from(sample_time_s) - self.period_s).abs() <= 1e-3 * self.period_s) && sample_time_s.is_finite();
         let d = &msr.data;
         let q = joints_from_f32(&d.msr_jnt_pos);
         // FRI carries no velocity: differentiate over the real gap (a lost packet doubles it).
@@ -175,11 +215,15 @@ impl FriRobot {
                 lost,
                 duplicate,
                 rejected,
+                foreign,
+                regressed,
+                sample_time_ok,
+                sample_time_s,
+                quality_wire: msr.intf.quality,
                 krc_latency_s: msr.intf.stat.latency,
                 krc_jitter_s: msr.intf.stat.jitter,
                 krc_miss_rate: msr.intf.stat.miss_rate,
             },
-            krc_mass_matrix: Some(d.mass_matrix),
             sim_trocar: None,
             wakeup_late_ns: gap.saturating_sub(period_ns),
             // The KRC expects the answer within its cycle.
@@ -190,20 +234,27 @@ impl FriRobot {
 
 impl Robot for FriRobot {
     fn wait_state(&mut self) -> io::Result<Wait> {
-        match self.server.recv()? {
-            Received::Msr(msr) => {
+        let received = self.server.recv()?;
+        let step = match &received {
+            Received::Msr(msr) => Some(self.remote.observe(msr)),
+            _ => None,
+        };
+        match (received, step) {
+            (Received::Msr(msr), Some(step)) if step != SequenceStep::Regressed => {
                 let now = monotonic_ns();
-                let s = self.sample(&msr, now);
+                let s = self.sample(&msr, now, step == SequenceStep::Duplicate);
                 self.msr = Some(msr);
                 Ok(Wait::Sample(s))
             }
-            Received::Timeout | Received::Rejected(_) => {
+            // Nothing usable: a timeout, a non-FRI or foreign datagram, an old measurement.
+            _ => {
                 self.msr = None;
-                let rejected = self.server.counters.rejected - self.last_rejected;
-                self.last_rejected = self.server.counters.rejected;
+                let (rejected, foreign, regressed) = self.dropped_since();
                 Ok(Wait::Silence {
                     silence_ns: monotonic_ns().saturating_sub(self.last_rx_ns),
                     rejected,
+                    foreign,
+                    regressed,
                 })
             }
         }
@@ -251,7 +302,6 @@ impl Robot for SimRobot {
         Ok(Wait::Sample(Sample {
             state,
             link: LinkStatus::default(),
-            krc_mass_matrix: None,
             sim_trocar: Some(inputs.trocar),
             wakeup_late_ns: late,
             deadline_ns: deadline,

@@ -4,8 +4,10 @@
 use super::config::{Backend, DaemonConfig};
 use super::inputs::TransportIo;
 use super::log::{log_ring, LogRecord};
+use super::replay::{start_recorder, ReplayProducer};
 use super::robot::{FriRobot, LinkStatus, Robot, SimRobot, Wait};
 use super::tick::Tick;
+use super::tick_io::{Arrivals, ReplayRecord, TickInput};
 use super::writer::{mode_name, run_writer, WriterOutput};
 use anyhow::{anyhow, Context, Result};
 use serde_json::json;
@@ -44,6 +46,66 @@ pub fn install_signal_handlers() {
     }
 }
 
+/// One iteration of the loop: wait for the robot (the loop's clock), read the tick's clock and
+/// the transport once, tick, write the torque, hand telemetry and replies to the publisher
+/// thread and the tick's record to the replay recorder. Returns the link status of a sample.
+/// Allocation-free and non-blocking but for the robot wait (tests/daemon_no_alloc.rs).
+pub fn cycle(
+    robot: &mut dyn Robot,
+    mut io: Option<&mut TransportIo>,
+    tick: &mut Tick,
+    replay: Option<&mut ReplayProducer>,
+    seq: &mut u64,
+    shutdown: bool,
+) -> std::io::Result<Option<LinkStatus>> {
+    let wait = robot.wait_state()?;
+    let link = match &wait {
+        Wait::Sample(sample) if sample.link.duplicate => {
+            // Answer every measurement, but step the controller once per cycle.
+            robot.write_torque(&tick.shaper().last())?;
+            return Ok(Some(sample.link));
+        }
+        Wait::Sample(sample) => Some(sample.link),
+        Wait::Silence { .. } => None,
+    };
+    // The tick's clock and its transport inputs, read here once: the tick itself reads neither,
+    // so the replay record below reproduces it exactly.
+    let t0 = monotonic_ns();
+    let arrivals = match (&wait, io.as_deref_mut()) {
+        (Wait::Sample(_), Some(io)) => io.poll(),
+        _ => Arrivals::default(),
+    };
+    let input = TickInput {
+        now_ns: t0,
+        robot: wait,
+        arrivals,
+        shutdown,
+    };
+    let out = tick.step(&input);
+    if let (Some(tau), Wait::Sample(sample)) = (&out.torque, &wait) {
+        let write = robot.write_torque(tau);
+        let t1 = monotonic_ns();
+        tick.stats
+            .record(t1 - t0, sample.wakeup_late_ns, t1 > sample.deadline_ns);
+        tick.torque_written(t1);
+        if let Err(e) = write {
+            eprintln!("warning: torque write failed: {e}");
+        }
+    }
+    if let Some(io) = io {
+        io.send_output(&out);
+    }
+    if let Some(replay) = replay {
+        replay.push(ReplayRecord {
+            seq: *seq,
+            input,
+            torque: out.torque.map(Into::into),
+        });
+    }
+    *seq += 1;
+    Ok(link)
+}
+
 /// What a finished run left behind.
 #[derive(Debug)]
 pub struct RunSummary {
@@ -71,7 +133,16 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
         Backend::Fri => {
             let addr: SocketAddr = config.robot.fri_bind.parse().context("robot.fri_bind")?;
             let timeout = Duration::from_secs_f64(config.robot.recv_timeout_ms * 1e-3);
-            let robot = FriRobot::bind(addr, timeout).with_context(|| format!("bind FRI port {addr}"))?;
+            let krc = config
+                .robot
+                .krc_addr
+                .as_deref()
+                .map(str::parse)
+                .transpose()
+                .context("robot.krc_addr")?;
+            let period_s = 1.0 / scenario.spec.rates.control_hz;
+            let robot =
+                FriRobot::bind(addr, timeout, krc, period_s).with_context(|| format!("bind FRI port {addr}"))?;
             on_ready(Some(robot.local_addr()?));
             Box::new(robot)
         }
@@ -81,43 +152,41 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
             Box::new(SimRobot::new(world, true))
         }
     };
-    let io = if config.run.transport {
+    let mut io = if config.run.transport {
         Some(TransportIo::new(&config.transport)?)
     } else {
         None
     };
     let dt = 1.0 / scenario.spec.rates.control_hz;
-    let mut tick = Tick::new(config, &scenario, io, producer, dt)?;
+    let mut tick = Tick::new(config, &scenario, producer, dt)?;
+    let mut recorder = match config.run.record_inputs {
+        true => Some(start_recorder(&dir)?),
+        false => None,
+    };
     let rt = super::rt::apply(&config.rt);
     install_signal_handlers();
 
     let start = monotonic_ns();
     let end = config.run.duration_s.map(|d| start + (d * 1e9) as u64);
     let mut link = LinkStatus::default();
+    let mut seq = 0u64;
     while !STOP.load(Ordering::Relaxed) && end.is_none_or(|e| monotonic_ns() < e) {
-        match robot.wait_state()? {
-            Wait::Sample(sample) => {
-                link = sample.link;
-                if sample.link.duplicate {
-                    // Answer every measurement, but step the controller once per cycle.
-                    robot.write_torque(&tick.shaper().last())?;
-                    continue;
-                }
-                let t0 = monotonic_ns();
-                let tau = tick.tick(&sample);
-                let write = robot.write_torque(&tau);
-                let t1 = monotonic_ns();
-                tick.stats
-                    .record(t1 - t0, sample.wakeup_late_ns, t1 > sample.deadline_ns);
-                tick.torque_written(t1);
-                if let Err(e) = write {
-                    eprintln!("warning: torque write failed: {e}");
-                }
-            }
-            Wait::Silence { silence_ns, rejected } => tick.silence(silence_ns, rejected),
+        let replay = recorder.as_mut().map(|(r, _)| r);
+        if let Some(l) = cycle(robot.as_mut(), io.as_mut(), &mut tick, replay, &mut seq, false)? {
+            link = l;
         }
     }
     let wall_s = (monotonic_ns() - start) as f64 * 1e-9;
+    let final_mode = tick.mode;
+    // Stopping: keep answering the robot while the torque ramps to zero over the blend time
+    // (bounded: a robot that went silent ends it).
+    let ramp_end = monotonic_ns() + ((config.safety.blend_s + 0.5) * 1e9) as u64;
+    while link.commanding && tick.shaper().last().amax() > 0.0 && monotonic_ns() < ramp_end {
+        let replay = recorder.as_mut().map(|(r, _)| r);
+        if let Some(l) = cycle(robot.as_mut(), io.as_mut(), &mut tick, replay, &mut seq, true)? {
+            link = l;
+        }
+    }
 
     let final_stats = tick.stats_record(&link);
     tick.log.push(LogRecord::Stats(final_stats));
@@ -134,8 +203,16 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
         "rate_limit_step_nm": tick.shaper().limits.step,
     });
     let counters = tick.counters;
-    let transport_drops = tick.io.as_ref().map(|io| io.drops_json());
-    let final_mode = tick.mode;
+    let transport_drops = io.as_ref().map(|io| io.drops_json());
+    let replay_json = match recorder.take() {
+        Some((replay, handle)) => {
+            let dropped = replay.dropped;
+            drop(replay);
+            let written = handle.join().map_err(|_| anyhow!("replay recorder panicked"))??;
+            json!({ "file": super::replay::REPLAY_FILE, "records": written, "dropped": dropped })
+        }
+        None => json!(null),
+    };
     let log_dropped = tick.log.dropped;
     drop(tick); // closes the ring: the writer drains and finishes
     let out = writer.join().map_err(|_| anyhow!("log writer panicked"))??;
@@ -152,6 +229,7 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
         &rt,
     );
     metrics["transport_drops"] = transport_drops.unwrap_or_default();
+    metrics["replay"] = replay_json;
     write_cycles_csv(&out, &dir.join("cycles.csv"))?;
     std::fs::write(dir.join("metrics.json"), serde_json::to_string_pretty(&metrics)?)?;
     Ok(RunSummary { dir, metrics })

@@ -1,31 +1,51 @@
 //! The safety supervisor: every fault becomes a typed [`SafetyEvent`] with a named
-//! [`Reaction`], and the torque that leaves the daemon is always finite, within the URDF effort
-//! limits, rate-limited (≈ 1 Nm/ms, like libfranka) and blended on every hand-over.
+//! [`Reaction`]. Which condition raises which reason with which reaction, and how often, is one
+//! table — [`Reason::rule`] — and the supervisor itself is a pure function of this tick's
+//! [`Findings`] and its own latches: the tick *observes* (fills [`Findings`]), the supervisor
+//! *decides* (events and the strongest reaction), the mode machine *acts*.
 //!
-//! | reason | reaction |
-//! |---|---|
-//! | torque above the effort limit / rate above the limit | `Clamp` (saturate, log) |
-//! | trocar estimate older than `trocar.max_age_ms` or lost | `FreezeTrocar` (last good value) |
-//! | trocar older than `trocar.stop_age_ms` | `SafeStop` |
-//! | master older than `operator.master_max_age_ms` | `HoldPose` (X_d frozen) |
-//! | joint position near a limit (also at start-up), joint velocity limit | `SafeStop` |
-//! | tracking error, RCM error above limit (teleop) | `SafeStop` |
-//! | NaN/Inf in the robot state, an input or the controller's output | `SafeStop` with zero torque |
-//! | FRI quality below OK, drives off | `GravityCompHold` |
-//! | lost / duplicate / late packets, rejected datagrams | `Warn` |
-//! | silence longer than `robot.comm_timeout_ms` (on our clock, or as a gap in the KRC's sequence) | `SafeStop` |
-//! | operator `stop` command | `SafeStop` |
+//! | reason | reaction | raised |
+//! |---|---|---|
+//! | torque above the effort limit / rate above the limit | `Warn` (the shaper clamps) | at most 1/s |
+//! | trocar estimate older than `trocar.max_age_ms` or lost | `FreezeTrocar` (last good value) | on the edge |
+//! | trocar older than `trocar.stop_age_ms`, or none at all in teleop | `SafeStop` | on the edge |
+//! | master older than `operator.master_max_age_ms` | `HoldPose` (X_d frozen) | on the edge |
+//! | joint position near a limit (also at start-up), joint velocity limit | `SafeStop` | on the edge |
+//! | tracking error, RCM error above limit (teleop) | `SafeStop` | every tick it holds |
+//! | NaN/Inf in the robot state or the controller's output | `GravityCompHold` (zero torque) | on the edge / every tick |
+//! | NaN/Inf in an input (trocar) | `SafeStop` | on the edge |
+//! | FRI quality below OK (UNACCEPTABLE and undefined values included) while commanding or just after, drives off | `GravityCompHold` | on the edge |
+//! | command authority lost: the KRC left command mode with the drives on | `GravityCompHold` | on the edge |
+//! | `desiredMsrSampleTime` is not the configured control period | `GravityCompHold` (never commands) | on the edge |
+//! | a datagram from an address other than the KRC's; a measurement whose sequence went backwards | `Warn` (dropped, never answered) | at most 1/s |
+//! | lost / duplicate / late packets, rejected datagrams | `Warn` | at most 1/s |
+//! | silence longer than `robot.comm_timeout_ms` (on our clock, or as a gap in the KRC's sequence) | `SafeStop` | once per stop |
+//! | operator `stop` command | `SafeStop` | every time |
+//! | trocar registration refused | `Warn` | every time |
 //!
 //! `SafeStop` holds the pose with a joint PD (or, if the state is not finite, commands zero
 //! additional torque: the KRC's gravity compensation holds the arm); `GravityCompHold` commands
 //! zero. Both latch `Mode::SafeStop` until an operator command.
 
-use serde::Serialize;
-use trocar_controllers::interface::Joints;
+use serde::{Deserialize, Serialize};
+use strum::{EnumCount, IntoEnumIterator};
 
 /// Why an event was raised.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Hash,
+    Serialize,
+    Deserialize,
+    strum::EnumCount,
+    strum::EnumIter,
+    strum::IntoStaticStr,
+)]
 #[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
 pub enum Reason {
     TorqueLimit,
     TorqueRate,
@@ -42,6 +62,10 @@ pub enum Reason {
     NonFiniteOutput,
     FriQualityLow,
     DrivesOff,
+    CommandAuthorityLost,
+    FriSampleTimeMismatch,
+    ForeignFriSource,
+    FriSequenceRegressed,
     PacketLost,
     PacketDuplicate,
     PacketLate,
@@ -52,7 +76,7 @@ pub enum Reason {
 }
 
 /// The defined reaction to an event.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Reaction {
     /// Log only.
@@ -76,8 +100,157 @@ impl Reaction {
     }
 }
 
+/// How often a condition that holds raises its event.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Trigger {
+    /// Once when the condition starts; again only after it cleared (or the latches were reset
+    /// by leaving a stop).
+    Edge,
+    /// Once; re-armed only when the latches are reset by leaving a stop (a dead link produces
+    /// many gaps: one event per stop episode).
+    Latched,
+    /// Every tick the condition holds.
+    Every,
+    /// At most once per second; the event's value is the latest reading.
+    Throttled,
+}
+
+/// One row of the supervisor's table.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Rule {
+    pub reaction: Reaction,
+    pub trigger: Trigger,
+}
+
+const fn rule(reaction: Reaction, trigger: Trigger) -> Rule {
+    Rule { reaction, trigger }
+}
+
+impl Reason {
+    /// Number of reasons (derived from the enum; sizes every per-reason table).
+    pub const COUNT: usize = <Reason as EnumCount>::COUNT;
+
+    /// The supervisor's table: the reaction and trigger of every reason. A `match`, so a new
+    /// reason does not compile until it has its row.
+    pub const fn rule(self) -> Rule {
+        use Reaction::*;
+        use Trigger::*;
+        match self {
+            Reason::TorqueLimit | Reason::TorqueRate => rule(Warn, Throttled),
+            Reason::JointPositionLimit | Reason::StartupJointLimit | Reason::JointVelocityLimit => rule(SafeStop, Edge),
+            Reason::TrackingError | Reason::RcmError => rule(SafeStop, Every),
+            Reason::TrocarStale => rule(FreezeTrocar, Edge),
+            Reason::TrocarTimeout => rule(SafeStop, Edge),
+            Reason::MasterStale => rule(HoldPose, Edge),
+            Reason::NonFiniteState => rule(GravityCompHold, Edge),
+            Reason::NonFiniteInput => rule(SafeStop, Edge),
+            Reason::NonFiniteOutput => rule(GravityCompHold, Every),
+            Reason::FriQualityLow | Reason::DrivesOff | Reason::CommandAuthorityLost => rule(GravityCompHold, Edge),
+            Reason::FriSampleTimeMismatch => rule(GravityCompHold, Edge),
+            Reason::ForeignFriSource | Reason::FriSequenceRegressed => rule(Warn, Throttled),
+            Reason::PacketLost | Reason::PacketDuplicate | Reason::PacketLate | Reason::DatagramRejected => {
+                rule(Warn, Throttled)
+            }
+            Reason::CommunicationTimeout => rule(SafeStop, Latched),
+            Reason::OperatorStop => rule(SafeStop, Every),
+            Reason::RegistrationRefused => rule(Warn, Every),
+        }
+    }
+
+    /// The snake_case name (as in `events.jsonl`).
+    pub fn name(self) -> &'static str {
+        self.into()
+    }
+
+    /// Every reason, in declaration order.
+    pub fn all() -> impl Iterator<Item = Reason> {
+        Reason::iter()
+    }
+
+    fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// A condition seen this tick: the offending value, its limit and the joint (−1: none).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Finding {
+    pub value: f64,
+    pub limit: f64,
+    pub joint: i32,
+}
+
+impl Finding {
+    pub fn new(value: f64, limit: f64, joint: i32) -> Self {
+        Self { value, limit, joint }
+    }
+
+    /// A finding without a number (e.g. drives off).
+    pub fn flag() -> Self {
+        Self::new(0.0, 0.0, -1)
+    }
+}
+
+/// One reason's slot in [`Findings`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Slot {
+    /// Not evaluated by this pass: its latch stays as it is (a silent cycle says nothing
+    /// about the joints; the torque pass nothing about the trocar).
+    Unseen,
+    /// Evaluated and not holding: an edge latch re-arms.
+    Clear,
+    /// Holding.
+    Active(Finding),
+}
+
+/// What one pass of the tick observed, one slot per [`Reason`]. Edge-triggered reasons must
+/// be reported every tick they hold (not only when they start): the supervisor's latches find
+/// the edge.
+#[derive(Clone, Copy, Debug)]
+pub struct Findings {
+    slots: [Slot; Reason::COUNT],
+}
+
+impl Default for Findings {
+    fn default() -> Self {
+        Self {
+            slots: [Slot::Unseen; Reason::COUNT],
+        }
+    }
+}
+
+impl Findings {
+    /// `reason` holds with `finding`.
+    pub fn set(&mut self, reason: Reason, finding: Finding) {
+        self.slots[reason.index()] = Slot::Active(finding);
+    }
+
+    /// `reason` was evaluated: it holds with `finding` if `active`, else it is clear.
+    pub fn set_if(&mut self, active: bool, reason: Reason, finding: Finding) {
+        self.slots[reason.index()] = if active { Slot::Active(finding) } else { Slot::Clear };
+    }
+
+    /// A counted condition: `reason` holds when `count` datagrams or packets were affected
+    /// this tick, with the count as its value.
+    pub fn count(&mut self, reason: Reason, count: u64) {
+        self.set_if(count > 0, reason, Finding::new(count as f64, 0.0, -1));
+    }
+
+    /// `reason` was evaluated and does not hold.
+    pub fn clear(&mut self, reason: Reason) {
+        self.slots[reason.index()] = Slot::Clear;
+    }
+
+    pub fn get(&self, reason: Reason) -> Option<Finding> {
+        match self.slots[reason.index()] {
+            Slot::Active(f) => Some(f),
+            _ => None,
+        }
+    }
+}
+
 /// One supervisor event (Copy: it travels through the log ring).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SafetyEvent {
     pub time_s: f64,
     pub reason: Reason,
@@ -103,6 +276,7 @@ impl Events {
         self.len = 0;
         self.overflow = 0;
     }
+
     pub fn push(&mut self, e: SafetyEvent) {
         if self.len < self.items.len() {
             self.items[self.len] = Some(e);
@@ -111,9 +285,24 @@ impl Events {
             self.overflow += 1;
         }
     }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The `k`-th event of this tick (`k < len()`).
+    pub fn get(&self, k: usize) -> SafetyEvent {
+        self.items[k].expect("k < len")
+    }
+
     pub fn iter(&self) -> impl Iterator<Item = &SafetyEvent> {
         self.items[..self.len].iter().flatten()
     }
+
     /// The most severe reaction this tick.
     pub fn worst(&self) -> Option<Reaction> {
         self.iter().map(|e| e.reaction).max()
@@ -133,184 +322,56 @@ impl Latch {
     }
 }
 
-/// Limits the torque stage enforces.
-#[derive(Clone, Copy, Debug)]
-pub struct TorqueLimits {
-    /// |τ_i| ≤ effort_i.
-    pub effort: Joints,
-    /// |Δτ_i| per tick.
-    pub step: f64,
-    /// Blend duration in ticks.
-    pub blend_ticks: u32,
-}
-
-/// The last stage before the wire: NaN guard, hand-over blend, rate limit, clamp.
+/// The supervisor's memory: one latch and one throttle clock per reason.
 #[derive(Clone, Debug)]
-pub struct TorqueShaper {
-    pub limits: TorqueLimits,
-    last: Joints,
-    blend_from: Joints,
-    blend_left: u32,
-    /// Peak |τ| sent and peak |Δτ| per tick, for metrics.
-    pub peak_abs: f64,
-    pub peak_step: f64,
+pub struct Supervisor {
+    latches: [Latch; Reason::COUNT],
+    last_raised_s: [f64; Reason::COUNT],
 }
 
-/// What the shaper did to one torque.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Shaped {
-    pub clamped_joint: Option<usize>,
-    pub rate_limited_joint: Option<usize>,
-    pub non_finite: bool,
-}
-
-impl TorqueShaper {
-    pub fn new(limits: TorqueLimits) -> Self {
+impl Default for Supervisor {
+    fn default() -> Self {
         Self {
-            limits,
-            last: Joints::zeros(),
-            blend_from: Joints::zeros(),
-            blend_left: 0,
-            peak_abs: 0.0,
-            peak_step: 0.0,
+            latches: [Latch::default(); Reason::COUNT],
+            last_raised_s: [f64::NEG_INFINITY; Reason::COUNT],
         }
     }
+}
 
-    /// Start a ramped hand-over from the torque last sent to whatever comes next.
-    pub fn hand_over(&mut self) {
-        self.blend_from = self.last;
-        self.blend_left = self.limits.blend_ticks;
-    }
-
-    pub fn blending(&self) -> bool {
-        self.blend_left > 0
-    }
-
-    /// Not commanding (monitor mode, drives off): the KRC applies nothing of ours, so the next
-    /// commanded torque ramps up from zero.
-    pub fn idle(&mut self) {
-        self.last = Joints::zeros();
-        self.blend_left = 0;
-    }
-
-    pub fn last(&self) -> Joints {
-        self.last
-    }
-
-    /// Shape `target` into the torque to send. Never returns a non-finite or over-limit value.
-    pub fn shape(&mut self, target: &Joints) -> (Joints, Shaped) {
-        let mut info = Shaped::default();
-        let mut tau = *target;
-        if tau.iter().any(|x| !x.is_finite()) {
-            info.non_finite = true;
-            tau = Joints::zeros();
-        }
-        if self.blend_left > 0 {
-            let alpha = 1.0 - f64::from(self.blend_left) / f64::from(self.limits.blend_ticks + 1);
-            // Smoothstep: zero slope at both ends, so the blend itself adds no torque-rate kink.
-            let s = alpha * alpha * (3.0 - 2.0 * alpha);
-            tau = self.blend_from * (1.0 - s) + tau * s;
-            self.blend_left -= 1;
-        }
-        for i in 0..7 {
-            let step = tau[i] - self.last[i];
-            if step.abs() > self.limits.step {
-                tau[i] = self.last[i] + self.limits.step.copysign(step);
-                info.rate_limited_joint.get_or_insert(i);
+impl Supervisor {
+    /// Turn `findings` into events (appended to `events`) by the table. Allocation-free.
+    pub fn decide(&mut self, findings: &Findings, time_s: f64, events: &mut Events) {
+        for reason in Reason::all() {
+            let i = reason.index();
+            let slot = findings.slots[i];
+            if slot == Slot::Unseen {
+                continue;
             }
-            let e = self.limits.effort[i];
-            if tau[i].abs() > e {
-                tau[i] = tau[i].clamp(-e, e);
-                info.clamped_joint.get_or_insert(i);
+            let finding = findings.get(reason);
+            let rule = reason.rule();
+            let raise = match rule.trigger {
+                Trigger::Every => finding.is_some(),
+                Trigger::Edge => self.latches[i].rising(finding.is_some()),
+                Trigger::Latched => finding.is_some() && self.latches[i].rising(true),
+                Trigger::Throttled => finding.is_some() && time_s - self.last_raised_s[i] >= 1.0,
+            };
+            if let (true, Some(f)) = (raise, finding) {
+                self.last_raised_s[i] = time_s;
+                events.push(SafetyEvent {
+                    time_s,
+                    reason,
+                    reaction: rule.reaction,
+                    value: f.value,
+                    limit: f.limit,
+                    joint: f.joint,
+                });
             }
-            self.peak_step = self.peak_step.max((tau[i] - self.last[i]).abs());
-            self.peak_abs = self.peak_abs.max(tau[i].abs());
-        }
-        self.last = tau;
-        (tau, info)
-    }
-}
-
-/// One black-box entry: the compact state of one cycle.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
-pub struct CycleRecord {
-    pub time_s: f64,
-    pub mode: u32,
-    pub safety: u32,
-    pub q: [f64; 7],
-    pub qd: [f64; 7],
-    /// Controller output τ_cmd before shaping, and the torque sent.
-    pub tau_cmd: [f64; 7],
-    pub tau_sent: [f64; 7],
-    pub tau_measured: [f64; 7],
-    pub tip_m: [f64; 3],
-    pub tip_desired_m: [f64; 3],
-    pub trocar_m: [f64; 3],
-    pub tip_error_m: f64,
-    pub rcm_error_m: f64,
-    pub swivel_rad: f64,
-    /// CLOCK_MONOTONIC at the tick's start (aligns the log with other processes).
-    pub mono_ns: u64,
-    /// Distance from the tip to the followed vision path (m; NaN without one).
-    pub path_deviation_m: f64,
-}
-
-/// The last N cycles, dumped on every safety stop (libfranka's "last N states" with a reflex).
-/// The ring and the snapshot are allocated once; the RT loop only copies.
-#[derive(Clone, Debug)]
-pub struct BlackBox {
-    ring: Box<[CycleRecord]>,
-    head: usize,
-    filled: usize,
-    snapshot: Box<[CycleRecord]>,
-    snapshot_len: usize,
-    /// Next snapshot entry to hand to the log ring.
-    drain_at: usize,
-    /// Dumps started.
-    pub dumps: u32,
-}
-
-impl BlackBox {
-    pub fn new(cycles: usize) -> Self {
-        Self {
-            ring: vec![CycleRecord::default(); cycles].into_boxed_slice(),
-            head: 0,
-            filled: 0,
-            snapshot: vec![CycleRecord::default(); cycles].into_boxed_slice(),
-            snapshot_len: 0,
-            drain_at: 0,
-            dumps: 0,
         }
     }
 
-    pub fn push(&mut self, r: &CycleRecord) {
-        self.ring[self.head] = *r;
-        self.head = (self.head + 1) % self.ring.len();
-        self.filled = (self.filled + 1).min(self.ring.len());
-    }
-
-    /// Freeze the ring (oldest first) for dumping; a dump in progress is replaced.
-    pub fn trigger(&mut self) {
-        let n = self.ring.len();
-        let start = (self.head + n - self.filled) % n;
-        for k in 0..self.filled {
-            self.snapshot[k] = self.ring[(start + k) % n];
-        }
-        self.snapshot_len = self.filled;
-        self.drain_at = 0;
-        self.dumps += 1;
-    }
-
-    /// Up to `max` frozen records to hand on this tick (spreads a dump over many ticks so the
-    /// bounded log ring is not flooded in one). Returns (dump number, records, is_last).
-    pub fn drain(&mut self, max: usize) -> Option<(u32, &[CycleRecord], bool)> {
-        if self.drain_at >= self.snapshot_len {
-            return None;
-        }
-        let end = (self.drain_at + max).min(self.snapshot_len);
-        let slice = &self.snapshot[self.drain_at..end];
-        self.drain_at = end;
-        Some((self.dumps, slice, end == self.snapshot_len))
+    /// Leaving a stop: every edge is armed again, so a fault that persists is raised again.
+    pub fn rearm(&mut self) {
+        self.latches = [Latch::default(); Reason::COUNT];
     }
 }
 
@@ -318,59 +379,69 @@ impl BlackBox {
 mod tests {
     use super::*;
 
-    fn shaper() -> TorqueShaper {
-        TorqueShaper::new(TorqueLimits {
-            effort: Joints::from_element(10.0),
-            step: 1.0,
-            blend_ticks: 100,
-        })
-    }
-
     #[test]
-    fn shaper_never_emits_non_finite_over_limit_or_fast_torque() {
-        let mut s = shaper();
-        let mut prev = Joints::zeros();
-        for k in 0..200 {
-            let target = match k % 4 {
-                0 => Joints::from_element(f64::NAN),
-                1 => Joints::from_element(1e6),
-                2 => Joints::from_element(-1e6),
-                _ => Joints::from_element(f64::INFINITY),
-            };
-            let (tau, _) = s.shape(&target);
-            assert!(tau.iter().all(|x| x.is_finite() && x.abs() <= 10.0));
-            assert!((tau - prev).amax() <= 1.0 + 1e-12);
-            prev = tau;
+    fn every_reason_has_a_row_and_a_unique_name() {
+        let names: std::collections::BTreeSet<&str> = Reason::all().map(Reason::name).collect();
+        assert_eq!(names.len(), Reason::COUNT);
+        // The serde name (events.jsonl) and the table's name agree.
+        for r in Reason::all() {
+            assert_eq!(serde_json::to_value(r).unwrap(), serde_json::json!(r.name()));
         }
     }
 
     #[test]
-    fn hand_over_blends_without_a_jump() {
-        let mut s = shaper();
-        for _ in 0..20 {
-            s.shape(&Joints::from_element(5.0));
+    fn an_edge_reason_raises_once_until_it_clears() {
+        let mut s = Supervisor::default();
+        let mut f = Findings::default();
+        f.set(Reason::DrivesOff, Finding::flag());
+        let mut raised = 0;
+        for k in 0..5 {
+            let mut e = Events::default();
+            s.decide(&f, f64::from(k) * 1e-3, &mut e);
+            raised += e.iter().count();
         }
-        s.hand_over();
-        let (first, _) = s.shape(&Joints::from_element(-5.0));
-        assert!((first[0] - 5.0).abs() < 0.01, "first blended torque {first}");
+        assert_eq!(raised, 1);
+        let mut e = Events::default();
+        let mut clear = Findings::default();
+        clear.clear(Reason::DrivesOff);
+        s.decide(&clear, 0.01, &mut e);
+        s.decide(&f, 0.011, &mut e);
+        assert_eq!(e.iter().count(), 1, "raised again after it cleared");
+        assert_eq!(e.worst(), Some(Reaction::GravityCompHold));
     }
 
     #[test]
-    fn black_box_dumps_the_last_cycles_oldest_first() {
-        let mut b = BlackBox::new(4);
-        for k in 0..10 {
-            b.push(&CycleRecord {
-                time_s: f64::from(k),
-                ..CycleRecord::default()
-            });
+    fn a_throttled_reason_raises_at_most_once_per_second_and_every_reason_each_tick() {
+        let mut s = Supervisor::default();
+        let mut f = Findings::default();
+        f.set(Reason::PacketLost, Finding::new(1.0, 0.0, -1));
+        f.set(Reason::TrackingError, Finding::new(0.03, 0.02, -1));
+        let (mut lost, mut tracking) = (0, 0);
+        for k in 0..2500 {
+            let mut e = Events::default();
+            s.decide(&f, f64::from(k) * 1e-3, &mut e);
+            lost += e.iter().filter(|e| e.reason == Reason::PacketLost).count();
+            tracking += e.iter().filter(|e| e.reason == Reason::TrackingError).count();
         }
-        b.trigger();
-        let (_, first, last) = b.drain(3).unwrap();
-        assert_eq!(first.iter().map(|r| r.time_s).collect::<Vec<_>>(), vec![6.0, 7.0, 8.0]);
-        assert!(!last);
-        let (_, rest, last) = b.drain(3).unwrap();
-        assert_eq!(rest[0].time_s, 9.0);
-        assert!(last);
-        assert!(b.drain(3).is_none());
+        assert_eq!(lost, 3, "at 0, 1 and 2 s");
+        assert_eq!(tracking, 2500);
+    }
+
+    #[test]
+    fn an_unseen_reason_neither_raises_nor_rearms_and_a_clear_one_rearms() {
+        let mut s = Supervisor::default();
+        let mut f = Findings::default();
+        f.set(Reason::JointPositionLimit, Finding::new(2.9, 2.8, 1));
+        let mut e = Events::default();
+        s.decide(&f, 0.0, &mut e);
+        assert_eq!(e.iter().count(), 1);
+        s.decide(&Findings::default(), 0.001, &mut e);
+        s.decide(&f, 0.002, &mut e);
+        assert_eq!(e.iter().count(), 1, "no second event: the latch was not re-armed");
+        let mut clear = Findings::default();
+        clear.clear(Reason::JointPositionLimit);
+        s.decide(&clear, 0.003, &mut e);
+        s.decide(&f, 0.004, &mut e);
+        assert_eq!(e.iter().count(), 2, "raised again after it was seen clear");
     }
 }

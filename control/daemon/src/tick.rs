@@ -1,23 +1,44 @@
-//! The loop body, one call per robot cycle: inputs → mode → kinematics → controller →
-//! supervisor → torque shaping → black box, log, telemetry. Allocation-free, lock-free and
-//! non-blocking after [`Tick::new`] (proved by `tests/daemon_no_alloc.rs`).
+//! The loop body, one call per robot cycle, in five stages with typed values between them:
+//!
+//! 1. **observe** — the robot's sample, this tick's transport arrivals and the clock become an
+//!    `Observation`: kinematics computed once (tip, flange, tool axis, swivel angle), the
+//!    trocar to use and its status, the master, the desired tip X_d;
+//! 2. **supervise** — the observation becomes [`Findings`], one slot per reason, and the
+//!    table-driven [`Supervisor`] turns them into events with their reactions;
+//! 3. **mode machine** — reactions latch the stop, operator commands and the automatic start
+//!    change the mode, a trocar registration records and finishes;
+//! 4. **command** — the controller (teleop), the hold PD (safe stop) or nothing, then the torque
+//!    shaper; what the shaper had to do is supervised too;
+//! 5. **emit** — black box, log records, telemetry and replies.
+//!
+//! The tick reads no clock and touches no socket: `now` and every message come in the
+//! [`TickInput`], telemetry and replies leave in the [`TickOutput`]. So a recorded run replays bit
+//! for bit (`crate::replay`). Allocation-free, lock-free and non-blocking after [`Tick::new`]
+//! (proved by `tests/daemon_no_alloc.rs`).
 
+use super::blackbox::{BlackBox, CycleRecord};
 use super::config::{DaemonConfig, OperatorSource, StartMode, TrocarSource};
-use super::inputs::{Operator, Outgoing, ScriptedPath, TransportIo, TrocarCandidate, TrocarStatus, TrocarTracker};
+use super::inputs::{Operator, ScriptedPath, TrocarCandidate, TrocarStatus, TrocarTracker};
 use super::log::{LogProducer, LogRecord, RegistrationRecord, StatsRecord};
 use super::path_follower::PathFollower;
-use super::robot::Sample;
+use super::robot::{LinkStatus, Sample, Wait};
 use super::state_machine::{decide, Recorder};
 use super::stats::LoopStats;
-use super::supervisor::{
-    BlackBox, CycleRecord, Events, Latch, Reaction, Reason, SafetyEvent, TorqueLimits, TorqueShaper,
-};
+use super::supervisor::{Events, Finding, Findings, Reaction, Reason, Supervisor};
+use super::tick_io::{Stamped, TickInput, TickOutput};
+use super::torque::{TorqueLimits, TorqueShaper};
 use anyhow::{Context, Result};
 use nalgebra::Vector3;
-use trocar_controllers::interface::{ControlInputs, Controller, JointPdGravity, Joints, SwivelBand, TrocarEstimate};
+use trocar_controllers::interface::{
+    ControlInputs, Controller, JointPdGravity, Joints, RobotState, SwivelBand, TrocarEstimate,
+};
+use trocar_controllers::ControllerName;
 use trocar_model::registration::RegistrationConfig;
 use trocar_model::{Data, FrameId, Model, SwivelFrames, LWR4PLUS_ELBOW, LWR4PLUS_SHOULDER, LWR4PLUS_WRIST};
-use trocar_shared::{clock::monotonic_ns, ControlTelemetry, ControllerKind, Mode, Reply, ReplyResult, SafetyState};
+use trocar_shared::{
+    staleness::Latest, Command, CommandKind, ControlTelemetry, ControllerKind, MasterState, MessageKind, Mode, Reply,
+    ReplyResult, SafetyState,
+};
 use trocar_sim::wall::rcm_error;
 use trocar_sim::Scenario;
 
@@ -31,18 +52,92 @@ pub enum StopStyle {
 }
 
 /// Counters for metrics.json.
-#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct TickCounters {
     pub packets_lost: u64,
     pub packets_duplicate: u64,
     pub datagrams_rejected: u64,
+    /// Datagrams on the FRI port from an address other than the KRC's (dropped).
+    pub foreign_datagrams: u64,
+    /// Measurements whose sequence went backwards (dropped).
+    pub sequence_regressed: u64,
     pub silent_cycles: u64,
     pub events: u64,
     pub gravity_mismatch_max_nm: f64,
 }
 
-/// Number of [`Reason`] variants (for per-reason throttles).
-const REASONS: usize = 22;
+/// The limits the supervisor checks (from `[safety]`, the URDF and `[robot]`).
+#[derive(Clone, Copy, Debug)]
+struct Limits {
+    lower: Joints,
+    upper: Joints,
+    velocity: Joints,
+    /// Distance kept from the joint limits (rad).
+    margin: f64,
+    tracking_m: f64,
+    rcm_m: f64,
+    /// Tracking and RCM errors are checked once a teleop hand-over has settled (s).
+    settle_s: f64,
+    comm_timeout_ms: f64,
+    master_max_age_ns: u64,
+}
+
+/// The arm's geometry at this tick, computed once from the measured q with the daemon's model.
+#[derive(Clone, Copy, Debug)]
+struct Kinematics {
+    tip: Vector3<f64>,
+    flange: Vector3<f64>,
+    /// Unit tool axis, flange → tip.
+    axis: Vector3<f64>,
+    swivel: f64,
+}
+
+/// Stage 1's result: what this tick knows.
+#[derive(Clone, Copy, Debug)]
+struct Observation {
+    now_ns: u64,
+    state: RobotState,
+    link: LinkStatus,
+    /// How late the sample arrived against its expected time (ns).
+    wakeup_late_ns: u64,
+    /// The robot state is finite (else kinematics ran on the last finite q).
+    finite: bool,
+    kin: Kinematics,
+    trocar: Vector3<f64>,
+    trocar_velocity: Vector3<f64>,
+    trocar_status: TrocarStatus,
+    /// A fresh master sample (master operator only).
+    master: Option<MasterState>,
+    master_age_ns: Option<u64>,
+    /// X_d and Ẋ_d (the tip itself outside teleop).
+    tip_d: Vector3<f64>,
+    tip_d_velocity: Vector3<f64>,
+    /// Distance to the followed vision path (NaN: not following one).
+    path_deviation: f64,
+    /// An operator command not seen before, still within its age limit.
+    command: Option<Command>,
+}
+
+impl Observation {
+    fn tip_error(&self) -> f64 {
+        (self.tip_d - self.kin.tip).norm()
+    }
+
+    fn rcm_error(&self) -> f64 {
+        rcm_error(&self.trocar, &self.kin.tip, &self.kin.axis)
+    }
+
+    fn master_stale(&self, operator: &Operator) -> bool {
+        matches!(operator, Operator::Master { .. }) && self.master.is_none()
+    }
+
+    fn frozen_age_s(&self) -> Option<f64> {
+        match self.trocar_status {
+            TrocarStatus::Frozen { age_s } => Some(age_s),
+            _ => None,
+        }
+    }
+}
 
 pub struct Tick {
     dt: f64,
@@ -51,29 +146,27 @@ pub struct Tick {
     flange: FrameId,
     swivel_frames: SwivelFrames,
     controller: Box<dyn Controller + Send>,
-    controller_kind: ControllerKind,
+    controller_name: ControllerName,
     hold: JointPdGravity,
     shaper: TorqueShaper,
     pub blackbox: BlackBox,
+    supervisor: Supervisor,
     events: Events,
+    limits: Limits,
     trocar: TrocarTracker,
     trocar_source: TrocarSource,
     fixed_trocar: Vector3<f64>,
+    /// The fixed / registered trocar seeds the tracker at the first tick (its clock).
+    trocar_seeded: bool,
     operator: Operator,
-    master_max_age_ns: u64,
     recorder: Recorder,
-    pub io: Option<TransportIo>,
+    // Latest value of each transport message, stamped at arrival (ages count from there).
+    latest_trocar: Latest<trocar_shared::TrocarEstimate>,
+    latest_master: Latest<MasterState>,
+    latest_command: Latest<Command>,
     pub log: LogProducer,
     pub stats: LoopStats,
     pub counters: TickCounters,
-    // Limits.
-    lower: Joints,
-    upper: Joints,
-    velocity_limit: Joints,
-    margin: f64,
-    tracking_limit: f64,
-    rcm_limit: f64,
-    settle_s: f64,
     // State.
     pub mode: Mode,
     stop_style: StopStyle,
@@ -85,56 +178,30 @@ pub struct Tick {
     last_command_id: u64,
     swivel_band: Option<SwivelBand>,
     fixed_band: Option<SwivelBand>,
-    latches: [Latch; REASONS],
-    last_warn_s: [f64; REASONS],
     safety: SafetyState,
     log_every: u32,
     telemetry_every: u32,
     cycle: u64,
     stats_every_s: f64,
     next_stats_s: f64,
-    /// A trocar estimate injected in-process (tests' vision stand-in; bypasses the transport's
-    /// validation on purpose, to exercise the supervisor's own NaN check).
-    pub injected_trocar: Option<trocar_shared::TrocarEstimate>,
     pub last_record: CycleRecord,
     time_s: f64,
     /// A new vision sample used this tick: (capture, publish stamp, tick start), ns.
     pending_latency: Option<(u64, u64, u64)>,
     /// The trocar was fresh last tick (gates the automatic teleop start).
     trocar_fresh: bool,
-    /// `robot.comm_timeout_ms`: a gap this long in the KRC's sequence is a communication loss.
-    comm_timeout_ms: f64,
-}
-
-fn reason_index(r: Reason) -> usize {
-    r as usize
+    /// Ramping down for shutdown (the hand-over to zero has started).
+    shutting_down: bool,
 }
 
 impl Tick {
     /// Build everything the loop needs (allocates; call before the loop, in the loop thread).
-    pub fn new(
-        config: &DaemonConfig,
-        scenario: &Scenario,
-        io: Option<TransportIo>,
-        log: LogProducer,
-        dt: f64,
-    ) -> Result<Self> {
+    pub fn new(config: &DaemonConfig, scenario: &Scenario, log: LogProducer, dt: f64) -> Result<Self> {
         let model = scenario.nominal.clone();
-        let controller = trocar_controllers::registry::build(
-            &config.controller.name,
-            config.controller.gains.as_ref(),
-            model.clone(),
-        )
-        .with_context(|| format!("controller.{}", config.controller.name))?;
-        let controller_kind = match config.controller.name.as_str() {
-            "ccc" => ControllerKind::Ccc,
-            "secs" => ControllerKind::Secs,
-            "dcac" => ControllerKind::Dcac,
-            "ihrcc" => ControllerKind::Ihrcc,
-            "decoupled" => ControllerKind::DecoupledNullspace,
-            "neural-admittance" => ControllerKind::NeuralAdmittance,
-            _ => ControllerKind::None,
-        };
+        let controller_name = config.controller.name;
+        let controller = controller_name
+            .build(config.controller.gains.as_ref(), model.clone())
+            .with_context(|| format!("controller.{controller_name}"))?;
         let flange = model.frame_id(&scenario.spec.robot.flange).context("robot.flange")?;
         let swivel_frames = model
             .swivel_frames(LWR4PLUS_SHOULDER, LWR4PLUS_ELBOW, LWR4PLUS_WRIST)
@@ -181,24 +248,25 @@ impl Tick {
             (Some(min), Some(max)) => Some(SwivelBand { min, max }),
             _ => None,
         };
-        let mut trocar = TrocarTracker::new(
-            config.trocar.max_age_ms,
-            config.trocar.stop_age_ms,
-            config.trocar.predict,
-        );
         let fixed_trocar = config
             .trocar
             .fixed_m
             .map(Vector3::from)
             .unwrap_or_else(|| scenario.trocar_position());
-        if matches!(config.trocar.source, TrocarSource::Fixed | TrocarSource::Registered) {
-            trocar.seed(fixed_trocar, monotonic_ns());
-        }
+        let age = |kind| config.transport.age_limit(kind);
         Ok(Self {
             dt,
-            lower: Joints::from_fn(|i, _| model.limits[i].lower),
-            upper: Joints::from_fn(|i, _| model.limits[i].upper),
-            velocity_limit: Joints::from_fn(|i, _| model.limits[i].velocity * s.velocity_fraction),
+            limits: Limits {
+                lower: Joints::from_fn(|i, _| model.limits[i].lower),
+                upper: Joints::from_fn(|i, _| model.limits[i].upper),
+                velocity: Joints::from_fn(|i, _| model.limits[i].velocity * s.velocity_fraction),
+                margin: s.joint_limit_margin_rad,
+                tracking_m: s.tracking_error_m,
+                rcm_m: s.rcm_error_m,
+                settle_s: s.blend_s,
+                comm_timeout_ms: config.robot.comm_timeout_ms,
+                master_max_age_ns: (config.operator.master_max_age_ms * 1e6) as u64,
+            },
             hold: JointPdGravity::new(
                 model.clone(),
                 Joints::from(JointPdGravity::DEFAULT_KP),
@@ -210,28 +278,31 @@ impl Tick {
             flange,
             swivel_frames,
             controller,
-            controller_kind,
+            controller_name,
             shaper: TorqueShaper::new(TorqueLimits {
                 effort,
                 step: s.torque_rate_nm_per_ms * dt * 1e3,
                 blend_ticks: (s.blend_s / dt).round().max(1.0) as u32,
             }),
             blackbox: BlackBox::new(s.blackbox_cycles),
+            supervisor: Supervisor::default(),
             events: Events::default(),
-            trocar,
+            trocar: TrocarTracker::new(
+                config.trocar.max_age_ms,
+                config.trocar.stop_age_ms,
+                config.trocar.predict,
+            ),
             trocar_source: config.trocar.source,
             fixed_trocar,
+            trocar_seeded: false,
             operator,
-            master_max_age_ns: (config.operator.master_max_age_ms * 1e6) as u64,
             recorder,
-            io,
+            latest_trocar: Latest::new(age(MessageKind::TrocarEstimate)),
+            latest_master: Latest::new(age(MessageKind::MasterState)),
+            latest_command: Latest::new(age(MessageKind::Command)),
             log,
             stats: LoopStats::default(),
             counters: TickCounters::default(),
-            margin: s.joint_limit_margin_rad,
-            tracking_limit: s.tracking_error_m,
-            rcm_limit: s.rcm_error_m,
-            settle_s: s.blend_s,
             mode: Mode::Monitor,
             stop_style: StopStyle::HoldPose,
             mode_since_s: 0.0,
@@ -242,66 +313,463 @@ impl Tick {
             last_command_id: 0,
             swivel_band: None,
             fixed_band,
-            latches: [Latch::default(); REASONS],
-            last_warn_s: [f64::NEG_INFINITY; REASONS],
             safety: SafetyState::Ok,
             log_every: config.run.log_every,
             telemetry_every: config.run.telemetry_every,
             cycle: 0,
             stats_every_s: config.run.stats_every_s,
             next_stats_s: config.run.stats_every_s,
-            injected_trocar: None,
             last_record: CycleRecord::default(),
             time_s: 0.0,
             pending_latency: None,
             trocar_fresh: false,
-            comm_timeout_ms: config.robot.comm_timeout_ms,
+            shutting_down: false,
         })
     }
 
-    fn raise(&mut self, reason: Reason, reaction: Reaction, value: f64, limit: f64, joint: i32) {
-        self.events.push(SafetyEvent {
-            time_s: self.time_s,
-            reason,
-            reaction,
-            value,
-            limit,
-            joint,
-        });
-        if reaction.stops() {
-            let style = if reaction == Reaction::SafeStop {
-                StopStyle::HoldPose
-            } else {
-                StopStyle::Gravity
-            };
-            // A stop never softens an earlier, stricter one (gravity hold after a NaN stays).
-            let style = if self.mode == Mode::SafeStop && self.stop_style == StopStyle::Gravity {
-                StopStyle::Gravity
-            } else {
-                style
-            };
-            if self.mode != Mode::SafeStop || style != self.stop_style {
-                self.stop_style = style;
-                self.enter(Mode::SafeStop);
-                self.blackbox.trigger();
+    /// One cycle. After a measurement the output carries the torque to send (finite, limited,
+    /// blended); after a silence it carries none.
+    pub fn step(&mut self, input: &TickInput) -> TickOutput {
+        self.events.clear();
+        self.store_arrivals(input);
+        let mut out = TickOutput::default();
+        match input.robot {
+            Wait::Silence {
+                silence_ns,
+                rejected,
+                foreign,
+                regressed,
+            } => self.silent_cycle(silence_ns, rejected, foreign, regressed),
+            Wait::Sample(sample) => {
+                let obs = self.observe(&sample, input.now_ns);
+                let findings = self.supervise(&obs);
+                self.decide_and_react(&findings);
+                self.run_mode_machine(&obs, &mut out);
+                let (tau_cmd, tau) = self.command(&obs, input.shutdown);
+                self.emit(&obs, &tau_cmd, &tau, &mut out);
+                out.torque = Some(tau);
             }
         }
+        self.flush_events();
+        out
     }
 
-    /// Raise on the rising edge of `active` only.
-    fn raise_edge(&mut self, active: bool, reason: Reason, reaction: Reaction, value: f64, limit: f64, joint: i32) {
-        if self.latches[reason_index(reason)].rising(active) {
-            self.raise(reason, reaction, value, limit, joint);
+    // ---- stage 1: observe -------------------------------------------------------------------
+
+    fn store_arrivals(&mut self, input: &TickInput) {
+        let a = &input.arrivals;
+        if let Some(Stamped { value, arrival_ns }) = a.trocar {
+            self.latest_trocar.store(value, arrival_ns);
+        }
+        if let Some(Stamped { value, arrival_ns }) = a.master {
+            self.latest_master.store(value, arrival_ns);
+        }
+        if let Some(Stamped { value, arrival_ns }) = a.command {
+            self.latest_command.store(value, arrival_ns);
+        }
+        if let (Operator::VisionPath(follower), Some(path)) = (&mut self.operator, a.path) {
+            follower.set_path(&path.value);
         }
     }
 
-    /// A warning at most once per second per reason (`value` = the count since the last one).
-    fn warn(&mut self, reason: Reason, value: f64) {
-        let i = reason_index(reason);
-        if self.time_s - self.last_warn_s[i] >= 1.0 {
-            self.last_warn_s[i] = self.time_s;
-            self.raise(reason, Reaction::Warn, value, 0.0, -1);
+    fn observe(&mut self, sample: &Sample, now_ns: u64) -> Observation {
+        self.time_s = sample.state.time;
+        let state = sample.state;
+        let link = sample.link;
+        self.counters.packets_lost += link.lost;
+        self.counters.datagrams_rejected += link.rejected;
+        self.counters.foreign_datagrams += link.foreign;
+        self.counters.sequence_regressed += link.regressed;
+        if link.duplicate {
+            self.counters.packets_duplicate += 1;
         }
+        let finite = state
+            .q
+            .iter()
+            .chain(state.qd.iter())
+            .chain(state.tau_measured.iter())
+            .chain(state.gravity_krc.iter())
+            .all(|x| x.is_finite());
+
+        // Kinematics, once per tick (a non-finite q is not propagated into FK).
+        let q_fk = if finite {
+            state.q
+        } else {
+            Joints::from(self.last_record.q)
+        };
+        self.model.forward_kinematics(&mut self.data, &q_fk);
+        let tip = self.model.frame_position(&self.data, self.model.tip_frame());
+        let flange = self.model.frame_position(&self.data, self.flange);
+        let kin = Kinematics {
+            tip,
+            flange,
+            axis: (tip - flange).normalize(),
+            swivel: self.model.swivel(&self.data, &self.swivel_frames).angle,
+        };
+
+        // Trocar.
+        if !self.trocar_seeded {
+            self.trocar_seeded = true;
+            if matches!(self.trocar_source, TrocarSource::Fixed | TrocarSource::Registered) {
+                self.trocar.seed(self.fixed_trocar, now_ns);
+            }
+        }
+        let candidate = self.trocar_candidate(sample, now_ns);
+        let (trocar, trocar_velocity, trocar_status) = self.trocar.update(candidate, now_ns);
+
+        // Master.
+        let (master, master_age_ns) = if matches!(self.operator, Operator::Master { .. }) {
+            let age = self.latest_master.stamp_ns().map(|s| now_ns.saturating_sub(s));
+            let fresh = age.is_some_and(|a| a <= self.limits.master_max_age_ns);
+            (if fresh { self.latest_master.get().copied() } else { None }, age)
+        } else {
+            (None, None)
+        };
+
+        // Operator: X_d (teleop only; elsewhere the tip itself).
+        let teleop = self.mode == Mode::Teleop;
+        let master_stale = matches!(self.operator, Operator::Master { .. }) && master.is_none();
+        let (tip_d, tip_d_velocity) = if teleop {
+            self.operator.desired(
+                self.time_s,
+                now_ns,
+                self.dt,
+                master.as_ref(),
+                &trocar_velocity,
+                master_stale,
+            )
+        } else {
+            (tip, Vector3::zeros())
+        };
+        let path_deviation = match &self.operator {
+            Operator::VisionPath(f) if teleop && f.on_path(self.time_s) => f.deviation(&tip),
+            _ => f64::NAN,
+        };
+
+        // A command not handled before, within its age limit.
+        let command = self
+            .latest_command
+            .fresh(now_ns)
+            .copied()
+            .filter(|c| c.request_id != self.last_command_id);
+
+        Observation {
+            now_ns,
+            state,
+            link,
+            wakeup_late_ns: sample.wakeup_late_ns,
+            finite,
+            kin,
+            trocar,
+            trocar_velocity,
+            trocar_status,
+            master,
+            master_age_ns,
+            tip_d,
+            tip_d_velocity,
+            path_deviation,
+            command,
+        }
+    }
+
+    fn trocar_candidate(&self, sample: &Sample, now_ns: u64) -> Option<TrocarCandidate> {
+        let at_now = |position, velocity| TrocarCandidate {
+            position,
+            velocity,
+            stamp_ns: now_ns,
+            capture_ns: now_ns,
+            published_ns: now_ns,
+            lost: false,
+        };
+        match self.trocar_source {
+            TrocarSource::Transport => {
+                let e = self.latest_trocar.get()?;
+                Some(TrocarCandidate {
+                    position: Vector3::from(e.position_m),
+                    velocity: Vector3::from(e.velocity_mps),
+                    stamp_ns: self.latest_trocar.stamp_ns()?,
+                    capture_ns: e.capture_ns,
+                    published_ns: e.header.stamp_ns,
+                    lost: e.status() == Some(trocar_shared::EstimateStatus::Lost),
+                })
+            }
+            TrocarSource::Sim => sample.sim_trocar.map(|t| at_now(t.position, t.velocity)),
+            TrocarSource::Fixed | TrocarSource::Registered => Some(at_now(self.fixed_trocar, Vector3::zeros())),
+        }
+    }
+
+    // ---- stage 2: supervise -----------------------------------------------------------------
+
+    /// Every condition of this tick, one slot per reason. Pure: reads the observation and the
+    /// mode, changes nothing.
+    fn supervise(&self, obs: &Observation) -> Findings {
+        let mut f = Findings::default();
+        let link = &obs.link;
+        let state = &obs.state;
+        let l = &self.limits;
+
+        // Link.
+        f.count(Reason::PacketLost, link.lost);
+        f.count(Reason::DatagramRejected, link.rejected);
+        f.set_if(link.duplicate, Reason::PacketDuplicate, Finding::new(1.0, 0.0, -1));
+        // Consecutive measurements missing from the KRC's sequence are silence the KRC itself
+        // produced: a communication loss even when this process was not scheduled while it
+        // lasted (then no silent cycle ever saw the quiet socket, only this gap afterwards).
+        let period_ns = self.dt * 1e9;
+        let gap_ms = link.lost as f64 * period_ns * 1e-6;
+        f.set_if(
+            self.commanding_prev && gap_ms > l.comm_timeout_ms,
+            Reason::CommunicationTimeout,
+            Finding::new(gap_ms, l.comm_timeout_ms, -1),
+        );
+        let late_ms = obs.wakeup_late_ns as f64 * 1e-6;
+        f.set_if(
+            late_ms > 0.5 * period_ns * 1e-6 && link.quality != trocar_fri::FriQuality::Perfect,
+            Reason::PacketLate,
+            Finding::new(late_ms, 0.0, -1),
+        );
+        if self.commanding_prev && !link.drives_on {
+            let active = !matches!(self.mode, Mode::Monitor | Mode::SafeStop);
+            f.set_if(
+                active || self.mode == Mode::SafeStop,
+                Reason::DrivesOff,
+                Finding::flag(),
+            );
+        }
+        // Quality: also when it fell so far that the KRC took command mode away this cycle.
+        f.set_if(
+            (link.commanding || self.commanding_prev) && link.quality < trocar_fri::FriQuality::Ok,
+            Reason::FriQualityLow,
+            Finding::new(
+                f64::from(link.quality_wire),
+                f64::from(trocar_fri::FriQuality::Ok.to_wire()),
+                -1,
+            ),
+        );
+        // Command authority: the KRC left command mode while the drives stay on (an operator
+        // on the KRC, a KRL program, the KRC's own supervision). Latched: when command mode
+        // returns, teleop resumes only on an operator command, blended.
+        let active = !matches!(self.mode, Mode::Monitor | Mode::SafeStop);
+        f.set_if(
+            active && self.commanding_prev && !link.commanding && link.drives_on,
+            Reason::CommandAuthorityLost,
+            Finding::flag(),
+        );
+        f.set_if(
+            !link.sample_time_ok,
+            Reason::FriSampleTimeMismatch,
+            Finding::new(f64::from(link.sample_time_s), self.dt, -1),
+        );
+        f.count(Reason::ForeignFriSource, link.foreign);
+        f.count(Reason::FriSequenceRegressed, link.regressed);
+
+        // State: finite, inside the limits.
+        f.set_if(!obs.finite, Reason::NonFiniteState, Finding::new(f64::NAN, 0.0, -1));
+        let near_limit = (0..7).find(|&i| state.q[i] < l.lower[i] + l.margin || state.q[i] > l.upper[i] - l.margin);
+        let too_fast = (0..7).find(|&i| state.qd[i].abs() > l.velocity[i]);
+        match near_limit {
+            Some(i) => {
+                let reason = if self.first_tick {
+                    Reason::StartupJointLimit
+                } else {
+                    Reason::JointPositionLimit
+                };
+                let limit = if state.q[i] > 0.0 {
+                    l.upper[i] - l.margin
+                } else {
+                    l.lower[i] + l.margin
+                };
+                f.set(reason, Finding::new(state.q[i], limit, i as i32));
+            }
+            // Re-armed only outside a stop, so a stopped arm hovering at the margin logs once.
+            None if self.mode == Mode::SafeStop => {}
+            None => f.clear(Reason::JointPositionLimit),
+        }
+        match too_fast {
+            Some(i) => f.set(
+                Reason::JointVelocityLimit,
+                Finding::new(state.qd[i], l.velocity[i], i as i32),
+            ),
+            None if self.mode == Mode::SafeStop => {}
+            None => f.clear(Reason::JointVelocityLimit),
+        }
+
+        // Trocar and master (teleop).
+        let teleop = self.mode == Mode::Teleop;
+        f.set_if(
+            teleop && obs.trocar_status == TrocarStatus::NonFinite,
+            Reason::NonFiniteInput,
+            Finding::new(f64::NAN, 0.0, -1),
+        );
+        let frozen = obs.frozen_age_s();
+        f.set_if(
+            teleop && frozen.is_some(),
+            Reason::TrocarStale,
+            Finding::new(frozen.unwrap_or(0.0), 0.0, -1),
+        );
+        match obs.trocar_status {
+            TrocarStatus::Timeout { age_s } => f.set_if(teleop, Reason::TrocarTimeout, Finding::new(age_s, 0.0, -1)),
+            TrocarStatus::Frozen { .. } => f.clear(Reason::TrocarTimeout),
+            TrocarStatus::Missing => f.set_if(teleop, Reason::TrocarTimeout, Finding::new(f64::INFINITY, 0.0, -1)),
+            _ => {}
+        }
+        if teleop && matches!(self.operator, Operator::Master { .. }) {
+            f.set_if(
+                obs.master.is_none(),
+                Reason::MasterStale,
+                Finding::new(
+                    obs.master_age_ns.map_or(f64::INFINITY, |a| a as f64 * 1e-6),
+                    l.master_max_age_ns as f64 * 1e-6,
+                    -1,
+                ),
+            );
+        }
+
+        // Errors limited in teleop, once the hand-over has settled.
+        let settled = teleop && self.time_s - self.mode_since_s > l.settle_s;
+        let tip_error = obs.tip_error();
+        f.set_if(
+            settled && tip_error > l.tracking_m,
+            Reason::TrackingError,
+            Finding::new(tip_error, l.tracking_m, -1),
+        );
+        let rcm = obs.rcm_error();
+        f.set_if(
+            settled && rcm > l.rcm_m,
+            Reason::RcmError,
+            Finding::new(rcm, l.rcm_m, -1),
+        );
+
+        // An operator stop.
+        f.set_if(
+            obs.command.and_then(|c| c.command()) == Some(CommandKind::Stop),
+            Reason::OperatorStop,
+            Finding::flag(),
+        );
+        f
+    }
+
+    /// The supervisor's decision on `findings`; every stopping reaction latches the stop.
+    fn decide_and_react(&mut self, findings: &Findings) {
+        let first = self.events.len();
+        self.supervisor.decide(findings, self.time_s, &mut self.events);
+        for k in first..self.events.len() {
+            let reaction = self.events.get(k).reaction;
+            self.react(reaction);
+        }
+    }
+
+    fn react(&mut self, reaction: Reaction) {
+        if !reaction.stops() {
+            return;
+        }
+        let style = if reaction == Reaction::SafeStop && self.stop_style_allows_hold() {
+            StopStyle::HoldPose
+        } else {
+            StopStyle::Gravity
+        };
+        if self.mode != Mode::SafeStop || style != self.stop_style {
+            self.stop_style = style;
+            self.enter(Mode::SafeStop);
+            self.blackbox.trigger();
+        }
+    }
+
+    /// A stop never softens an earlier, stricter one (a gravity hold after a NaN stays).
+    fn stop_style_allows_hold(&self) -> bool {
+        !(self.mode == Mode::SafeStop && self.stop_style == StopStyle::Gravity)
+    }
+
+    // ---- stage 3: mode machine --------------------------------------------------------------
+
+    fn run_mode_machine(&mut self, obs: &Observation, out: &mut TickOutput) {
+        let link = &obs.link;
+        if let Some(cmd) = obs.command {
+            self.last_command_id = cmd.request_id;
+            if let Some(kind) = cmd.command() {
+                let decision = decide(self.mode, kind, link.commanding);
+                if kind != CommandKind::Stop {
+                    if let Some(mode) = decision.enter {
+                        if mode == Mode::HandsOn {
+                            // Leaving a stop: a persisting fault is raised again.
+                            self.supervisor.rearm();
+                        }
+                        self.enter(mode);
+                    }
+                }
+                out.reply(Reply::to(&cmd, decision.result, self.mode));
+            }
+        }
+        // An automatic teleop start waits (in monitor) for a fresh trocar: teleop without one
+        // would be an immediate TrocarTimeout stop.
+        let start_ready = self.start_mode != StartMode::Teleop || self.trocar_fresh;
+        if !self.started && link.commanding && link.sample_time_ok && obs.finite && start_ready {
+            self.started = true;
+            // A start-up fault (joint limits) already stopped: no automatic start then.
+            if self.mode == Mode::Monitor {
+                match self.start_mode {
+                    StartMode::Monitor => {}
+                    StartMode::HandsOn => self.enter(Mode::HandsOn),
+                    StartMode::Teleop => self.enter(Mode::Teleop),
+                }
+            }
+        }
+        self.trocar_fresh = obs.trocar_status == TrocarStatus::Fresh;
+        self.first_tick = false;
+        self.commanding_prev = link.commanding;
+        if self.mode == Mode::RegisterTrocar {
+            self.register_trocar(obs, out);
+        }
+    }
+
+    fn register_trocar(&mut self, obs: &Observation, out: &mut TickOutput) {
+        let Some((lines, result)) = self.recorder.step(self.time_s, &obs.kin.flange, &obs.kin.tip) else {
+            return;
+        };
+        let record = match &result {
+            Ok(r) => RegistrationRecord {
+                time_s: self.time_s,
+                accepted: true,
+                lines,
+                trocar_m: r.trocar.into(),
+                residual_rms_mm: r.residual_rms_mm,
+                inliers: r.inliers,
+                spread_deg: r.spread_deg,
+            },
+            Err(_) => RegistrationRecord {
+                time_s: self.time_s,
+                accepted: false,
+                lines,
+                trocar_m: [0.0; 3],
+                residual_rms_mm: f64::NAN,
+                inliers: 0,
+                spread_deg: f64::NAN,
+            },
+        };
+        self.log.push(LogRecord::Registration(record));
+        let reply = match result {
+            Ok(r) => {
+                self.fixed_trocar = r.trocar;
+                if self.trocar_source == TrocarSource::Registered {
+                    self.trocar.seed(r.trocar, obs.now_ns);
+                }
+                ReplyResult::Completed
+            }
+            Err(_) => {
+                let mut f = Findings::default();
+                f.set(Reason::RegistrationRefused, Finding::new(lines as f64, 0.0, -1));
+                self.decide_and_react(&f);
+                ReplyResult::Rejected
+            }
+        };
+        self.enter(Mode::HandsOn);
+        let mut cmd = Command::new(
+            self.last_command_id.max(1),
+            CommandKind::RegisterTrocar,
+            ControllerKind::None,
+        );
+        cmd.header = Default::default();
+        out.reply(Reply::to(&cmd, reply, self.mode));
     }
 
     fn enter(&mut self, mode: Mode) {
@@ -322,10 +790,7 @@ impl Tick {
                 let tip = self.model.frame_position(&self.data, self.model.tip_frame());
                 self.operator.start(&tip, self.time_s);
                 let psi = self.model.swivel(&self.data, &self.swivel_frames).angle;
-                self.swivel_band = Some(self.fixed_band.unwrap_or(SwivelBand {
-                    min: psi - 0.35,
-                    max: psi + 0.35,
-                }));
+                self.swivel_band = Some(self.fixed_band.unwrap_or(SwivelBand::around(psi)));
             }
             Mode::SafeStop => self.hold.reset(),
             Mode::RegisterTrocar => self.recorder.start(self.time_s),
@@ -333,488 +798,107 @@ impl Tick {
         }
     }
 
-    /// Operator commands over the transport, with replies. Non-blocking.
-    fn handle_commands(&mut self, now_ns: u64, commanding: bool) {
-        let Some(io) = self.io.as_mut() else { return };
-        let _ = io.command.receive();
-        let Some(cmd) = io.command.latest().fresh(now_ns).copied() else {
-            return;
-        };
-        if cmd.request_id == self.last_command_id {
-            return;
-        }
-        self.last_command_id = cmd.request_id;
-        let Some(kind) = cmd.command() else { return };
-        let decision = decide(self.mode, kind, commanding);
-        if kind == trocar_shared::CommandKind::Stop {
-            self.raise(Reason::OperatorStop, Reaction::SafeStop, 0.0, 0.0, -1);
-        } else if let Some(mode) = decision.enter {
-            if mode == Mode::HandsOn {
-                // Leaving a stop: clear the edge latches so a persisting fault is raised again.
-                self.latches = [Latch::default(); REASONS];
-            }
-            self.enter(mode);
-        }
-        let reply = Reply::to(&cmd, decision.result, self.mode);
-        if let Some(io) = self.io.as_mut() {
-            io.send(Outgoing::Reply(reply));
-        }
-    }
+    // ---- stage 4: command -------------------------------------------------------------------
 
-    fn reply_completed(&mut self, result: ReplyResult) {
-        let mode = self.mode;
-        if let Some(io) = self.io.as_mut() {
-            let mut cmd = trocar_shared::Command::new(
-                self.last_command_id.max(1),
-                trocar_shared::CommandKind::RegisterTrocar,
-                ControllerKind::None,
-            );
-            cmd.header = Default::default();
-            io.send(Outgoing::Reply(Reply::to(&cmd, result, mode)));
-        }
-    }
-
-    fn trocar_candidate(&mut self, sample: &Sample, now_ns: u64) -> Option<TrocarCandidate> {
-        if let Some(e) = self.injected_trocar.take() {
-            return Some(TrocarCandidate {
-                position: Vector3::from(e.position_m),
-                velocity: Vector3::from(e.velocity_mps),
-                stamp_ns: now_ns,
-                capture_ns: now_ns,
-                published_ns: now_ns,
-                lost: e.status() == Some(trocar_shared::EstimateStatus::Lost),
-            });
-        }
-        match self.trocar_source {
-            TrocarSource::Transport => {
-                let io = self.io.as_mut()?;
-                let _ = io.trocar.receive();
-                let latest = io.trocar.latest();
-                let e = latest.get()?;
-                Some(TrocarCandidate {
-                    position: Vector3::from(e.position_m),
-                    velocity: Vector3::from(e.velocity_mps),
-                    stamp_ns: latest.stamp_ns()?,
-                    capture_ns: e.capture_ns,
-                    published_ns: e.header.stamp_ns,
-                    lost: e.status() == Some(trocar_shared::EstimateStatus::Lost),
-                })
-            }
-            TrocarSource::Sim => sample.sim_trocar.map(|t| TrocarCandidate {
-                position: t.position,
-                velocity: t.velocity,
-                stamp_ns: now_ns,
-                capture_ns: now_ns,
-                published_ns: now_ns,
-                lost: false,
-            }),
-            TrocarSource::Fixed | TrocarSource::Registered => Some(TrocarCandidate {
-                position: self.fixed_trocar,
-                velocity: Vector3::zeros(),
-                stamp_ns: now_ns,
-                capture_ns: now_ns,
-                published_ns: now_ns,
-                lost: false,
-            }),
-        }
-    }
-
-    /// A cycle without a measurement (FRI receive timeout): supervise the silence.
-    pub fn silence(&mut self, silence_ns: u64, rejected: u64) {
-        self.events.clear();
-        self.counters.silent_cycles += 1;
-        if rejected > 0 {
-            self.counters.datagrams_rejected += rejected;
-            self.warn(Reason::DatagramRejected, rejected as f64);
-        }
-        if self.commanding_prev && silence_ns as f64 * 1e-6 > self.comm_timeout_ms {
-            self.raise_edge(
-                true,
-                Reason::CommunicationTimeout,
-                Reaction::SafeStop,
-                silence_ns as f64 * 1e-6,
-                self.comm_timeout_ms,
-                -1,
-            );
-        }
-        self.flush_events();
-    }
-
-    fn flush_events(&mut self) {
-        for i in 0..16 {
-            let Some(e) = self.events.iter().nth(i).copied() else {
-                break;
-            };
-            self.counters.events += 1;
-            self.log.push(LogRecord::Event {
-                event: e,
-                mode: self.mode.code(),
-            });
-        }
-        self.events.clear();
-    }
-
-    /// One cycle: returns the torque to send (finite, limited, blended).
-    pub fn tick(&mut self, sample: &Sample) -> Joints {
-        let now_ns = monotonic_ns();
-        self.events.clear();
-        self.time_s = sample.state.time;
-        let state = &sample.state;
-        let link = sample.link;
-
-        // Link.
-        self.counters.packets_lost += link.lost;
-        self.counters.datagrams_rejected += link.rejected;
-        if link.lost > 0 {
-            self.warn(Reason::PacketLost, link.lost as f64);
-        }
-        if link.rejected > 0 {
-            self.warn(Reason::DatagramRejected, link.rejected as f64);
-        }
-        if link.duplicate {
-            self.counters.packets_duplicate += 1;
-            self.warn(Reason::PacketDuplicate, 1.0);
-        }
-        let period_ns = self.dt * 1e9;
-        // Consecutive measurements missing from the KRC's sequence are silence the KRC itself
-        // produced: a communication loss even when this process was not scheduled while it
-        // lasted (then `silence()` never sees the quiet socket, only this gap afterwards).
-        let gap_ms = link.lost as f64 * period_ns * 1e-6;
-        if self.commanding_prev && gap_ms > self.comm_timeout_ms {
-            self.raise_edge(
-                true,
-                Reason::CommunicationTimeout,
-                Reaction::SafeStop,
-                gap_ms,
-                self.comm_timeout_ms,
-                -1,
-            );
-        }
-        if sample.wakeup_late_ns as f64 > 0.5 * period_ns && link.quality != trocar_fri::FriQuality::Perfect {
-            self.warn(Reason::PacketLate, sample.wakeup_late_ns as f64 * 1e-6);
-        }
-        let active = !matches!(self.mode, Mode::Monitor | Mode::SafeStop);
-        if self.commanding_prev && !link.drives_on {
-            self.raise_edge(
-                active || self.mode == Mode::SafeStop,
-                Reason::DrivesOff,
-                Reaction::GravityCompHold,
-                0.0,
-                0.0,
-                -1,
-            );
-        }
-        self.raise_edge(
-            link.commanding && link.quality < trocar_fri::FriQuality::Ok,
-            Reason::FriQualityLow,
-            Reaction::GravityCompHold,
-            f64::from(link.quality.to_wire()),
-            f64::from(trocar_fri::FriQuality::Ok.to_wire()),
-            -1,
-        );
-        self.commanding_prev = link.commanding;
-
-        // State: finite, inside the limits.
-        let finite = state
-            .q
-            .iter()
-            .chain(state.qd.iter())
-            .chain(state.tau_measured.iter())
-            .chain(state.gravity_krc.iter())
-            .all(|x| x.is_finite());
-        self.raise_edge(
-            !finite,
-            Reason::NonFiniteState,
-            Reaction::GravityCompHold,
-            f64::NAN,
-            0.0,
-            -1,
-        );
-        let mut near_limit = None;
-        let mut too_fast = None;
-        for i in 0..7 {
-            let q = state.q[i];
-            if q < self.lower[i] + self.margin || q > self.upper[i] - self.margin {
-                near_limit.get_or_insert(i);
-            }
-            if state.qd[i].abs() > self.velocity_limit[i] {
-                too_fast.get_or_insert(i);
-            }
-        }
-        if let Some(i) = near_limit {
-            let reason = if self.first_tick {
-                Reason::StartupJointLimit
-            } else {
-                Reason::JointPositionLimit
-            };
-            let limit = if state.q[i] > 0.0 {
-                self.upper[i] - self.margin
-            } else {
-                self.lower[i] + self.margin
-            };
-            self.raise_edge(true, reason, Reaction::SafeStop, state.q[i], limit, i as i32);
-        } else if self.mode != Mode::SafeStop {
-            // Re-armed only outside a stop, so a stopped arm hovering at the margin logs once.
-            self.latches[reason_index(Reason::JointPositionLimit)].rising(false);
-        }
-        if let Some(i) = too_fast {
-            self.raise_edge(
-                true,
-                Reason::JointVelocityLimit,
-                Reaction::SafeStop,
-                state.qd[i],
-                self.velocity_limit[i],
-                i as i32,
-            );
-        } else if self.mode != Mode::SafeStop {
-            self.latches[reason_index(Reason::JointVelocityLimit)].rising(false);
-        }
-        self.first_tick = false;
-
-        // Kinematics (own model; a non-finite q is not propagated into FK).
-        let q_fk = if finite { state.q } else { self.last_q() };
-        self.model.forward_kinematics(&mut self.data, &q_fk);
-        let tip = self.model.frame_position(&self.data, self.model.tip_frame());
-        let flange = self.model.frame_position(&self.data, self.flange);
-        let axis = (tip - flange).normalize();
-        let swivel = self.model.swivel(&self.data, &self.swivel_frames).angle;
-
-        // Commands and automatic start.
-        self.handle_commands(now_ns, link.commanding);
-        // An automatic teleop start waits (in monitor) for a fresh trocar: teleop without one
-        // would be an immediate TrocarTimeout stop.
-        let start_ready = self.start_mode != StartMode::Teleop || self.trocar_fresh;
-        if !self.started && link.commanding && finite && start_ready {
-            self.started = true;
-            // A start-up fault (joint limits) already stopped: no automatic start then.
-            if self.mode == Mode::Monitor {
-                match self.start_mode {
-                    StartMode::Monitor => {}
-                    StartMode::HandsOn => self.enter(Mode::HandsOn),
-                    StartMode::Teleop => self.enter(Mode::Teleop),
-                }
-            }
-        }
-
-        // Trocar.
-        let candidate = self.trocar_candidate(sample, now_ns);
-        let (trocar, trocar_velocity, trocar_status) = self.trocar.update(candidate, now_ns);
-        self.trocar_fresh = trocar_status == TrocarStatus::Fresh;
-        let teleop = self.mode == Mode::Teleop;
-        self.raise_edge(
-            teleop && trocar_status == TrocarStatus::NonFinite,
-            Reason::NonFiniteInput,
-            Reaction::SafeStop,
-            f64::NAN,
-            0.0,
-            -1,
-        );
-        let frozen_age = match trocar_status {
-            TrocarStatus::Frozen { age_s } => Some(age_s),
-            _ => None,
-        };
-        self.raise_edge(
-            self.mode == Mode::Teleop && frozen_age.is_some(),
-            Reason::TrocarStale,
-            Reaction::FreezeTrocar,
-            frozen_age.unwrap_or(0.0),
-            0.0,
-            -1,
-        );
-        if let TrocarStatus::Timeout { age_s } | TrocarStatus::Frozen { age_s } = trocar_status {
-            let timeout = matches!(trocar_status, TrocarStatus::Timeout { .. });
-            self.raise_edge(
-                self.mode == Mode::Teleop && timeout,
-                Reason::TrocarTimeout,
-                Reaction::SafeStop,
-                age_s,
-                0.0,
-                -1,
-            );
-        }
-        if self.mode == Mode::Teleop && trocar_status == TrocarStatus::Missing {
-            self.raise(Reason::TrocarTimeout, Reaction::SafeStop, f64::INFINITY, 0.0, -1);
-        }
-
-        // Operator.
-        let is_master = matches!(self.operator, Operator::Master { .. });
-        let (master, master_age) = match self.io.as_mut() {
-            Some(io) if is_master => {
-                let _ = io.master.receive();
-                let latest = io.master.latest();
-                let age = latest.stamp_ns().map(|s| now_ns.saturating_sub(s));
-                let fresh = age.is_some_and(|a| a <= self.master_max_age_ns);
-                (if fresh { latest.get().copied() } else { None }, age)
-            }
-            _ => (None, None),
-        };
-        if is_master && self.mode == Mode::Teleop {
-            let limit_ms = self.master_max_age_ns as f64 * 1e-6;
-            let age_ms = master_age.map_or(f64::INFINITY, |a| a as f64 * 1e-6);
-            self.raise_edge(
-                master.is_none(),
-                Reason::MasterStale,
-                Reaction::HoldPose,
-                age_ms,
-                limit_ms,
-                -1,
-            );
-        }
-        let master_stale = matches!(self.operator, Operator::Master { .. }) && master.is_none();
-        if let (Operator::VisionPath(follower), Some(io)) = (&mut self.operator, self.io.as_mut()) {
-            if let Ok(Some(path)) = io.paths.receive() {
-                follower.set_path(path);
-            }
-        }
-        let (tip_d, tip_d_velocity) = if self.mode == Mode::Teleop {
-            self.operator.desired(
-                self.time_s,
-                now_ns,
-                self.dt,
-                master.as_ref(),
-                &trocar_velocity,
-                master_stale,
-            )
-        } else {
-            (tip, Vector3::zeros())
-        };
-        let path_deviation = match &self.operator {
-            Operator::VisionPath(f) if teleop && f.on_path(self.time_s) => f.deviation(&tip),
-            _ => f64::NAN,
-        };
-
-        // Registration.
-        if self.mode == Mode::RegisterTrocar {
-            if let Some((lines, result)) = self.recorder.step(self.time_s, &flange, &tip) {
-                let record = match &result {
-                    Ok(r) => RegistrationRecord {
-                        time_s: self.time_s,
-                        accepted: true,
-                        lines,
-                        trocar_m: r.trocar.into(),
-                        residual_rms_mm: r.residual_rms_mm,
-                        inliers: r.inliers,
-                        spread_deg: r.spread_deg,
-                    },
-                    Err(_) => RegistrationRecord {
-                        time_s: self.time_s,
-                        accepted: false,
-                        lines,
-                        trocar_m: [0.0; 3],
-                        residual_rms_mm: f64::NAN,
-                        inliers: 0,
-                        spread_deg: f64::NAN,
-                    },
-                };
-                self.log.push(LogRecord::Registration(record));
-                match result {
-                    Ok(r) => {
-                        self.fixed_trocar = r.trocar;
-                        if self.trocar_source == TrocarSource::Registered {
-                            self.trocar.seed(r.trocar, now_ns);
-                        }
-                        self.reply_completed(ReplyResult::Completed);
-                    }
-                    Err(_) => {
-                        self.raise(Reason::RegistrationRefused, Reaction::Warn, lines as f64, 0.0, -1);
-                        self.reply_completed(ReplyResult::Rejected);
-                    }
-                }
-                self.enter(Mode::HandsOn);
-            }
-        }
-
-        // Errors the supervisor limits in teleop (after the hand-over has settled).
-        let tip_error = (tip_d - tip).norm();
-        let rcm = rcm_error(&trocar, &tip, &axis);
-        let settled = self.mode == Mode::Teleop && self.time_s - self.mode_since_s > self.settle_s;
-        if settled && tip_error > self.tracking_limit {
-            self.raise(
-                Reason::TrackingError,
-                Reaction::SafeStop,
-                tip_error,
-                self.tracking_limit,
-                -1,
-            );
-        }
-        if settled && rcm > self.rcm_limit {
-            self.raise(Reason::RcmError, Reaction::SafeStop, rcm, self.rcm_limit, -1);
-        }
-
-        // Controller.
+    /// (τ_cmd before shaping, τ to send).
+    fn command(&mut self, obs: &Observation, shutdown: bool) -> (Joints, Joints) {
         let inputs = ControlInputs {
-            tip_position: tip_d,
-            tip_velocity: tip_d_velocity,
+            tip_position: obs.tip_d,
+            tip_velocity: obs.tip_d_velocity,
             trocar: TrocarEstimate {
-                position: trocar,
-                velocity: trocar_velocity,
+                position: obs.trocar,
+                velocity: obs.trocar_velocity,
             },
-            swivel_band: self.swivel_band.unwrap_or(SwivelBand { min: -0.35, max: 0.35 }),
+            swivel_band: self.swivel_band.unwrap_or(SwivelBand::around(obs.kin.swivel)),
             dt: self.dt,
         };
         let tau_cmd = match self.mode {
-            Mode::Teleop if finite => self.controller.step(state, &inputs),
-            Mode::SafeStop if finite && self.stop_style == StopStyle::HoldPose => self.hold.step(state, &inputs),
+            Mode::Teleop if obs.finite => self.controller.step(&obs.state, &inputs),
+            Mode::SafeStop if obs.finite && self.stop_style == StopStyle::HoldPose => {
+                self.hold.step(&obs.state, &inputs)
+            }
             _ => Joints::zeros(),
         };
-        if !tau_cmd.iter().all(|x| x.is_finite()) {
-            self.raise(Reason::NonFiniteOutput, Reaction::GravityCompHold, f64::NAN, 0.0, -1);
+        let mut f = Findings::default();
+        f.set_if(
+            !tau_cmd.iter().all(|x| x.is_finite()),
+            Reason::NonFiniteOutput,
+            Finding::new(f64::NAN, 0.0, -1),
+        );
+        if shutdown && !self.shutting_down {
+            // Stopping: blend from the torque the arm has now to zero (never a step).
+            self.shutting_down = true;
+            self.shaper.hand_over();
         }
-        let tau = if !link.commanding {
+        let tau = if !obs.link.commanding {
             self.shaper.idle();
             Joints::zeros()
+        } else if shutdown {
+            self.shaper.shape(&Joints::zeros()).0
+        } else if !obs.link.sample_time_ok {
+            // A KRC at another rate than ours: refuse to command (ramp to zero, stay there).
+            self.shaper.shape(&Joints::zeros()).0
         } else {
             let (tau, shaped) = self.shaper.shape(&tau_cmd);
             if let Some(i) = shaped.clamped_joint {
-                self.warn(Reason::TorqueLimit, tau_cmd[i]);
+                f.set(Reason::TorqueLimit, Finding::new(tau_cmd[i], 0.0, -1));
             }
             if let Some(i) = shaped.rate_limited_joint {
-                self.warn(Reason::TorqueRate, tau_cmd[i]);
+                f.set(Reason::TorqueRate, Finding::new(tau_cmd[i], 0.0, -1));
             }
             tau
         };
+        self.decide_and_react(&f);
+        (tau_cmd, tau)
+    }
 
+    // ---- stage 5: emit ----------------------------------------------------------------------
+
+    fn emit(&mut self, obs: &Observation, tau_cmd: &Joints, tau: &Joints, out: &mut TickOutput) {
+        let teleop = self.mode == Mode::Teleop;
         // Capture-to-torque latency of a vision sample, measured when a torque that used it
         // leaves (`torque_written`).
         if let Some((capture_ns, published_ns)) = self.trocar.new_sample.take() {
-            if teleop && link.commanding && self.trocar_source == TrocarSource::Transport {
-                self.pending_latency = Some((capture_ns, published_ns, now_ns));
+            if teleop && obs.link.commanding && self.trocar_source == TrocarSource::Transport {
+                self.pending_latency = Some((capture_ns, published_ns, obs.now_ns));
             }
         }
-
-        // Safety state for telemetry.
+        let frozen = obs.frozen_age_s().is_some();
         self.safety = match self.mode {
             Mode::SafeStop if self.stop_style == StopStyle::Gravity => SafetyState::GravityHold,
             Mode::SafeStop => SafetyState::Stopped,
-            _ if frozen_age.is_some() && teleop => SafetyState::FreezeTrocar,
-            _ if master_stale && teleop => SafetyState::Hold,
+            _ if frozen && teleop => SafetyState::FreezeTrocar,
+            _ if obs.master_stale(&self.operator) && teleop => SafetyState::Hold,
             _ => SafetyState::Ok,
         };
+        let tip_error = obs.tip_error();
+        let rcm = obs.rcm_error();
 
-        // Record: black box every cycle, log every `log_every`.
+        // Black box every cycle, log every `log_every`.
+        let state = &obs.state;
         let record = CycleRecord {
             time_s: self.time_s,
             mode: self.mode.code(),
             safety: self.safety.code(),
             q: state.q.into(),
             qd: state.qd.into(),
-            tau_cmd: tau_cmd.into(),
-            tau_sent: tau.into(),
+            tau_cmd: (*tau_cmd).into(),
+            tau_sent: (*tau).into(),
             tau_measured: state.tau_measured.into(),
-            tip_m: tip.into(),
-            tip_desired_m: tip_d.into(),
-            trocar_m: trocar.into(),
+            tip_m: obs.kin.tip.into(),
+            tip_desired_m: obs.tip_d.into(),
+            trocar_m: obs.trocar.into(),
             tip_error_m: tip_error,
             rcm_error_m: rcm,
-            swivel_rad: swivel,
-            mono_ns: now_ns,
-            path_deviation_m: path_deviation,
+            swivel_rad: obs.kin.swivel,
+            mono_ns: obs.now_ns,
+            path_deviation_m: obs.path_deviation,
         };
         self.blackbox.push(&record);
         self.last_record = record;
         if self.cycle % u64::from(self.log_every) == 0 {
             self.log.push(LogRecord::Cycle(record));
-            if finite {
+            if obs.finite {
                 let g = self.model.gravity_torque(&mut self.data, &state.q);
                 let mismatch = (g - state.gravity_krc).amax();
                 self.counters.gravity_mismatch_max_nm = self.counters.gravity_mismatch_max_nm.max(mismatch);
@@ -833,46 +917,78 @@ impl Tick {
                 }
             }
         }
-        self.flush_events();
 
-        // Telemetry (non-blocking publish).
         if self.cycle % u64::from(self.telemetry_every) == 0 {
-            let timing = self.stats.timing();
-            if let Some(io) = self.io.as_mut() {
-                let clamp3 = |v: Vector3<f64>| -> [f64; 3] {
-                    v.map(|x| if x.is_finite() { x.clamp(-3.0, 3.0) } else { 0.0 }).into()
-                };
-                let msg = ControlTelemetry {
-                    tip_actual_m: clamp3(tip),
-                    tip_desired_m: clamp3(tip_d),
-                    trocar_used_m: clamp3(trocar),
-                    // No trocar yet: there is no RCM error to show (not the distance to the origin).
-                    rcm_error_m: if rcm.is_finite() && trocar_status != TrocarStatus::Missing {
-                        rcm.clamp(0.0, 3.0)
-                    } else {
-                        0.0
-                    },
-                    swivel_angle_rad: if swivel.is_finite() { swivel } else { 0.0 },
-                    controller: if teleop {
-                        self.controller_kind.code()
-                    } else {
-                        ControllerKind::None.code()
-                    },
-                    safety: self.safety.code(),
-                    mode: self.mode.code(),
-                    timing,
-                    ..ControlTelemetry::default()
-                };
-                io.send(Outgoing::Telemetry(msg));
-            }
+            let clamp3 = |v: Vector3<f64>| -> [f64; 3] {
+                v.map(|x| if x.is_finite() { x.clamp(-3.0, 3.0) } else { 0.0 }).into()
+            };
+            out.telemetry = Some(ControlTelemetry {
+                tip_actual_m: clamp3(obs.kin.tip),
+                tip_desired_m: clamp3(obs.tip_d),
+                trocar_used_m: clamp3(obs.trocar),
+                // No trocar yet: there is no RCM error to show (not the distance to the origin).
+                rcm_error_m: if rcm.is_finite() && obs.trocar_status != TrocarStatus::Missing {
+                    rcm.clamp(0.0, 3.0)
+                } else {
+                    0.0
+                },
+                swivel_angle_rad: if obs.kin.swivel.is_finite() {
+                    obs.kin.swivel
+                } else {
+                    0.0
+                },
+                controller: if teleop {
+                    self.controller_name.wire_code()
+                } else {
+                    ControllerKind::None
+                }
+                .code(),
+                safety: self.safety.code(),
+                mode: self.mode.code(),
+                timing: self.stats.timing(),
+                ..ControlTelemetry::default()
+            });
         }
         if self.time_s >= self.next_stats_s {
             self.next_stats_s += self.stats_every_s;
-            let s = self.stats_record(&link);
+            let s = self.stats_record(&obs.link);
             self.log.push(LogRecord::Stats(s));
         }
         self.cycle += 1;
-        tau
+    }
+
+    /// A cycle without a measurement (FRI receive timeout): supervise the silence.
+    fn silent_cycle(&mut self, silence_ns: u64, rejected: u64, foreign: u64, regressed: u64) {
+        self.counters.silent_cycles += 1;
+        self.counters.datagrams_rejected += rejected;
+        self.counters.foreign_datagrams += foreign;
+        self.counters.sequence_regressed += regressed;
+        let silence_ms = silence_ns as f64 * 1e-6;
+        let l = self.limits;
+        let mut f = Findings::default();
+        f.count(Reason::DatagramRejected, rejected);
+        f.count(Reason::ForeignFriSource, foreign);
+        f.count(Reason::FriSequenceRegressed, regressed);
+        f.set_if(
+            self.commanding_prev && silence_ms > l.comm_timeout_ms,
+            Reason::CommunicationTimeout,
+            Finding::new(silence_ms, l.comm_timeout_ms, -1),
+        );
+        // Nothing else is evaluated: a silence says nothing about the joints or the trocar,
+        // whose edges stay as they are.
+        self.decide_and_react(&f);
+    }
+
+    fn flush_events(&mut self) {
+        for k in 0..self.events.len() {
+            let event = self.events.get(k);
+            self.counters.events += 1;
+            self.log.push(LogRecord::Event {
+                event,
+                mode: self.mode.code(),
+            });
+        }
+        self.events.clear();
     }
 
     /// The torque of the last tick left at `written_ns`: closes a pending vision latency.
@@ -882,12 +998,8 @@ impl Tick {
         }
     }
 
-    fn last_q(&self) -> Joints {
-        Joints::from(self.last_record.q)
-    }
-
     /// The stats snapshot (also written at exit).
-    pub fn stats_record(&self, link: &super::robot::LinkStatus) -> StatsRecord {
+    pub fn stats_record(&self, link: &LinkStatus) -> StatsRecord {
         let c = self.stats.compute.summary();
         let w = self.stats.wakeup.summary();
         StatsRecord {

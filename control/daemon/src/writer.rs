@@ -2,8 +2,9 @@
 //! schemas), `events.jsonl`, `blackbox-<n>.jsonl` — prints the stats lines, and keeps the
 //! decimated cycles for `metrics.json` and the plots.
 
+use super::blackbox::CycleRecord;
 use super::log::{LogRecord, RegistrationRecord, StatsRecord};
-use super::supervisor::{CycleRecord, SafetyEvent};
+use super::supervisor::SafetyEvent;
 use anyhow::{Context, Result};
 use serde_json::json;
 use std::collections::BTreeMap;

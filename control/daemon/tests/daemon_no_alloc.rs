@@ -1,14 +1,17 @@
-//! The full loop body allocates nothing: 10 000 cycles of robot read (in-process simulator) →
-//! inputs (iceoryx2 subscribers) → controller (`ihrcc`, teleop) → supervisor → torque shaping →
-//! FRI measurement decode and command encode (pre-filled packet) → telemetry into the publisher
-//! ring → log push, under the shared counting global allocator (per thread). Its own test binary,
+//! The full loop body allocates nothing: 10 000 iterations of the daemon's own `run::cycle` —
+//! robot read (in-process simulator) → inputs (iceoryx2 subscribers) → controller (`ihrcc`,
+//! teleop) → supervisor → torque shaping → telemetry into the publisher ring → log push → the
+//! replay record into the recorder's ring — plus FRI measurement decode and command encode
+//! (pre-filled packet), under the shared counting global allocator (per thread). Its own test binary,
 //! so the allocator applies only here. (iceoryx2 `publish()` allocates once per call, which is why
 //! telemetry and replies leave through `TransportIo`'s publisher thread.)
 
 use std::path::Path;
 use trocar_daemon::inputs::TransportIo;
 use trocar_daemon::log::log_ring;
-use trocar_daemon::{DaemonConfig, Robot, SimRobot, Tick, Wait};
+use trocar_daemon::replay::start_recorder;
+use trocar_daemon::run::cycle;
+use trocar_daemon::{DaemonConfig, Robot, SimRobot, Tick};
 use trocar_fri::codec::{FriState, MsrPacket, CMD_SIZE, MSR_ID, MSR_SIZE};
 use trocar_fri::remote::FriRemote;
 use trocar_sim::{Scenario, World};
@@ -24,10 +27,14 @@ fn ten_thousand_cycles_of_the_full_loop_body_allocate_nothing() {
         Scenario::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/001_teleop.toml")).unwrap();
     let mut config = DaemonConfig::in_process_teleop();
     config.transport.iceoryx2.service_prefix = format!("dtnoalloc{}", std::process::id());
-    let io = TransportIo::new(&config.transport).unwrap();
+    let mut io = TransportIo::new(&config.transport).unwrap();
     let (producer, mut consumer) = log_ring(1 << 15);
     let mut robot = SimRobot::new(World::new(&scenario).unwrap(), false);
-    let mut tick = Tick::new(&config, &scenario, Some(io), producer, robot.period_s()).unwrap();
+    let mut tick = Tick::new(&config, &scenario, producer, robot.period_s()).unwrap();
+    let replay_dir = std::env::temp_dir().join(format!("trocar-noalloc-{}", std::process::id()));
+    std::fs::create_dir_all(&replay_dir).unwrap();
+    let (mut replay, recorder) = start_recorder(&replay_dir).unwrap();
+    let mut seq = 0;
 
     // A pre-filled FRI measurement: command mode, drives on.
     let mut msr = MsrPacket::default();
@@ -42,53 +49,73 @@ fn ten_thousand_cycles_of_the_full_loop_body_allocate_nothing() {
     let mut cmd_bytes = [0u8; CMD_SIZE];
 
     // Allocations per stage, so a failure names the stage.
-    let mut stages = [0usize; 4];
-    let mut body = |tick: &mut Tick, robot: &mut SimRobot, stages: &mut [usize; 4]| {
+    let mut stages = [0usize; 2];
+    let mut body = |tick: &mut Tick, robot: &mut SimRobot, io: &mut TransportIo, stages: &mut [usize; 2]| {
         let a0 = allocations();
-        let Wait::Sample(sample) = robot.wait_state().unwrap() else {
-            unreachable!()
-        };
+        cycle(robot, Some(io), tick, Some(&mut replay), &mut seq, false).unwrap();
         let a1 = allocations();
         let decoded = MsrPacket::decode(&msr_bytes).unwrap();
         remote.observe(&decoded);
-        let tau = tick.tick(&sample);
-        let a2 = allocations();
-        let cmd = remote.answer(&decoded, &tau.into());
+        let cmd = remote.answer(&decoded, &tick.shaper().last().into());
         cmd.encode(&mut cmd_bytes);
-        let a3 = allocations();
-        robot.write_torque(&tau).unwrap();
-        tick.stats.record(1000, 0, false);
-        let a4 = allocations();
-        for (s, d) in stages.iter_mut().zip([a1 - a0, a2 - a1, a3 - a2, a4 - a3]) {
+        let a2 = allocations();
+        for (s, d) in stages.iter_mut().zip([a1 - a0, a2 - a1]) {
             *s += d;
         }
     };
     // Warm-up: iceoryx2 and the controllers settle their one-time set-up.
     for _ in 0..500 {
-        body(&mut tick, &mut robot, &mut [0; 4]);
+        body(&mut tick, &mut robot, &mut io, &mut [0; 2]);
     }
-    while consumer.pop().is_ok() {}
+    let mut events = Vec::with_capacity(64);
+    while let Ok(r) = consumer.pop() {
+        if let trocar_daemon::log::LogRecord::Event { event, .. } = r {
+            events.push(event);
+        }
+    }
     let before = allocations();
+    let mut teleop_cycles = 0u32;
     for k in 0..10_000 {
-        body(&mut tick, &mut robot, &mut stages);
+        body(&mut tick, &mut robot, &mut io, &mut stages);
+        teleop_cycles += u32::from(tick.mode == trocar_shared::Mode::Teleop);
         if k % 1000 == 0 {
             // The writer's side drains on another thread in the daemon; here, between cycles.
             let during = allocations();
-            while consumer.pop().is_ok() {}
+            while let Ok(r) = consumer.pop() {
+                if let (trocar_daemon::log::LogRecord::Event { event, .. }, true) =
+                    (r, events.len() < events.capacity())
+                {
+                    events.push(event);
+                }
+            }
             assert_eq!(allocations(), during);
         }
     }
     let allocated = allocations() - before;
-    assert_eq!(
-        tick.mode,
-        trocar_shared::Mode::Teleop,
-        "the controller must have been running"
+    // The controller ran for most of the counted cycles; on the elastic default plant the
+    // scripted 001 path with the paper's ihrcc gains can end in a joint-limit stop after ≈ 6 s
+    // (a Controllers II finding), and then the stop path (hold PD) is counted too.
+    assert!(
+        teleop_cycles >= 5000,
+        "the controller ran in only {teleop_cycles} of 10 000 counted cycles; events {events:?}"
     );
     assert!(tick.stats.ticks >= 10_000);
     assert_eq!(
         allocated, 0,
-        "{allocated} allocations in 10 000 cycles (robot read, tick, FRI encode, torque write: {stages:?})"
+        "{allocated} allocations in 10 000 cycles (run::cycle, FRI decode and encode: {stages:?})"
     );
+    let dropped = replay.dropped;
+    drop(replay);
+    let written = recorder.join().unwrap().unwrap();
+    // The recorder thread may be descheduled on a loaded machine: its ring then drops (and
+    // counts) rather than block the loop.
+    assert_eq!(
+        written + dropped,
+        10_500,
+        "every cycle was recorded or counted as dropped"
+    );
+    assert!(written > 0);
+    std::fs::remove_dir_all(&replay_dir).ok();
 }
 
 #[test]
@@ -103,10 +130,11 @@ fn the_vision_path_in_the_tick_allocates_nothing() {
     config.trocar.source = trocar_daemon::config::TrocarSource::Transport;
     config.operator.source = trocar_daemon::config::OperatorSource::VisionPath;
     config.transport.iceoryx2.service_prefix = format!("dtnoallocv{}", std::process::id());
-    let io = TransportIo::new(&config.transport).unwrap();
+    let mut io = TransportIo::new(&config.transport).unwrap();
     let (producer, mut consumer) = log_ring(1 << 15);
     let mut robot = SimRobot::new(World::new(&scenario).unwrap(), false);
-    let mut tick = Tick::new(&config, &scenario, Some(io), producer, robot.period_s()).unwrap();
+    let mut tick = Tick::new(&config, &scenario, producer, robot.period_s()).unwrap();
+    let mut seq = 0;
     let vision = trocar_shared::Transport::new(&config.transport).unwrap();
     let mut estimates = vision.publisher::<trocar_shared::TrocarEstimate>().unwrap();
     let mut paths = vision.publisher::<trocar_shared::TaskPath>().unwrap();
@@ -135,22 +163,16 @@ fn the_vision_path_in_the_tick_allocates_nothing() {
             ))
             .unwrap();
     };
-    let cycle = |tick: &mut Tick, robot: &mut SimRobot| -> usize {
-        let Wait::Sample(sample) = robot.wait_state().unwrap() else {
-            unreachable!()
-        };
+    let mut one_cycle = |tick: &mut Tick, robot: &mut SimRobot, io: &mut TransportIo| -> usize {
         let a0 = allocations();
-        let tau = tick.tick(&sample);
-        tick.torque_written(trocar_shared::clock::monotonic_ns());
-        let counted = allocations() - a0;
-        robot.write_torque(&tau).unwrap();
-        counted
+        cycle(robot, Some(io), tick, None, &mut seq, false).unwrap();
+        allocations() - a0
     };
     for k in 0..500 {
         if k % 10 == 0 {
             publish(&mut estimates, &mut paths, k);
         }
-        cycle(&mut tick, &mut robot);
+        one_cycle(&mut tick, &mut robot, &mut io);
     }
     while consumer.pop().is_ok() {}
     let mut allocated = 0;
@@ -158,7 +180,7 @@ fn the_vision_path_in_the_tick_allocates_nothing() {
         if k % 10 == 0 {
             publish(&mut estimates, &mut paths, k);
         }
-        allocated += cycle(&mut tick, &mut robot);
+        allocated += one_cycle(&mut tick, &mut robot, &mut io);
         if k % 1000 == 0 {
             while consumer.pop().is_ok() {}
         }

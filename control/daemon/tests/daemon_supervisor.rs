@@ -5,7 +5,7 @@
 
 use std::path::Path;
 use trocar_daemon::log::{log_ring, LogRecord};
-use trocar_daemon::{DaemonConfig, Robot, SimRobot, Tick, Wait};
+use trocar_daemon::{Arrivals, DaemonConfig, Robot, SimRobot, Stamped, Tick, TickInput, Wait};
 use trocar_shared::Mode;
 use trocar_sim::{Scenario, World};
 
@@ -22,28 +22,63 @@ struct Rig {
     robot: SimRobot,
     log: rtrb::Consumer<LogRecord>,
     events: Vec<(String, String)>,
+    /// Publish the simulator's trocar as a vision estimate every tick (`trocar.source =
+    /// "transport"` configs), through the tick's arrivals as the transport would.
+    vision: bool,
 }
 
 impl Rig {
     fn new(config: &DaemonConfig, scenario: &Scenario) -> Self {
         let (producer, log) = log_ring(1 << 16);
         let robot = SimRobot::new(World::new(scenario).unwrap(), false);
-        let tick = Tick::new(config, scenario, None, producer, robot.period_s()).unwrap();
+        let tick = Tick::new(config, scenario, producer, robot.period_s()).unwrap();
         Rig {
             tick,
             robot,
             log,
             events: Vec::new(),
+            vision: config.trocar.source == trocar_daemon::config::TrocarSource::Transport,
         }
     }
 
     /// One full cycle; `edit` may change the sample (fault injection). Returns the torque sent.
     fn step(&mut self, edit: impl FnOnce(&mut trocar_daemon::Sample)) -> trocar_sim::Joints {
+        self.step_with(edit, |_| {})
+    }
+
+    /// [`Rig::step`], and `vision` may change the estimate vision sends this tick.
+    fn step_with(
+        &mut self,
+        edit: impl FnOnce(&mut trocar_daemon::Sample),
+        vision: impl FnOnce(&mut trocar_shared::TrocarEstimate),
+    ) -> trocar_sim::Joints {
         let Wait::Sample(mut s) = self.robot.wait_state().unwrap() else {
             panic!("sim is never silent")
         };
+        // The tick's clock: the simulated time (the tick reads no clock of its own).
+        let now_ns = (s.state.time * 1e9) as u64 + 1_000_000_000;
+        let mut arrivals = Arrivals::default();
+        if let (true, Some(t)) = (self.vision, s.sim_trocar) {
+            let mut estimate = trocar_shared::TrocarEstimate {
+                position_m: t.position.into(),
+                velocity_mps: t.velocity.into(),
+                capture_ns: now_ns,
+                ..Default::default()
+            };
+            vision(&mut estimate);
+            arrivals.trocar = Some(Stamped {
+                value: estimate,
+                arrival_ns: now_ns,
+            });
+        }
         edit(&mut s);
-        let tau = self.tick.tick(&s);
+        let out = self.tick.step(&TickInput {
+            now_ns,
+            robot: Wait::Sample(s),
+            arrivals,
+            shutdown: false,
+        });
+        let tau = out.torque.expect("a sample is answered");
         assert!(tau.iter().all(|x| x.is_finite()), "non-finite torque {tau}");
         for i in 0..7 {
             assert!(tau[i].abs() <= self.tick.shaper().limits.effort[i] + 1e-9);
@@ -69,16 +104,16 @@ impl Rig {
 #[test]
 fn nan_in_the_trocar_estimate_is_a_safe_stop_with_finite_torque() {
     let s = scenario();
-    let mut rig = Rig::new(&config(), &s);
+    // Vision's estimate arrives as a transport message; the transport's own validation would
+    // drop a NaN, so it is injected past it to exercise the supervisor's own check.
+    let mut c = config();
+    c.trocar.source = trocar_daemon::config::TrocarSource::Transport;
+    let mut rig = Rig::new(&c, &s);
     for _ in 0..500 {
         rig.step(|_| {});
     }
-    assert_eq!(rig.tick.mode, Mode::Teleop);
-    rig.tick.injected_trocar = Some(trocar_shared::TrocarEstimate {
-        position_m: [f64::NAN, 0.4, 0.2],
-        ..Default::default()
-    });
-    let mut prev = rig.step(|_| {});
+    assert_eq!(rig.tick.mode, Mode::Teleop, "{:?}", rig.events);
+    let mut prev = rig.step_with(|_| {}, |e| e.position_m[0] = f64::NAN);
     for _ in 0..500 {
         let tau = rig.step(|_| {});
         assert!(
@@ -193,4 +228,12 @@ fn config_errors_name_the_field() {
     assert_eq!(err.field, "safety");
     let err = DaemonConfig::from_toml_str("[trocar]\nmax_age_ms = 100\nstop_age_ms = 50\n", base).unwrap_err();
     assert_eq!(err.field, "trocar.stop_age_ms");
+    // Values that would panic at start-up are refused with their field.
+    let err = DaemonConfig::from_toml_str("[robot]\nrecv_timeout_ms = 1e30\n", base).unwrap_err();
+    assert_eq!(err.field, "robot.recv_timeout_ms");
+    let err = DaemonConfig::from_toml_str("[rt]\ncpu = 1024\n", base).unwrap_err();
+    assert_eq!(err.field, "rt.cpu");
+    let err = DaemonConfig::from_toml_str("[robot]\nkrc_addr = \"192.168.0.20\"\n", base).unwrap_err();
+    assert_eq!(err.field, "robot.krc_addr");
+    assert!(err.rule.contains("ip:port"), "{err}");
 }

@@ -61,7 +61,7 @@ impl FriState {
 }
 
 /// Link quality (`intf.quality`): UNACCEPTABLE forbids commanding.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
 pub enum FriQuality {
     Unacceptable,
     Bad,
@@ -70,13 +70,20 @@ pub enum FriQuality {
 }
 
 impl FriQuality {
+    /// The quality a wire value means. A value the protocol does not define (> 3) is taken as
+    /// UNACCEPTABLE: an unknown quality must never allow commanding.
     pub fn from_wire(v: u16) -> Self {
         match v {
-            0 => Self::Unacceptable,
             1 => Self::Bad,
             2 => Self::Ok,
-            _ => Self::Perfect,
+            3 => Self::Perfect,
+            _ => Self::Unacceptable,
         }
+    }
+
+    /// Whether `v` is one of the four qualities FRI defines.
+    pub fn is_defined(v: u16) -> bool {
+        v <= 3
     }
     pub fn to_wire(self) -> u16 {
         self as u16
@@ -128,7 +135,7 @@ pub struct InterfaceState {
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct RobotState {
+pub struct FriRobotState {
     pub power: u16,
     pub control: u16,
     pub error: u16,
@@ -180,7 +187,7 @@ pub struct MsrPacket {
     pub head: Header,
     pub krl: KrlData,
     pub intf: InterfaceState,
-    pub robot: RobotState,
+    pub robot: FriRobotState,
     pub data: RobotData,
 }
 
@@ -414,7 +421,7 @@ impl MsrPacket {
                 miss_counter: r.u32(),
             },
         };
-        let robot = RobotState {
+        let robot = FriRobotState {
             power: r.u16(),
             control: r.u16(),
             error: r.u16(),

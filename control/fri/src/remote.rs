@@ -22,6 +22,19 @@ pub enum CommandAuthority {
     Mirror,
 }
 
+/// How a measurement's `sendSeqCount` moved against the last one accepted.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SequenceStep {
+    /// The first measurement.
+    First,
+    /// Forward by `1 + lost`.
+    Advanced { lost: u16 },
+    /// The same sequence again (the KRC repeats nothing; a duplicating network or a replay).
+    Duplicate,
+    /// Backwards (within half the u16 range): an old or forged measurement. Never used.
+    Regressed,
+}
+
 /// Link statistics seen from the PC side (the KRC's own are in `intf.stat`).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LinkStats {
@@ -30,6 +43,8 @@ pub struct LinkStats {
     pub lost: u64,
     /// Repeated `sendSeqCount`.
     pub duplicates: u64,
+    /// Measurements whose `sendSeqCount` went backwards (dropped, never answered).
+    pub regressed: u64,
     /// The KRC's own view: answer rate, latency (s), jitter (s), miss rate, miss counter.
     pub krc_answer_rate: f32,
     pub krc_latency_s: f32,
@@ -43,6 +58,8 @@ pub struct LinkStats {
 pub struct FriRemote {
     send_seq: u16,
     last_msr_seq: Option<u16>,
+    /// The last finite joint position commanded (a NaN from the wire is never echoed).
+    last_jnt_pos: Option<[f32; JOINTS]>,
     pub stats: LinkStats,
 }
 
@@ -60,17 +77,28 @@ impl FriRemote {
         }
     }
 
-    /// Account for a received measurement (sequence gaps, duplicates, KRC statistics).
-    pub fn observe(&mut self, msr: &MsrPacket) {
+    /// Account for a received measurement (sequence gaps, duplicates, KRC statistics). A
+    /// measurement whose sequence went backwards is counted and leaves the state as it was: the
+    /// caller must not use it.
+    pub fn observe(&mut self, msr: &MsrPacket) -> SequenceStep {
         let seq = msr.head.send_seq;
         self.stats.received += 1;
-        if let Some(last) = self.last_msr_seq {
-            let step = seq.wrapping_sub(last);
-            if step == 0 {
-                self.stats.duplicates += 1;
-            } else if step < 0x8000 {
-                self.stats.lost += u64::from(step - 1);
+        let step = match self.last_msr_seq {
+            None => SequenceStep::First,
+            Some(last) => match seq.wrapping_sub(last) {
+                0 => SequenceStep::Duplicate,
+                d if d < 0x8000 => SequenceStep::Advanced { lost: d - 1 },
+                _ => SequenceStep::Regressed,
+            },
+        };
+        match step {
+            SequenceStep::Duplicate => self.stats.duplicates += 1,
+            SequenceStep::Advanced { lost } => self.stats.lost += u64::from(lost),
+            SequenceStep::Regressed => {
+                self.stats.regressed += 1;
+                return step;
             }
+            SequenceStep::First => {}
         }
         self.last_msr_seq = Some(seq);
         let s = &msr.intf.stat;
@@ -79,6 +107,7 @@ impl FriRemote {
         self.stats.krc_jitter_s = s.jitter;
         self.stats.krc_miss_rate = s.miss_rate;
         self.stats.krc_miss_counter = s.miss_counter;
+        step
     }
 
     /// The command answering `msr`. `torque` is the additional joint torque τ (Nm) the controller
@@ -100,18 +129,32 @@ impl FriRemote {
         cmd.krl = msr.krl;
         cmd.cmd.cmd_flags = flags::TORQUE_RECIPE;
         let d = &msr.data;
-        match Self::authority(msr) {
-            CommandAuthority::Mirror => {
-                for i in 0..JOINTS {
-                    cmd.cmd.jnt_pos[i] = d.cmd_jnt_pos[i] + d.cmd_jnt_pos_fri_offset[i];
+        let jnt_pos = match Self::authority(msr) {
+            CommandAuthority::Mirror => std::array::from_fn(|i| d.cmd_jnt_pos[i] + d.cmd_jnt_pos_fri_offset[i]),
+            CommandAuthority::Torque => d.msr_jnt_pos,
+        };
+        // A non-finite position from the wire is never echoed back as a set point: the last
+        // finite one goes out instead, with zero additional torque.
+        let wire_finite = jnt_pos.iter().all(|x| x.is_finite());
+        match (wire_finite, self.last_jnt_pos) {
+            (true, _) => {
+                cmd.cmd.jnt_pos = jnt_pos;
+                self.last_jnt_pos = Some(jnt_pos);
+            }
+            (false, Some(last)) => cmd.cmd.jnt_pos = last,
+            // Nothing finite seen yet: the KRC's own commanded position, where finite.
+            (false, None) => {
+                for (out, c) in cmd.cmd.jnt_pos.iter_mut().zip(d.cmd_jnt_pos) {
+                    *out = if c.is_finite() { c } else { 0.0 };
                 }
             }
-            CommandAuthority::Torque => {
-                let finite = torque.iter().all(|t| t.is_finite());
-                cmd.cmd.jnt_pos = d.msr_jnt_pos;
-                for (out, t) in cmd.cmd.add_jnt_trq.iter_mut().zip(torque) {
-                    *out = if finite { *t as f32 } else { 0.0 };
-                }
+        }
+        if Self::authority(msr) == CommandAuthority::Torque {
+            // The caller's torque is already shaped (rate-limited towards its stop reaction on a
+            // NaN state): zeroing it here would be a step.
+            let finite = torque.iter().all(|t| t.is_finite());
+            for (out, t) in cmd.cmd.add_jnt_trq.iter_mut().zip(torque) {
+                *out = if finite { *t as f32 } else { 0.0 };
             }
         }
         // Stiffness 0 in both cases: in monitor mode it prepares the bumpless switch to torque.

@@ -1,6 +1,11 @@
 //! The PC side's UDP socket: bind the FRI port, wait for a measurement (with a timeout), answer
-//! it to the address it came from (reference §1.5: the KRC is the client; the remote replies to
-//! the source of the last MSR).
+//! it to the KRC (reference §1.5: the KRC is the client; the remote replies to the source of its
+//! MSRs).
+//!
+//! **Only the KRC speaks.** The KRC's address is configured (`robot.krc_addr`) or latched at the
+//! first valid MSR and never changes afterwards. A datagram from any other address is counted
+//! (`foreign`), never decoded into a measurement and never answered: one forged MSR from another
+//! socket can neither steer the arm nor become the reply peer.
 //!
 //! The receive buffer is larger than any FRI datagram so an oversized one is seen and refused,
 //! not silently truncated to 916 bytes. After [`FriServer::bind`] nothing allocates: the
@@ -23,6 +28,8 @@ pub enum Received {
     /// A datagram that is not an FRI measurement (wrong size, id or packetSize); dropped and
     /// counted, never answered.
     Rejected(FriDecodeError),
+    /// A datagram from an address that is not the KRC's; dropped and counted, never answered.
+    Foreign(SocketAddr),
 }
 
 /// Counters of the socket layer.
@@ -34,12 +41,15 @@ pub struct ServerCounters {
     pub superseded: u64,
     pub rejected: u64,
     pub timeouts: u64,
+    /// Datagrams from an address other than the KRC's.
+    pub foreign: u64,
     pub sent: u64,
     pub send_errors: u64,
 }
 
 pub struct FriServer {
     socket: UdpSocket,
+    /// The KRC: configured, or latched at the first valid MSR.
     peer: Option<SocketAddr>,
     rx: [u8; 2048],
     tx: [u8; CMD_SIZE],
@@ -48,13 +58,14 @@ pub struct FriServer {
 
 impl FriServer {
     /// Bind `addr` (port 0: ephemeral, see [`FriServer::local_addr`]); `recv` waits at most
-    /// `timeout` for a datagram.
-    pub fn bind(addr: SocketAddr, timeout: Duration) -> io::Result<Self> {
+    /// `timeout` for a datagram. `krc`: the only address whose datagrams are read (`None`: the
+    /// source of the first valid MSR, for good).
+    pub fn bind(addr: SocketAddr, timeout: Duration, krc: Option<SocketAddr>) -> io::Result<Self> {
         let socket = UdpSocket::bind(addr)?;
         socket.set_read_timeout(Some(timeout.max(Duration::from_micros(1))))?;
         Ok(Self {
             socket,
-            peer: None,
+            peer: krc,
             rx: [0; 2048],
             tx: [0; CMD_SIZE],
             counters: ServerCounters::default(),
@@ -65,9 +76,14 @@ impl FriServer {
         self.socket.local_addr()
     }
 
-    /// The KRC's address (source of the last valid measurement).
+    /// The KRC's address (configured, or the source of the first valid measurement).
     pub fn peer(&self) -> Option<SocketAddr> {
         self.peer
+    }
+
+    /// Whether a datagram from `from` may be read: the KRC's address, or any before it is known.
+    fn is_krc(&self, from: SocketAddr) -> bool {
+        self.peer.is_none_or(|p| p == from)
     }
 
     /// Block until a datagram arrives or the timeout passes (this is the FRI clock).
@@ -78,14 +94,17 @@ impl FriServer {
     /// backlog would let the torque move several rate-limit steps between two answers it takes.
     pub fn recv(&mut self) -> io::Result<Received> {
         match self.socket.recv_from(&mut self.rx) {
+            Ok((_, from)) if !self.is_krc(from) => {
+                self.counters.foreign += 1;
+                Ok(Received::Foreign(from))
+            }
             Ok((len, from)) => match MsrPacket::decode(&self.rx[..len]) {
                 Ok(mut msr) => {
                     self.counters.received += 1;
-                    self.peer = Some(from);
-                    while let Some((newer, newer_from)) = self.try_recv_newer() {
+                    self.peer.get_or_insert(from);
+                    while let Some(newer) = self.try_recv_newer() {
                         self.counters.superseded += 1;
                         msr = newer;
-                        self.peer = Some(newer_from);
                     }
                     Ok(Received::Msr(msr))
                 }
@@ -107,9 +126,9 @@ impl FriServer {
         }
     }
 
-    /// A further valid measurement already waiting in the socket (never blocks). Anything else
-    /// waiting is left for the next [`FriServer::recv`], which rejects and counts it.
-    fn try_recv_newer(&mut self) -> Option<(MsrPacket, SocketAddr)> {
+    /// A further valid measurement from the KRC already waiting in the socket (never blocks).
+    /// Anything else waiting is left for the next [`FriServer::recv`], which counts it.
+    fn try_recv_newer(&mut self) -> Option<MsrPacket> {
         let mut peek = [0u8; 1];
         // MSG_PEEK | MSG_DONTWAIT: is a datagram waiting, and is it MSR-sized? (No allocation,
         // no blocking; the socket's timeout stays as it is.)
@@ -126,12 +145,12 @@ impl FriServer {
                 &mut addr_len,
             )
         };
-        if n != MSR_SIZE as isize {
+        if n != MSR_SIZE as isize || !self.is_krc(socket_addr(&storage)?) {
             return None;
         }
-        let (len, from) = self.socket.recv_from(&mut self.rx).ok()?;
+        let (len, _) = self.socket.recv_from(&mut self.rx).ok()?;
         match MsrPacket::decode(&self.rx[..len]) {
-            Ok(msr) => Some((msr, from)),
+            Ok(msr) => Some(msr),
             Err(_) => {
                 self.counters.rejected += 1;
                 None
@@ -139,7 +158,7 @@ impl FriServer {
         }
     }
 
-    /// Send `cmd` to the sender of the last measurement (no-op before the first one).
+    /// Send `cmd` to the KRC (no-op before its first measurement).
     pub fn reply(&mut self, cmd: &CmdPacket) -> io::Result<()> {
         let Some(peer) = self.peer else { return Ok(()) };
         cmd.encode(&mut self.tx);
@@ -153,5 +172,24 @@ impl FriServer {
                 Err(e)
             }
         }
+    }
+}
+
+/// The address in a `sockaddr_storage` filled by `recvfrom` (IPv4 or IPv6).
+fn socket_addr(storage: &libc::sockaddr_storage) -> Option<SocketAddr> {
+    match i32::from(storage.ss_family) {
+        libc::AF_INET => {
+            // SAFETY: the family says the storage holds a sockaddr_in.
+            let a = unsafe { &*(storage as *const libc::sockaddr_storage).cast::<libc::sockaddr_in>() };
+            let ip = std::net::Ipv4Addr::from(u32::from_be(a.sin_addr.s_addr));
+            Some(SocketAddr::from((ip, u16::from_be(a.sin_port))))
+        }
+        libc::AF_INET6 => {
+            // SAFETY: the family says the storage holds a sockaddr_in6.
+            let a = unsafe { &*(storage as *const libc::sockaddr_storage).cast::<libc::sockaddr_in6>() };
+            let ip = std::net::Ipv6Addr::from(a.sin6_addr.s6_addr);
+            Some(SocketAddr::from((ip, u16::from_be(a.sin6_port))))
+        }
+        _ => None,
     }
 }

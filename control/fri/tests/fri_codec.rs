@@ -48,7 +48,7 @@ fn marked_msr() -> MsrPacket {
             miss_counter: 77,
         },
     };
-    m.robot = RobotState {
+    m.robot = FriRobotState {
         power: 0x7F,
         control: 3,
         error: 0,
@@ -337,4 +337,62 @@ fn link_stats_count_gaps_duplicates_and_wrap() {
     assert_eq!(remote.stats.lost, 2, "1 and 2 missing after the wrap");
     assert_eq!(remote.stats.duplicates, 1);
     assert_eq!(remote.stats.krc_miss_counter, 77);
+}
+
+#[test]
+fn a_measurement_whose_sequence_goes_backwards_is_regressed_and_changes_nothing() {
+    use trocar_fri::remote::SequenceStep;
+    let mut remote = FriRemote::new();
+    let mut m = marked_msr();
+    let mut steps = Vec::new();
+    for seq in [100u16, 101, 90, 102, 102, 65535] {
+        m.head.send_seq = seq;
+        steps.push(remote.observe(&m));
+    }
+    assert_eq!(
+        steps,
+        [
+            SequenceStep::First,
+            SequenceStep::Advanced { lost: 0 },
+            SequenceStep::Regressed,
+            // 90 did not become the reference: 102 follows 101.
+            SequenceStep::Advanced { lost: 0 },
+            SequenceStep::Duplicate,
+            // 65535 is 103 steps behind 102 (mod 2^16): backwards.
+            SequenceStep::Regressed,
+        ]
+    );
+    assert_eq!(remote.stats.regressed, 2);
+    assert_eq!(remote.stats.lost, 0);
+}
+
+#[test]
+fn an_undefined_quality_never_allows_commanding() {
+    for wire in [4u16, 7, 0xFFFF] {
+        assert!(!FriQuality::is_defined(wire));
+        assert_eq!(FriQuality::from_wire(wire), FriQuality::Unacceptable);
+        let mut m = msr_in(FriState::Command, 0x7F, FriQuality::Perfect);
+        m.intf.quality = wire;
+        assert_eq!(FriRemote::authority(&m), CommandAuthority::Mirror, "quality {wire}");
+    }
+}
+
+#[test]
+fn a_nan_joint_position_from_the_wire_is_never_echoed() {
+    let mut remote = FriRemote::new();
+    let good = msr_in(FriState::Command, 0x7F, FriQuality::Perfect);
+    let first = remote.answer(&good, &[1.0; 7]);
+    assert!(first.cmd.add_jnt_trq.iter().all(|t| *t == 1.0));
+    let mut bad = good;
+    bad.data.msr_jnt_pos[3] = f32::NAN;
+    let cmd = remote.answer(&bad, &[1.0; 7]);
+    assert!(cmd.cmd.jnt_pos.iter().all(|x| x.is_finite()), "{:?}", cmd.cmd.jnt_pos);
+    assert_eq!(cmd.cmd.jnt_pos, first.cmd.jnt_pos, "the last finite set point goes out");
+    // The torque is the supervisor's (already ramping on a NaN state): passed on, no step.
+    assert!(cmd.cmd.add_jnt_trq.iter().all(|t| *t == 1.0));
+    let nan_torque = remote.answer(&good, &[f64::NAN; 7]);
+    assert!(
+        nan_torque.cmd.add_jnt_trq.iter().all(|t| *t == 0.0),
+        "a non-finite torque is never sent"
+    );
 }

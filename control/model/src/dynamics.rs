@@ -14,12 +14,16 @@ use nalgebra::{Cholesky, SMatrix, SVector, Vector3};
 pub struct ExternalWrench {
     /// Index of the moving joint whose body receives the wrench.
     pub body: usize,
+    /// Point of application, base frame (m).
     pub point: Vector3<f64>,
+    /// Force applied at `point`, base frame (N).
     pub force: Vector3<f64>,
+    /// Free moment added to the moment of `force` about `point`, base frame (Nm).
     pub torque: Vector3<f64>,
 }
 
 impl ExternalWrench {
+    /// A pure force `force` (N) at the base-frame point `point` (m) on body `body`, no free moment.
     pub fn force_at(body: usize, point: Vector3<f64>, force: Vector3<f64>) -> Self {
         Self {
             body,

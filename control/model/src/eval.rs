@@ -14,8 +14,11 @@ pub const MAX_DOF: usize = 12;
 /// All quantities at one state; matrices are row-major nested arrays, joints base → tip.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct EvalReport {
+    /// URDF names of the moving joints, base to tip.
     pub joint_names: Vec<String>,
+    /// Joint positions evaluated at (rad or m).
     pub q: Vec<f64>,
+    /// Joint velocities q̇ evaluated at (rad/s or m/s).
     pub qd: Vec<f64>,
     /// Tip frame pose in the base frame (4×4 homogeneous).
     pub fk_tip: Vec<Vec<f64>>,
@@ -25,10 +28,13 @@ pub struct EvalReport {
     pub jacobian_tip: Vec<Vec<f64>>,
     /// J̇q̇ of the tip (6, linear then angular).
     pub jdot_qdot_tip: Vec<f64>,
+    /// Joint-space mass matrix M(q) (n×n, CRBA).
     pub mass: Vec<Vec<f64>>,
+    /// Gravity torques g(q) (Nm or N).
     pub gravity: Vec<f64>,
     /// C(q, q̇) q̇ + g(q).
     pub nle: Vec<f64>,
+    /// Coriolis matrix C(q, q̇) (n×n), with C q̇ the Coriolis/centrifugal torques and Ṁ − 2C skew.
     pub coriolis: Vec<Vec<f64>>,
     /// Forward dynamics with τ = 0 and no external wrench.
     pub aba_zero_torque: Vec<f64>,

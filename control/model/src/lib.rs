@@ -47,11 +47,15 @@ pub use urdf::LoadOptions;
 
 /// The LWR4+ description shipped with trocar (`control/robots/lwr4plus.urdf`).
 pub const LWR4PLUS_URDF: &str = include_str!("../../robots/lwr4plus.urdf");
-/// Base link, tip frame and the swivel-angle links of the shipped LWR4+ description.
+/// Base link of the shipped LWR4+ description: its frame is the robot base frame.
 pub const LWR4PLUS_BASE: &str = "lwr_base";
+/// Tip frame of the shipped description: the tool tip, 0.22 m from the flange along its z axis.
 pub const LWR4PLUS_TIP: &str = "tool_tip";
+/// Link whose origin is the shoulder S of the swivel angle ψ.
 pub const LWR4PLUS_SHOULDER: &str = "lwr_link_2";
+/// Link whose origin is the elbow E of the swivel angle ψ.
 pub const LWR4PLUS_ELBOW: &str = "lwr_link_4";
+/// Link whose origin is the wrist centre W of the swivel angle ψ.
 pub const LWR4PLUS_WRIST: &str = "lwr_link_6";
 
 /// The shipped LWR4+ with its surgical tool, as a 7-DoF model.

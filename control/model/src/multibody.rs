@@ -45,9 +45,11 @@ pub struct Model<const N: usize> {
     pub(crate) tip: FrameId,
     /// Joint names, base to tip.
     pub joint_names: Vec<String>,
+    /// Position, velocity and effort limits of each joint, base to tip (from the URDF `<limit>`).
     pub limits: [JointLimits; N],
     /// Viscous damping (Nm·s/rad or N·s/m) and Coulomb friction (Nm or N) from the URDF.
     pub damping: SVector<f64, N>,
+    /// Coulomb friction of each joint (Nm or N), from the URDF `<dynamics friction>`.
     pub friction: SVector<f64, N>,
     /// Gravity acceleration in the base frame (default [`STANDARD_GRAVITY`]).
     pub gravity: Vector3<f64>,
@@ -84,6 +86,7 @@ impl<const N: usize> Default for Data<N> {
 }
 
 impl<const N: usize> Data<N> {
+    /// A zeroed workspace (fixed-size arrays, no heap); build one per control thread and reuse it.
     pub fn new() -> Self {
         Self::default()
     }
@@ -148,10 +151,12 @@ impl<const N: usize> Model<N> {
             .ok_or_else(|| ModelError::UnknownFrame { frame: name.into() })
     }
 
+    /// The tip frame (the loader's `tip`, e.g. the tool tip of the LWR4+).
     pub fn tip_frame(&self) -> FrameId {
         self.tip
     }
 
+    /// URDF link name of `frame`.
     pub fn frame_name(&self, frame: FrameId) -> &str {
         &self.frames[frame.0].name
     }

@@ -70,7 +70,9 @@ pub fn inertia_weighted_pinv<const M: usize, const N: usize>(
 /// `second` = N_{T,W}ᵀ for the swivel torque (001 eq. 18, with the stacked Jacobian).
 #[derive(Clone, Copy, Debug)]
 pub struct HierarchicalProjectors<const N: usize> {
+    /// N_Tᵀ = I − J_Tᵀ J̄_Tᵀ: joint torques through it leave the tip acceleration unchanged.
     pub first: SMatrix<f64, N, N>,
+    /// N_{T,W}ᵀ = I − Jᵀ J̄ᵀ with J = [J_T; J_W]: leaves both tip and wrist accelerations unchanged.
     pub second: SMatrix<f64, N, N>,
 }
 

@@ -78,8 +78,11 @@ pub struct Registration {
     pub trocar: Vector3<f64>,
     /// RMS and largest distance of the inlier lines to `trocar`, mm.
     pub residual_rms_mm: f64,
+    /// Largest distance of an inlier line to `trocar` (mm).
     pub residual_max_mm: f64,
+    /// Lines within the final outlier threshold of `trocar`, used for the solution.
     pub inliers: usize,
+    /// Lines rejected as outliers (the input lines minus `inliers`).
     pub rejected: usize,
     /// Angular spread `asin(√λ_min)` of the inliers, degrees.
     pub spread_deg: f64,
@@ -88,17 +91,42 @@ pub struct Registration {
 /// Why a line set was refused.
 #[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
 pub enum RegistrationError {
+    /// Fewer lines than `max(min_lines, 2)` to solve with, before or after outlier rejection.
     #[error("{found} shaft lines (after outlier rejection), at least {required} needed")]
-    TooFewLines { found: usize, required: usize },
+    TooFewLines {
+        /// Lines available (inliers, after rejection).
+        found: usize,
+        /// `max(min_lines, 2)`.
+        required: usize,
+    },
+    /// A line has a non-finite point or direction, or a direction of norm below 1e-12.
     #[error("shaft line {index} is not finite or has zero direction")]
-    InvalidLine { index: usize },
+    InvalidLine {
+        /// Index of the line in the input slice.
+        index: usize,
+    },
+    /// The lines are too close to parallel: their angular spread `asin(√λ_min)` is below
+    /// `min_spread_rad` (or the normal equations are singular), so the intersection is not
+    /// located along the shaft.
     #[error(
         "ill-conditioned: the shaft lines spread only {spread_deg:.2}° (need ≥ {required_deg:.2}°); \
          pivot the tool further through the incision"
     )]
-    IllConditioned { spread_deg: f64, required_deg: f64 },
+    IllConditioned {
+        /// Angular spread of the lines (degrees; 0 when the normal equations are singular).
+        spread_deg: f64,
+        /// `min_spread_rad` in degrees.
+        required_deg: f64,
+    },
+    /// The inliers' RMS distance to the solution exceeds `max_residual_m`: the lines do not
+    /// pass through one point (the trocar moved, or the tool slipped during recording).
     #[error("residual {rms_mm:.2} mm RMS exceeds {limit_mm:.2} mm: the lines do not meet in one point")]
-    ResidualTooLarge { rms_mm: f64, limit_mm: f64 },
+    ResidualTooLarge {
+        /// RMS distance of the inlier lines to the solution (mm).
+        rms_mm: f64,
+        /// `max_residual_m` in mm.
+        limit_mm: f64,
+    },
 }
 
 /// Normal equations over the lines accepted by `keep`; returns (Σ(I − ddᵀ), Σ(I − ddᵀ)a, n).

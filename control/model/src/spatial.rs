@@ -15,7 +15,9 @@ use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 /// A rigid transform: rotation `rot` then translation `trans` (`x_parent = rot · x_child + trans`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Transform {
+    /// Rotation: the child frame's axes as columns in parent coordinates.
     pub rot: Matrix3<f64>,
+    /// Position of the child frame's origin in the parent frame (m).
     pub trans: Vector3<f64>,
 }
 
@@ -26,6 +28,7 @@ impl Default for Transform {
 }
 
 impl Transform {
+    /// The identity: child and parent frames coincide.
     pub fn identity() -> Self {
         Self {
             rot: Matrix3::identity(),
@@ -33,6 +36,7 @@ impl Transform {
         }
     }
 
+    /// From a rotation and a translation (m); `rot` is taken as given (not re-orthonormalised).
     pub fn new(rot: Matrix3<f64>, trans: Vector3<f64>) -> Self {
         Self { rot, trans }
     }
@@ -54,11 +58,13 @@ impl Transform {
         }
     }
 
+    /// Map a point from child to parent coordinates: `rot · p + trans`.
     #[inline(always)]
     pub fn apply(&self, p: &Vector3<f64>) -> Vector3<f64> {
         self.rot * p + self.trans
     }
 
+    /// The parent-in-child transform: `(rotᵀ, −rotᵀ · trans)`.
     pub fn inverse(&self) -> Transform {
         let rt = self.rot.transpose();
         Transform {
@@ -133,10 +139,12 @@ pub fn rotate_symmetric(r: &Matrix3<f64>, s: &Matrix3<f64>) -> Matrix3<f64> {
 pub enum AxisKind {
     /// ±x, ±y, ±z: index and sign.
     Aligned(usize, bool),
+    /// Any other unit axis: the full Rodrigues rotation.
     General,
 }
 
 impl AxisKind {
+    /// Classify a unit axis; only exact ±eₖ (other components exactly 0) count as aligned.
     pub fn of(axis: &Vector3<f64>) -> AxisKind {
         for k in 0..3 {
             let others_zero = (0..3).filter(|&j| j != k).all(|j| axis[j] == 0.0);
@@ -182,16 +190,20 @@ pub fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
 /// Spatial motion vector (see module docs).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Motion {
+    /// Angular velocity (rad/s), base frame.
     pub w: Vector3<f64>,
+    /// Linear velocity of the body-fixed point at the base origin O (m/s), base frame.
     pub v: Vector3<f64>,
 }
 
 impl Motion {
+    /// No motion.
     pub const ZERO: Motion = Motion {
         w: Vector3::new(0.0, 0.0, 0.0),
         v: Vector3::new(0.0, 0.0, 0.0),
     };
 
+    /// From angular velocity `w` and the linear velocity `v` at the base origin.
     #[inline(always)]
     pub fn new(w: Vector3<f64>, v: Vector3<f64>) -> Self {
         Self { w, v }
@@ -215,6 +227,7 @@ impl Motion {
         }
     }
 
+    /// `s · self` (e.g. a joint's motion subspace times q̇ᵢ).
     #[inline(always)]
     pub fn scale(&self, s: f64) -> Motion {
         Motion {
@@ -223,6 +236,7 @@ impl Motion {
         }
     }
 
+    /// `self + o` (velocities add along the chain: vᵢ = vᵢ₋₁ + Sᵢ q̇ᵢ).
     #[inline(always)]
     pub fn add(&self, o: &Motion) -> Motion {
         Motion {
@@ -259,11 +273,14 @@ impl Motion {
 /// Spatial force vector (see module docs).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Force {
+    /// Moment about the base origin O (Nm), base frame.
     pub n: Vector3<f64>,
+    /// Force (N), base frame.
     pub f: Vector3<f64>,
 }
 
 impl Force {
+    /// No force.
     pub const ZERO: Force = Force {
         n: Vector3::new(0.0, 0.0, 0.0),
         f: Vector3::new(0.0, 0.0, 0.0),
@@ -278,6 +295,7 @@ impl Force {
         }
     }
 
+    /// `self + o` (wrenches on one body add).
     #[inline(always)]
     pub fn add(&self, o: &Force) -> Force {
         Force {
@@ -286,6 +304,7 @@ impl Force {
         }
     }
 
+    /// `self − o`.
     #[inline(always)]
     pub fn sub(&self, o: &Force) -> Force {
         Force {
@@ -294,6 +313,7 @@ impl Force {
         }
     }
 
+    /// From the 6-vector `(n, f)`, moment first (the output order of the 6×6 operators).
     #[inline(always)]
     pub fn from_vector(x: &Vector6<f64>) -> Force {
         Force {
@@ -307,12 +327,16 @@ impl Force {
 /// `i_o` about O. Sums of [`Inertia`] are the inertia of the rigidly joined bodies.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Inertia {
+    /// Mass (kg).
     pub m: f64,
+    /// First moment of mass `h = m · c` about O (kg·m), with `c` the centre of mass.
     pub h: Vector3<f64>,
+    /// Rotational inertia about O (kg·m²): `I_O = I_c − m [c]×²`.
     pub i_o: Matrix3<f64>,
 }
 
 impl Inertia {
+    /// No mass: the neutral element of [`Inertia::add`].
     pub const ZERO: Inertia = Inertia {
         m: 0.0,
         h: Vector3::new(0.0, 0.0, 0.0),
@@ -320,7 +344,7 @@ impl Inertia {
     };
 
     /// From mass, centre of mass `c` and rotational inertia about the centre of mass `i_c`,
-    /// all in the frame the result is expressed in (parallel-axis theorem: I_O = I_c − m [c]×²).
+    /// all in the frame the result is expressed in (parallel-axis theorem: `I_O = I_c − m [c]×²`).
     #[inline(always)]
     pub fn from_com(m: f64, c: &Vector3<f64>, i_c: &Matrix3<f64>) -> Inertia {
         let s = skew(c);
@@ -331,6 +355,7 @@ impl Inertia {
         }
     }
 
+    /// Inertia of the two bodies rigidly joined: a plain sum, both being about the same origin.
     #[inline(always)]
     pub fn add(&self, o: &Inertia) -> Inertia {
         Inertia {

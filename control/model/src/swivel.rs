@@ -15,8 +15,11 @@ use nalgebra::{SVector, Vector3};
 /// links, e.g. `lwr_link_2`, `lwr_link_4`, `lwr_link_6` for the LWR4+). B is the base origin.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SwivelFrames {
+    /// Frame whose origin is the shoulder S.
     pub shoulder: FrameId,
+    /// Frame whose origin is the elbow E.
     pub elbow: FrameId,
+    /// Frame whose origin is the wrist centre W.
     pub wrist: FrameId,
 }
 
@@ -24,12 +27,18 @@ pub struct SwivelFrames {
 /// lengths: 1 for perpendicular segments, 0 when degenerate).
 #[derive(Clone, Copy, Debug)]
 pub struct Swivel<const N: usize> {
+    /// Swivel angle ψ = atan2((n_ref × n_arm)·û, n_ref·n_arm) ∈ (−π, π] (rad).
     pub angle: f64,
+    /// ∂ψ/∂q (rad per rad or m), so ψ̇ = gradientᵀ q̇; set to 0 when both atan2 arguments vanish.
     pub gradient: SVector<f64, N>,
+    /// sin∠(BS, SW) · sin∠(SE, EW) ∈ [0, 1]: 1 for perpendicular segments, 0 when ψ is undefined.
     pub conditioning: f64,
 }
 
 impl<const N: usize> Model<N> {
+    /// Look up the shoulder, elbow and wrist frames by URDF link name (e.g.
+    /// [`LWR4PLUS_SHOULDER`](crate::LWR4PLUS_SHOULDER), [`LWR4PLUS_ELBOW`](crate::LWR4PLUS_ELBOW),
+    /// [`LWR4PLUS_WRIST`](crate::LWR4PLUS_WRIST)); fails with `UnknownFrame` for a name not in the chain.
     pub fn swivel_frames(&self, shoulder: &str, elbow: &str, wrist: &str) -> Result<SwivelFrames, super::ModelError> {
         Ok(SwivelFrames {
             shoulder: self.frame_id(shoulder)?,

@@ -190,11 +190,12 @@ fn joint_limits(joint: &urdf_rs::Joint) -> Result<JointLimits, ModelError> {
     if !continuous && lower > upper {
         return Err(bad(format!("limit lower {lower} > upper {upper}")));
     }
-    if l.velocity.is_nan() || l.velocity <= 0.0 {
-        return Err(bad(format!("limit velocity {} must be > 0", l.velocity)));
+    // An infinite limit would silently switch off the daemon's velocity or torque supervision.
+    if !l.velocity.is_finite() || l.velocity <= 0.0 {
+        return Err(bad(format!("limit velocity {} must be finite and > 0", l.velocity)));
     }
-    if l.effort.is_nan() || l.effort <= 0.0 {
-        return Err(bad(format!("limit effort {} must be > 0", l.effort)));
+    if !l.effort.is_finite() || l.effort <= 0.0 {
+        return Err(bad(format!("limit effort {} must be finite and > 0", l.effort)));
     }
     Ok(JointLimits {
         lower,

@@ -241,6 +241,22 @@ fn invalid_limits_are_refused_naming_the_joint() {
     );
     let text = error_text(&xml);
     assert!(text.contains("'j2'") && text.contains("lower 1 > upper -1"), "{text}");
+    // An infinite effort or velocity would switch that joint's supervision off: refused.
+    for (attr, field) in [(r#"velocity="inf""#, "velocity"), (r#"effort="inf""#, "effort")] {
+        let original = if field == "velocity" {
+            r#"velocity="2""#
+        } else {
+            r#"effort="50""#
+        };
+        let j2 = r#"<axis xyz="0 1 0"/>
+    <limit lower="-1" upper="1" velocity="2" effort="50"/>"#;
+        let xml = two_link_arm("revolute", "0 1 0", GOOD_INERTIAL, "").replace(j2, &j2.replace(original, attr));
+        let text = error_text(&xml);
+        assert!(
+            text.contains("'j2'") && text.contains(&format!("limit {field} inf must be finite")),
+            "{text}"
+        );
+    }
 }
 
 #[test]

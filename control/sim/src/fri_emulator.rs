@@ -40,9 +40,20 @@ pub struct Faults {
     /// No MSR for `stall_ms` starting at `stall_at_s` (time since CMD was entered).
     pub stall_at_s: Option<f64>,
     pub stall_ms: f64,
-    /// `intf.quality` = BAD for `quality_drop_s` from `quality_drop_at_s`.
+    /// `intf.quality` = `quality_drop_wire` (default 1 = BAD) for `quality_drop_s` from
+    /// `quality_drop_at_s`. UNACCEPTABLE (0) or an undefined value makes the KRC leave command
+    /// mode, as the real one does; it returns to command mode once the quality is back.
     pub quality_drop_at_s: Option<f64>,
     pub quality_drop_s: f64,
+    pub quality_drop_wire: Option<u16>,
+    /// The KRC leaves command mode for monitor mode with the drives on (a KRL `friStop`, an
+    /// operator at the KRC) at `monitor_at_s` for `monitor_s`, then re-enters command mode.
+    pub monitor_at_s: Option<f64>,
+    pub monitor_s: f64,
+    /// `desiredMsrSampleTime` sent instead of the real period (s).
+    pub sample_time_s: Option<f32>,
+    /// NaN in `msrJntPos` (A1) for one cycle at this time.
+    pub nan_at_s: Option<f64>,
     /// Send one 100-byte datagram at this time.
     pub garbage_at_s: Option<f64>,
     pub seed: u64,
@@ -83,6 +94,12 @@ pub struct EmulatorReport {
     pub stale_answers: u64,
     /// Commands with a non-finite or over-limit `addJntTrq`.
     pub bad_commands: u64,
+    /// Commands with a non-finite `jntPos` (a NaN echoed back from the wire).
+    pub non_finite_jnt_pos: u64,
+    /// Cycles the KRC spent in command mode after leaving it once (the remote commanding again).
+    pub cmd_cycles_after_fallback: u64,
+    /// max |addJntTrq| of the last command the remote sent (Nm): what stays applied when it stops.
+    pub last_command_abs_torque_nm: f64,
     pub peak_abs_torque_nm: f64,
     /// Largest |Δ addJntTrq| between consecutive commands.
     pub peak_step_nm: f64,
@@ -166,19 +183,44 @@ pub fn run_emulator(
             _ => FriQuality::Perfect,
         };
         let f = &config.faults;
+        let mut quality_wire = quality.to_wire();
         if let (Some(at), Some(t)) = (f.quality_drop_at_s, t_cmd) {
             if t >= at && t < at + f.quality_drop_s {
-                quality = FriQuality::Bad;
+                quality_wire = f.quality_drop_wire.unwrap_or(FriQuality::Bad.to_wire());
+                quality = FriQuality::from_wire(quality_wire);
             }
         }
+        // The KRC's own rule: no command mode at UNACCEPTABLE (or a quality it does not know).
+        if state == FriState::Command && quality == FriQuality::Unacceptable {
+            state = FriState::Monitor;
+            report.fallbacks_to_mon += 1;
+            hold.reset();
+            // In monitor mode the KRC applies none of the remote's torque: steps are measured
+            // from zero when command mode returns.
+            last_trq = Joints::zeros();
+        }
+        let forced_monitor = match (f.monitor_at_s, t_cmd) {
+            (Some(at), Some(t)) => t >= at && t < at + f.monitor_s,
+            _ => false,
+        };
+        if forced_monitor && state == FriState::Command {
+            state = FriState::Monitor;
+            report.fallbacks_to_mon += 1;
+            hold.reset();
+            // In monitor mode the KRC applies none of the remote's torque: steps are measured
+            // from zero when command mode returns.
+            last_trq = Joints::zeros();
+        }
         if state == FriState::Monitor
+            && !forced_monitor
             && quality == FriQuality::Perfect
             && k >= 20
             && misses_in_row == 0
             && world.time() >= config.command_after_s
         {
             state = FriState::Command;
-            cmd_since_s = Some(world.time());
+            // The time since command mode was first entered (faults are scheduled on it).
+            cmd_since_s.get_or_insert(world.time());
             hold.reset();
         }
         let stalled = match (f.stall_at_s, t_cmd) {
@@ -205,8 +247,8 @@ pub fn run_emulator(
         };
         msr.intf.timestamp = world.time() as f32;
         msr.intf.state = state.to_wire();
-        msr.intf.quality = quality.to_wire();
-        msr.intf.desired_msr_sample_time = dt as f32;
+        msr.intf.quality = quality_wire;
+        msr.intf.desired_msr_sample_time = f.sample_time_s.unwrap_or(dt as f32);
         msr.intf.desired_cmd_sample_time = dt as f32;
         msr.intf.safety_limits = 1.0;
         let answered = answered_window.iter().filter(|a| **a).count() as f32;
@@ -219,6 +261,11 @@ pub fn run_emulator(
         let d = &mut msr.data;
         d.msr_jnt_pos = f32s(&robot.q);
         d.cmd_jnt_pos = d.msr_jnt_pos;
+        if let (Some(at), Some(t)) = (f.nan_at_s, t_cmd) {
+            if t >= at && t < at + dt {
+                d.msr_jnt_pos[0] = f32::NAN;
+            }
+        }
         d.msr_jnt_trq = f32s(&robot.tau_measured);
         d.est_ext_jnt_trq = f32s(&robot.tau_ext_estimate);
         d.gravity = f32s(&robot.gravity_krc);
@@ -291,6 +338,7 @@ pub fn run_emulator(
                     state = FriState::Monitor;
                     report.fallbacks_to_mon += 1;
                     hold.reset();
+                    last_trq = Joints::zeros();
                 }
             }
         }
@@ -309,7 +357,13 @@ pub fn run_emulator(
         let tau = match (state, last_cmd) {
             (FriState::Command, Some(cmd)) => {
                 report.cmd_cycles += 1;
+                if report.fallbacks_to_mon > 0 {
+                    report.cmd_cycles_after_fallback += 1;
+                }
                 let c = &cmd.cmd;
+                if c.jnt_pos.iter().any(|x| !x.is_finite()) {
+                    report.non_finite_jnt_pos += 1;
+                }
                 let mut add = Joints::from_fn(|i, _| f64::from(c.add_jnt_trq[i]));
                 if c.cmd_flags & flags::JNTTRQ == 0 {
                     add = Joints::zeros();
@@ -357,5 +411,6 @@ pub fn run_emulator(
         let _ = CMD_SIZE;
     }
     report.rcm_error_rms_m = (rcm_sq / report.cmd_cycles.max(1) as f64).sqrt();
+    report.last_command_abs_torque_nm = last_trq.amax();
     Ok(report)
 }

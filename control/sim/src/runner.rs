@@ -103,7 +103,7 @@ fn gains_vector(scenario: &Scenario, key: &str, default: [f64; 7]) -> Result<Joi
 
 /// The controller named in `[controller]`: `joint-pd-gravity` (gains `kp`, `kd`: 7 numbers each;
 /// `add_gravity`: bool) is built here; every other name is handed to
-/// `control::controller::registry::build` with the `[controller.gains]` table. Any other
+/// `trocar_controllers::registry::build` with the `[controller.gains]` table. Any other
 /// [`Controller`] plugs in through [`run_with_controller`] without touching the simulator.
 pub fn build_controller(scenario: &Scenario) -> Result<Box<dyn Controller>, ScenarioError> {
     let spec = &scenario.spec.controller;
@@ -141,21 +141,14 @@ pub fn build_controller(scenario: &Scenario) -> Result<Box<dyn Controller>, Scen
                 add_gravity,
             )))
         }
-        // Every other name goes to the controller layer's registry (`control::controller`).
+        // Every other name goes to the controller layer's registry (`trocar_controllers`).
         other => {
             let gains = (!spec.gains.is_empty()).then_some(&spec.gains);
             trocar_controllers::registry::build(other, gains, scenario.nominal.clone())
                 .map(|c| -> Box<dyn Controller> { c })
-                .map_err(|e| {
-                    use trocar_controllers::gains::GainsError;
-                    let field = match &e {
-                        GainsError::UnknownController(_) => "controller.name".to_string(),
-                        GainsError::Invalid { field, .. } => format!("controller.gains.{field}"),
-                        GainsError::Parse(_) => "controller.gains".to_string(),
-                    };
-                    let text = e.to_string();
-                    let message = text.strip_prefix(&format!("{field}: ")).unwrap_or(&text).to_string();
-                    ScenarioError { field, message }
+                .map_err(|e| ScenarioError {
+                    field: format!("controller.{}", e.field()),
+                    message: e.rule(),
                 })
         }
     }

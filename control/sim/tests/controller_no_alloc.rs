@@ -6,7 +6,7 @@ mod counting_alloc;
 
 use counting_alloc::allocations;
 use std::path::Path;
-use trocar_controllers::registry::{self, CONTROLLERS};
+use trocar_controllers::ControllerName;
 use trocar_sim::{Scenario, World};
 
 #[test]
@@ -14,8 +14,8 @@ fn every_controller_step_allocates_nothing() {
     counting_alloc::assert_counter_sees_allocations();
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/goals.toml");
     let scenario = Scenario::from_file(&path).unwrap();
-    for (name, _) in CONTROLLERS {
-        let mut controller = registry::build(name, None, scenario.nominal.clone()).unwrap();
+    for name in ControllerName::all() {
+        let mut controller = name.build(None, scenario.nominal.clone()).unwrap();
         let mut world = World::new(&scenario).unwrap();
         controller.reset();
         let mut cycle = |world: &mut World| {

@@ -50,11 +50,29 @@ pub struct SimRobotArgs {
     pub stall_at_s: Option<f64>,
     #[arg(long, default_value_t = 20.0)]
     pub stall_ms: f64,
-    /// Fault injection: quality BAD from this time after command mode began (s).
+    /// Fault injection: quality BAD (or `--quality-drop-wire`) from this time after command
+    /// mode began (s), for `--quality-drop-s`.
     #[arg(long)]
     pub quality_drop_at_s: Option<f64>,
     #[arg(long, default_value_t = 0.5)]
     pub quality_drop_s: f64,
+    /// The `intf.quality` wire value of the drop: 0 UNACCEPTABLE (the KRC leaves command mode),
+    /// 1 BAD, 2 OK, or an undefined value such as 7.
+    #[arg(long)]
+    pub quality_drop_wire: Option<u16>,
+    /// Fault injection: the KRC falls back to monitor mode with the drives on at this time after
+    /// command mode began (s), for `--monitor-s`, then re-enters command mode.
+    #[arg(long)]
+    pub monitor_at_s: Option<f64>,
+    #[arg(long, default_value_t = 0.5)]
+    pub monitor_s: f64,
+    /// Fault injection: send this `desiredMsrSampleTime` (s) instead of the real period.
+    #[arg(long)]
+    pub sample_time_s: Option<f32>,
+    /// Fault injection: NaN in `msrJntPos` (A1) for one cycle at this time after command mode
+    /// began (s).
+    #[arg(long)]
+    pub nan_at_s: Option<f64>,
     /// Fault injection: one 100-byte datagram at this time after command mode began (s).
     #[arg(long)]
     pub garbage_at_s: Option<f64>,
@@ -144,6 +162,11 @@ pub fn run(args: SimRobotArgs) -> Result<()> {
             stall_ms: args.stall_ms,
             quality_drop_at_s: args.quality_drop_at_s,
             quality_drop_s: args.quality_drop_s,
+            quality_drop_wire: args.quality_drop_wire,
+            monitor_at_s: args.monitor_at_s,
+            monitor_s: args.monitor_s,
+            sample_time_s: args.sample_time_s,
+            nan_at_s: args.nan_at_s,
             garbage_at_s: args.garbage_at_s,
             seed: args.seed,
         },

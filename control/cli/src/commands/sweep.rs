@@ -35,7 +35,7 @@ pub struct SweepArgs {
     /// Situations per job of a plan.
     #[arg(long, default_value_t = 10)]
     pub situations_per_job: u64,
-    /// Run one job of this plan (with --index), writing OUT/job-<index>.json.
+    /// Run one job of this plan (with --index), writing `OUT/job-<index>.json`.
     #[arg(long)]
     pub job: Option<PathBuf>,
     #[arg(long)]
