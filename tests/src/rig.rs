@@ -13,10 +13,6 @@
 //!   starting at the tip of the arm's initial pose: the operator starts on the path.
 
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
-use trocar_vision::board::BoardSpec;
-use trocar_vision::config::{SourceConfig, VisionConfig};
-use trocar_vision::paths::{PathShape, TaskPathSpec};
-use trocar_vision::world::WorldConfig;
 
 /// The board's layout (what vision's `[board]` says).
 #[derive(Clone, Copy, Debug)]
@@ -92,74 +88,8 @@ impl Rig {
         }
     }
 
-    /// The `trocar-vision run` config for this rig, as vision's own typed config (paths relative
-    /// to the config's folder).
-    pub fn vision_config(
-        &self,
-        transport_file: &str,
-        world_prefix: &str,
-        fps: f64,
-        path: &PathSpec,
-        strip_every_s: f64,
-    ) -> VisionConfig {
-        let m = self.t_base_cam.to_homogeneous();
-        let q = self.r_base_board;
-        let b = &self.board;
-        let SourceConfig::Synthetic {
-            rest,
-            breathing,
-            effects,
-            frames,
-            ..
-        } = SourceConfig::synthetic()
-        else {
-            unreachable!("SourceConfig::synthetic is the synthetic source")
-        };
-        let source = SourceConfig::Synthetic {
-            fps,
-            frames,
-            rest,
-            breathing,
-            effects,
-            supersample: 2,
-            realtime: true,
-            world: Some(WorldConfig {
-                iox_prefix: world_prefix.into(),
-                board_rotation_xyzw: [q.i, q.j, q.k, q.w],
-                wait_s: 20.0,
-            }),
-        };
-        let board = BoardSpec::Grid {
-            dictionary: "DICT_5X5_100".into(),
-            markers_x: b.markers_x,
-            markers_y: b.markers_y,
-            marker_length_m: b.marker_length_m,
-            separation_m: b.separation_m,
-            first_id: 0,
-            margin_m: 0.01,
-        };
-        let mut cfg = VisionConfig::new("camera.yaml".into(), source, board);
-        cfg.transport = Some(transport_file.into());
-        cfg.path_republish_mm = 0.1;
-        cfg.trocar.offset_board_m = Some(self.trocar_in_board.coords.into());
-        cfg.camera_pose.matrix = Some(std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)])));
-        cfg.paths.push(TaskPathSpec {
-            name: path.name().into(),
-            shape: path.shape(),
-            origin_m: self.path_origin_board.coords.into(),
-            u_axis: self.path_u_board.into(),
-            v_axis: self.path_v_board.into(),
-            ..TaskPathSpec::new(path.name(), path.shape())
-        });
-        cfg.overlay.window = "off".into();
-        cfg.overlay.video = Some("overlay.avi".into());
-        cfg.overlay.strip = Some("frame_strip.png".into());
-        cfg.overlay.strip_frames = 6;
-        cfg.overlay.strip_every_s = strip_every_s;
-        cfg
-    }
-
-    /// [`Self::vision_config`] as the TOML file `trocar-vision run --config` reads.
+    /// The `trocar-vision run` config for this rig (paths relative to the config's folder).
+    #[allow(clippy::too_many_arguments)]
     pub fn vision_toml(
         &self,
         transport_file: &str,
@@ -168,9 +98,82 @@ impl Rig {
         path: &PathSpec,
         strip_every_s: f64,
     ) -> String {
-        self.vision_config(transport_file, world_prefix, fps, path, strip_every_s)
-            .to_toml("Written by `trocar-demo`: the simulated camera of the pipeline (tests/src/rig.rs).")
-            .unwrap_or_else(|e| panic!("the rig's vision config is invalid: {e}"))
+        let m = self.t_base_cam.to_homogeneous();
+        let row = |i: usize| {
+            format!(
+                "[{:.12}, {:.12}, {:.12}, {:.12}]",
+                m[(i, 0)],
+                m[(i, 1)],
+                m[(i, 2)],
+                m[(i, 3)]
+            )
+        };
+        let q = self.r_base_board;
+        let v = |p: &Vector3<f64>| format!("[{:.9}, {:.9}, {:.9}]", p.x, p.y, p.z);
+        let b = &self.board;
+        format!(
+            r#"# Written by `trocar-demo`: the simulated camera of the pipeline (tests/src/rig.rs).
+intrinsics = "camera.yaml"
+transport = "{transport_file}"
+path_republish_mm = 0.1
+
+[source]
+kind = "synthetic"
+fps = {fps}
+supersample = 2
+
+[source.world]
+iox_prefix = "{world_prefix}"
+board_rotation_xyzw = [{qx:.12}, {qy:.12}, {qz:.12}, {qw:.12}]
+wait_s = 20.0
+
+[board]
+kind = "grid"
+dictionary = "DICT_5X5_100"
+markers_x = {mx}
+markers_y = {my}
+marker_length_m = {ml}
+separation_m = {sep}
+
+[trocar]
+offset_board_m = {trocar}
+
+[camera_pose]
+matrix = [{r0}, {r1}, {r2}, {r3}]
+
+[[paths]]
+name = "{name}"
+{shape}
+origin_m = {origin}
+u_axis = {u}
+v_axis = {vv}
+
+[overlay]
+window = "off"
+video = "overlay.avi"
+strip = "frame_strip.png"
+strip_frames = 6
+strip_every_s = {strip_every_s}
+"#,
+            qx = q.i,
+            qy = q.j,
+            qz = q.k,
+            qw = q.w,
+            mx = b.markers_x,
+            my = b.markers_y,
+            ml = b.marker_length_m,
+            sep = b.separation_m,
+            trocar = v(&self.trocar_in_board.coords),
+            r0 = row(0),
+            r1 = row(1),
+            r2 = row(2),
+            r3 = row(3),
+            name = path.name(),
+            shape = path.toml(),
+            origin = v(&self.path_origin_board.coords),
+            u = v(&self.path_u_board),
+            vv = v(&self.path_v_board),
+        )
     }
 }
 
@@ -193,22 +196,12 @@ impl PathSpec {
         }
     }
 
-    /// The shape in vision's `[[paths]]` (vision/src/paths.rs).
-    fn shape(&self) -> PathShape {
+    /// The shape's keys in vision's `[[paths]]` (vision/src/paths.rs).
+    fn toml(&self) -> &'static str {
         match self {
-            PathSpec::HalfEllipse => PathShape::HalfEllipse {
-                width_m: 0.06,
-                height_m: 0.03,
-            },
-            PathSpec::Sine => PathShape::Sine {
-                length_m: 0.06,
-                amplitude_m: 0.015,
-                periods: 1.5,
-            },
-            PathSpec::Triangle => PathShape::Triangle {
-                base_m: 0.06,
-                height_m: 0.03,
-            },
+            PathSpec::HalfEllipse => "shape = \"half_ellipse\"\nwidth_m = 0.06\nheight_m = 0.03",
+            PathSpec::Sine => "shape = \"sine\"\nlength_m = 0.06\namplitude_m = 0.015\nperiods = 1.5",
+            PathSpec::Triangle => "shape = \"triangle\"\nbase_m = 0.06\nheight_m = 0.03",
         }
     }
 }
@@ -240,34 +233,5 @@ mod tests {
         // The path axes are horizontal in the base frame.
         assert!((rig.r_base_board * rig.path_u_board - Vector3::x()).norm() < 1e-12);
         assert!((rig.r_base_board * rig.path_v_board - Vector3::y()).norm() < 1e-12);
-    }
-
-    #[test]
-    fn the_written_vision_config_loads_back_as_the_rig() {
-        let rig = Rig::new(
-            Vector3::new(-0.23, 0.49, 0.31),
-            Vector3::new(-0.24, 0.47, 0.21),
-            0.5,
-            15.0,
-        );
-        for path in [PathSpec::HalfEllipse, PathSpec::Sine, PathSpec::Triangle] {
-            let text = rig.vision_toml("transport.toml", "demo-world", 30.0, &path, 2.0);
-            assert!(text.starts_with("# Written by `trocar-demo`"), "{text}");
-            let cfg = VisionConfig::from_toml(&text).unwrap_or_else(|e| panic!("{e}\n{text}"));
-            assert_eq!(cfg, rig.vision_config("transport.toml", "demo-world", 30.0, &path, 2.0));
-            // What vision will compute from it is the rig's frame chain.
-            let t_base_cam = cfg.camera_pose.isometry().unwrap();
-            assert!((t_base_cam.to_homogeneous() - rig.t_base_cam.to_homogeneous()).norm() < 1e-9);
-            let SourceConfig::Synthetic {
-                world: Some(w), fps, ..
-            } = &cfg.source
-            else {
-                panic!("{:?}", cfg.source)
-            };
-            assert_eq!((w.iox_prefix.as_str(), *fps), ("demo-world", 30.0));
-            assert!(w.board_rotation().unwrap().angle_to(&rig.r_base_board) < 1e-9);
-            assert_eq!(cfg.paths[0].name, path.name());
-            assert_eq!(cfg.trocar.offset_board_m, Some(rig.trocar_in_board.coords.into()));
-        }
     }
 }

@@ -1,4 +1,4 @@
-//! ms per frame for detect + pose (+ dense refinement) + filter + overlay, single thread, ArUco3 on/off, at
+//! ms per frame for detect + pose + filter + overlay, single thread, ArUco3 on/off, at
 //! 1280 × 720 and 1920 × 1080. `cargo bench -p trocar-vision --bench pipeline`.
 
 use std::time::Instant;
@@ -12,7 +12,6 @@ use trocar_vision::overlay::{DrawPath, Hud, Overlay};
 use trocar_vision::paths::paper_paths;
 use trocar_vision::phantom::Breathing;
 use trocar_vision::pose::PoseConfig;
-use trocar_vision::refine::RefineConfig;
 use trocar_vision::render::{Effects, Renderer};
 use trocar_vision::service::Pipeline;
 use trocar_vision::trocar::FrameChain;
@@ -24,8 +23,8 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(300);
-    println!("| image | ArUco3 | dense refinement | frames | p50 ms | p99 ms | fps at p50 |");
-    println!("|---|---|---|---|---|---|---|");
+    println!("| image | ArUco3 | frames | p50 ms | p99 ms | fps at p50 |");
+    println!("|---|---|---|---|---|---|");
     for (name, intr) in [("1280x720", camera_720p()), ("1920x1080", camera_1080p())] {
         let renderer = Renderer::new(intr.clone(), board.texture(None).unwrap(), 2);
         let rest = View::new(0.45, 25.0, 30.0).pose(&board);
@@ -50,7 +49,7 @@ fn main() {
             .iter()
             .map(|p| DrawPath::from_spec(p).unwrap())
             .collect();
-        for (aruco3, refine) in [(false, false), (false, true), (true, true)] {
+        for aruco3 in [false, true] {
             let det = Detector::new(
                 board.clone(),
                 DetectorConfig {
@@ -66,11 +65,7 @@ fn main() {
                 PoseConfig::default(),
                 chain,
                 TrocarFilter::new(FilterConfig::default()),
-            )
-            .with_refine(RefineConfig {
-                enabled: refine,
-                ..RefineConfig::default()
-            });
+            );
             let overlay = Overlay::new(intr.clone(), paths.clone(), 300);
             let mut ms = Vec::with_capacity(reps);
             let mut lost = 0;
@@ -93,9 +88,8 @@ fn main() {
             }
             let p50 = percentile(&ms, 50.0);
             println!(
-                "| {name} | {} | {} | {reps} (not tracking: {lost}) | {p50:.2} | {:.2} | {:.0} |",
+                "| {name} | {} | {reps} (not tracking: {lost}) | {p50:.2} | {:.2} | {:.0} |",
                 if aruco3 { "on" } else { "off" },
-                if refine { "on" } else { "off" },
                 percentile(&ms, 99.0),
                 1e3 / p50
             );

@@ -60,14 +60,7 @@ pub enum BoardError {
     #[error("board file {path}: {reason}")]
     File { path: String, reason: String },
     #[error("board: OpenCV: {0}")]
-    OpenCv(String),
-}
-
-// The OpenCV message only (not a `source`): anyhow's `{:#}` would otherwise print it twice.
-impl From<opencv::Error> for BoardError {
-    fn from(e: opencv::Error) -> Self {
-        BoardError::OpenCv(e.message)
-    }
+    OpenCv(#[from] opencv::Error),
 }
 
 /// The names OpenCV 4.6 knows (`cv::aruco::PREDEFINED_DICTIONARY_NAME`), in enum order.

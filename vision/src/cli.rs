@@ -40,15 +40,15 @@ pub enum Command {
         board: PathBuf,
         #[arg(long)]
         intrinsics: PathBuf,
-        /// Trocar offset in the board frame, m, "x,y,z" or "x y z" (default: 4 cm below the board).
-        #[arg(long, num_args = 1..=3, allow_negative_numbers = true, value_name = "X,Y,Z")]
-        trocar: Option<Vec<String>>,
+        /// Trocar offset in the board frame, m, "x,y,z" (default: 4 cm below the board).
+        #[arg(long, value_delimiter = ',', num_args = 3)]
+        trocar: Option<Vec<f64>>,
         #[arg(long)]
         json: bool,
         /// Use the ArUco3 fast path.
         #[arg(long)]
         aruco3: bool,
-        /// Images (at least one).
+        #[arg(required = true)]
         images: Vec<PathBuf>,
     },
     /// Render a synthetic data set with ground truth.
@@ -152,37 +152,6 @@ pub fn detect_images(
     Ok(out)
 }
 
-/// `--trocar` words ("x,y,z" or "x y z") → the board-frame point and the words that are not
-/// part of it (`--trocar 0,0,0.1 a.png`: clap hands the image to `--trocar`; it is an image).
-pub fn split_trocar(words: &[String]) -> anyhow::Result<(Point3<f64>, Vec<PathBuf>)> {
-    let mut values = Vec::new();
-    let mut rest = Vec::new();
-    for w in words {
-        let parts: Vec<&str> = w.split(',').filter(|p| !p.trim().is_empty()).collect();
-        let numbers: Result<Vec<f64>, _> = parts.iter().map(|p| p.trim().parse::<f64>()).collect();
-        match numbers {
-            Ok(n) if values.len() < 3 && rest.is_empty() => values.extend(n),
-            _ if values.len() == 3 => rest.push(PathBuf::from(w)),
-            _ => anyhow::bail!("--trocar: `{w}` is not a number; needs 3 values x,y,z (m, board frame)"),
-        }
-    }
-    Ok((trocar_point(&values)?, rest))
-}
-
-/// The three `--trocar` values → the board-frame point; the rule is in the error.
-pub fn trocar_point(v: &[f64]) -> anyhow::Result<Point3<f64>> {
-    if v.len() != 3 {
-        anyhow::bail!(
-            "--trocar: needs 3 values x,y,z (m, board frame), got {}: {v:?}",
-            v.len()
-        );
-    }
-    if !v.iter().all(|x| x.is_finite() && x.abs() < 2.0) {
-        anyhow::bail!("--trocar: values must be finite and within ±2 m, got {v:?}");
-    }
-    Ok(Point3::new(v[0], v[1], v[2]))
-}
-
 /// Runs the CLI; returns the process exit code.
 pub fn main_with(cli: Cli) -> anyhow::Result<i32> {
     match cli.command {
@@ -213,18 +182,7 @@ pub fn main_with(cli: Cli) -> anyhow::Result<i32> {
             aruco3,
             images,
         } => {
-            let mut images = images;
-            let trocar = match trocar {
-                Some(words) => {
-                    let (p, rest) = split_trocar(&words)?;
-                    images.splice(0..0, rest);
-                    Some(p)
-                }
-                None => None,
-            };
-            if images.is_empty() {
-                anyhow::bail!("detect: no IMAGE given (at least one image file is required)");
-            }
+            let trocar = trocar.map(|v| Point3::new(v[0], v[1], v[2]));
             let reports = detect_images(&board, &intrinsics, trocar, aruco3, &images)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&reports)?);

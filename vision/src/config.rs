@@ -47,7 +47,6 @@ use crate::filter::FilterConfig;
 use crate::paths::{PathShape, TaskPathSpec};
 use crate::phantom::Breathing;
 use crate::pose::PoseConfig;
-use crate::refine::RefineConfig;
 use crate::render::Effects;
 use crate::world::WorldConfig;
 
@@ -101,22 +100,6 @@ pub enum SourceConfig {
         #[serde(default)]
         world: Option<WorldConfig>,
     },
-}
-
-impl SourceConfig {
-    /// The synthetic source with every field at its TOML default (`kind = "synthetic"` alone).
-    pub fn synthetic() -> Self {
-        SourceConfig::Synthetic {
-            fps: default_fps(),
-            frames: 0,
-            rest: default_rest(),
-            breathing: Breathing::default(),
-            effects: Effects::default(),
-            supersample: default_supersample(),
-            realtime: true,
-            world: None,
-        }
-    }
 }
 
 fn default_fps() -> f64 {
@@ -250,8 +233,6 @@ pub struct VisionConfig {
     #[serde(default)]
     pub pose: PoseConfig,
     #[serde(default)]
-    pub refine: RefineConfig,
-    #[serde(default)]
     pub filter: FilterConfig,
     #[serde(default)]
     pub paths: Vec<TaskPathSpec>,
@@ -273,53 +254,6 @@ impl VisionConfig {
         let base = path.parent().unwrap_or(Path::new("."));
         cfg.resolve_paths(base);
         Ok(cfg)
-    }
-
-    /// A config with the given required parts and every other field at its TOML default.
-    pub fn new(intrinsics: PathBuf, source: SourceConfig, board: BoardSpec) -> Self {
-        VisionConfig {
-            intrinsics,
-            path_republish_mm: default_path_republish_mm(),
-            transport: None,
-            source,
-            board,
-            trocar: TrocarConfig::default(),
-            camera_pose: CameraPoseConfig::default(),
-            detector: DetectorConfig::default(),
-            pose: PoseConfig::default(),
-            refine: RefineConfig::default(),
-            filter: FilterConfig::default(),
-            paths: Vec::new(),
-            overlay: OverlayConfig::default(),
-        }
-    }
-
-    /// Validates and writes TOML that [`Self::from_toml`] reads back to an equal config;
-    /// `header` lines are written first as `# ` comments.
-    pub fn to_toml(&self, header: &str) -> Result<String, String> {
-        self.validate()?;
-        let body = toml::to_string(self).map_err(|e| format!("config: cannot write TOML: {e}"))?;
-        let mut out = String::new();
-        for line in header.lines() {
-            out.push_str("# ");
-            out.push_str(line);
-            out.push('\n');
-        }
-        out.push_str(&body);
-        Ok(out)
-    }
-
-    /// [`Self::to_toml`] into `path`.
-    pub fn write(&self, path: &Path, header: &str) -> Result<(), ConfigError> {
-        let p = path.display().to_string();
-        let text = self.to_toml(header).map_err(|reason| ConfigError {
-            path: p.clone(),
-            reason,
-        })?;
-        std::fs::write(path, text).map_err(|e| ConfigError {
-            path: p,
-            reason: format!("cannot write: {e}"),
-        })
     }
 
     /// Parses and validates; the error names the field.
@@ -364,7 +298,6 @@ impl VisionConfig {
         self.board.validate().map_err(|e| e.to_string())?;
         self.detector.validate()?;
         self.pose.validate()?;
-        self.refine.validate()?;
         self.filter.validate()?;
         self.camera_pose.isometry()?;
         if let Some(o) = self.trocar.offset_board_m {
@@ -478,134 +411,6 @@ separation_m = 0.006
         ))
         .unwrap_err();
         assert!(e.contains("source.world.wait_s: must be > 0"), "{e}");
-    }
-
-    /// Every section away from its default, every path shape, world and effects set.
-    fn everything() -> VisionConfig {
-        let mut c = VisionConfig::new(
-            "cam.yaml".into(),
-            SourceConfig::Synthetic {
-                fps: 60.0,
-                frames: 12,
-                rest: View::new(0.35, 12.5, 40.0),
-                breathing: Breathing {
-                    frequency_hz: 0.3,
-                    amplitude_m: [0.001, 0.0, -0.004],
-                    profile: crate::phantom::Profile::Lujan { n: 3 },
-                },
-                effects: Effects {
-                    gain: 0.9,
-                    noise_sigma: 1.5,
-                    blur_sigma_px: 0.7,
-                    occluders: vec![crate::render::Occluder {
-                        polygon_px: vec![[1.0, 2.0], [30.5, 2.0], [30.5, 40.25]],
-                        value: 40,
-                    }],
-                    ..Effects::default()
-                },
-                supersample: 3,
-                realtime: false,
-                world: Some(WorldConfig {
-                    iox_prefix: "w".into(),
-                    board_rotation_xyzw: [0.0, 0.0, 0.0, 1.0],
-                    wait_s: 2.5,
-                }),
-            },
-            BoardSpec::Charuco {
-                dictionary: "DICT_4X4_50".into(),
-                squares_x: 5,
-                squares_y: 7,
-                square_length_m: 0.03,
-                marker_length_m: 0.022,
-                margin_m: 0.005,
-                allow_even_rows: false,
-            },
-        );
-        c.transport = Some("transport.toml".into());
-        c.path_republish_mm = 0.1;
-        c.trocar.offset_board_m = Some([0.087, 0.286, -0.001]);
-        c.camera_pose.matrix = Some([
-            [1.0, 0.0, 0.0, 0.6],
-            [0.0, -1.0, 0.0, 0.1],
-            [0.0, 0.0, -1.0, 1.0],
-            [0.0, 0.0, 0.0, 1.0],
-        ]);
-        c.detector.aruco3 = true;
-        c.pose.min_markers = 4;
-        c.refine.window_px = 2.5;
-        c.filter.process_noise *= 2.0;
-        c.overlay.window = "off".into();
-        c.overlay.strip = Some("strip.png".into());
-        c.overlay.strip_every_s = 1.5;
-        let shapes = [
-            PathShape::HalfEllipse {
-                width_m: 0.06,
-                height_m: 0.03,
-            },
-            PathShape::Sine {
-                length_m: 0.06,
-                amplitude_m: 0.015,
-                periods: 1.5,
-            },
-            PathShape::Triangle {
-                base_m: 0.06,
-                height_m: 0.03,
-            },
-            PathShape::Polyline { file: "p.csv".into() },
-        ];
-        for (i, shape) in shapes.into_iter().enumerate() {
-            c.paths.push(TaskPathSpec {
-                name: format!("p{i}"),
-                shape,
-                origin_m: [0.01 * i as f64, 0.1, 0.0],
-                u_axis: [1.0, 0.0, 0.0],
-                v_axis: [0.0, -1.0, 0.0],
-                samples: 40,
-                colour: [0, 200, 255],
-            });
-        }
-        c
-    }
-
-    #[test]
-    fn serialized_config_loads_back_equal_and_is_readable() {
-        for c in [everything(), VisionConfig::from_toml(BASE).unwrap()] {
-            let text = c.to_toml("written by a test\nsecond line").unwrap();
-            assert!(text.starts_with("# written by a test\n# second line\n"), "{text}");
-            let back = VisionConfig::from_toml(&text).unwrap_or_else(|e| panic!("{e}\n{text}"));
-            assert_eq!(back, c, "{text}");
-            // One key per line, tables by name: the file stays hand-editable.
-            assert!(text.contains("\n[board]\n") && text.contains("\nkind = "), "{text}");
-        }
-        let text = everything().to_toml("").unwrap();
-        assert!(text.contains("[source.world]") && text.contains("[[paths]]"), "{text}");
-        // Through a file, with load's path resolution.
-        let dir = std::env::temp_dir().join(format!("trocar-vision-config-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let file = dir.join("vision.toml");
-        everything().write(&file, "h").unwrap();
-        let loaded = VisionConfig::load(&file).unwrap();
-        assert_eq!(loaded.intrinsics, dir.join("cam.yaml"));
-        std::fs::remove_dir_all(&dir).unwrap();
-    }
-
-    #[test]
-    fn an_invalid_config_is_not_written_and_the_error_names_the_field() {
-        let mut c = everything();
-        c.overlay.strip_frames = 0;
-        let e = c.to_toml("").unwrap_err();
-        assert!(e.contains("overlay.strip_frames"), "{e}");
-        let mut c = everything();
-        c.trocar.offset_board_m = Some([f64::NAN, 0.0, 0.0]);
-        let e = c.to_toml("").unwrap_err();
-        assert!(e.contains("trocar.offset_board_m"), "{e}");
-    }
-
-    #[test]
-    fn the_constructors_equal_the_toml_defaults() {
-        let parsed = VisionConfig::from_toml(BASE).unwrap();
-        let built = VisionConfig::new("cam.yaml".into(), SourceConfig::synthetic(), BoardSpec::default_grid());
-        assert_eq!(built, parsed);
     }
 
     #[test]

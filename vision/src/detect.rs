@@ -110,14 +110,7 @@ pub enum DetectError {
     #[error("image has unsupported type {0} (need 8-bit grey or BGR)")]
     UnsupportedImage(i32),
     #[error("detector: OpenCV: {0}")]
-    OpenCv(String),
-}
-
-// The OpenCV message only (not a `source`): anyhow's `{:#}` would otherwise print it twice.
-impl From<opencv::Error> for DetectError {
-    fn from(e: opencv::Error) -> Self {
-        DetectError::OpenCv(e.message)
-    }
+    OpenCv(#[from] opencv::Error),
 }
 
 /// Markers (and ChArUco corners) found in one image.
@@ -169,16 +162,6 @@ impl Detector {
             params,
             grey: Mat::default(),
         })
-    }
-
-    /// The grey image `detect` worked on for `image` (the image itself when already grey, else
-    /// the converted copy from the last `detect`).
-    pub fn grey<'a>(&'a self, image: &'a Mat) -> &'a Mat {
-        if image.typ() == opencv::core::CV_8UC1 {
-            image
-        } else {
-            &self.grey
-        }
     }
 
     pub fn board(&self) -> &Board {

@@ -17,10 +17,8 @@ use serde::Deserialize;
 /// Why a camera file could not be used. Each variant names the file and, where known, the field.
 #[derive(Debug, thiserror::Error)]
 pub enum IntrinsicsError {
-    // The OS error is in the message, so it is not also a `source` (anyhow's `{:#}` would print
-    // it twice).
-    #[error("intrinsics file {path}: cannot read: {reason}")]
-    Io { path: String, reason: String },
+    #[error("intrinsics file {path}: cannot read: {source}")]
+    Io { path: String, source: std::io::Error },
     #[error("intrinsics file {path}: not a ROS camera_info or OpenCV FileStorage YAML: {reason}")]
     Format { path: String, reason: String },
     #[error("intrinsics file {path}: field `{field}`: {reason}")]
@@ -152,9 +150,9 @@ impl Intrinsics {
     /// `image_height`).
     pub fn load(path: &Path) -> Result<Self, IntrinsicsError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| IntrinsicsError::Io {
+        let text = std::fs::read_to_string(path).map_err(|source| IntrinsicsError::Io {
             path: p.clone(),
-            reason: e.to_string(),
+            source,
         })?;
         Self::parse(&text, &p)
     }

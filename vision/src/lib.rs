@@ -4,14 +4,13 @@
 //!
 //! One concept per module, in pipeline order:
 //! [`source`] (camera, video, folder, synthetic) → [`detect`] (markers) → [`pose`] (T_cam_board)
-//! → [`refine`] (dense edge alignment) → [`trocar`] (base ← cam ← board ← trocar) → [`filter`] (CV Kalman, gating) → [`overlay`]
+//! → [`trocar`] (base ← cam ← board ← trocar) → [`filter`] (CV Kalman, gating) → [`overlay`]
 //! (AR drawing; [`strip`], the frame strip for reports) and [`service`] (publishing; [`stats`],
 //! the run statistics). Around them: [`board`] (board definitions and the 4.6 frame
 //! convention), [`intrinsics`] (camera model, camera_info / FileStorage YAML), [`paths`] (task
 //! paths in the board frame), [`render`] (exact supersampled synthetic camera), [`phantom`]
 //! (breathing motion), [`world`] (the synthetic camera following a simulated world),
-//! [`dataset`] (rendered image sets with ground truth), [`sweep`] (OpenCV's own pipeline and
-//! occluders for the side-by-side benches), [`config`] (TOML), [`cli`].
+//! [`dataset`] (rendered image sets with ground truth), [`config`] (TOML), [`cli`].
 
 pub mod board;
 pub mod cli;
@@ -24,13 +23,11 @@ pub mod overlay;
 pub mod paths;
 pub mod phantom;
 pub mod pose;
-pub mod refine;
 pub mod render;
 pub mod service;
 pub mod source;
 pub mod stats;
 pub mod strip;
-pub mod sweep;
 pub mod trocar;
 pub mod world;
 

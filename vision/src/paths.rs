@@ -78,19 +78,6 @@ pub enum PathError {
 }
 
 impl TaskPathSpec {
-    /// A path with every optional field at its TOML default.
-    pub fn new(name: &str, shape: PathShape) -> Self {
-        TaskPathSpec {
-            name: name.into(),
-            shape,
-            origin_m: [0.0; 3],
-            u_axis: default_u(),
-            v_axis: default_v(),
-            samples: default_samples(),
-            colour: default_colour(),
-        }
-    }
-
     /// The path's points in the board frame.
     pub fn points_board(&self) -> Result<Vec<Point3<f64>>, PathError> {
         let field = |field, reason: &str| PathError::Field {

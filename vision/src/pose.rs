@@ -145,61 +145,23 @@ pub fn correspondences(det: &Detection, board: &Board, cfg: &PoseConfig) -> (Vec
 }
 
 /// Estimates T_cam_board; see the module doc for method and rejections.
-///
-/// Marker outliers: when the RMS reprojection error is above the limit and the points are marker
-/// corners (4 per marker), the marker with the largest error is dropped and the pose solved
-/// again, while at least `min_markers` remain — a partly occluded marker whose corners snapped
-/// onto an instrument must not cost the whole board (the dense refinement then checks the pose
-/// against all detected markers' edges).
 pub fn estimate_pose(
     det: &Detection,
     board: &Board,
     intr: &Intrinsics,
     cfg: &PoseConfig,
 ) -> Result<BoardPose, PoseError> {
-    let (mut obj, mut img, mut markers) = correspondences(det, board, cfg);
-    let per_marker = obj.len() == 4 * markers as usize;
-    loop {
-        match solve(&obj, &img, markers, intr, cfg) {
-            Err((PoseError::HighReprojectionError { .. }, Some(errors))) if per_marker && markers > cfg.min_markers => {
-                let worst = (0..markers as usize)
-                    .max_by(|&a, &b| {
-                        let e = |m: usize| errors[4 * m..4 * m + 4].iter().sum::<f64>();
-                        e(a).total_cmp(&e(b))
-                    })
-                    .unwrap_or(0);
-                obj.drain(4 * worst..4 * worst + 4);
-                img.drain(4 * worst..4 * worst + 4);
-                markers -= 1;
-            }
-            Err((e, _)) => return Err(e),
-            Ok(p) => return Ok(p),
-        }
-    }
-}
-
-/// One IPPE + LM solve; on a high reprojection error also the squared error of every point.
-fn solve(
-    obj: &[Point3<f64>],
-    img: &[[f64; 2]],
-    markers: u32,
-    intr: &Intrinsics,
-    cfg: &PoseConfig,
-) -> Result<BoardPose, (PoseError, Option<Vec<f64>>)> {
-    let cv = |e: opencv::Error| (PoseError::from(e), None);
+    let (obj, img, markers) = correspondences(det, board, cfg);
     if markers < cfg.min_markers || obj.len() < 4 {
-        return Err((
-            PoseError::TooFewMarkers {
-                found: markers,
-                needed: cfg.min_markers,
-            },
-            None,
-        ));
+        return Err(PoseError::TooFewMarkers {
+            found: markers,
+            needed: cfg.min_markers,
+        });
     }
     let obj_cv: Vector<Point3d> = obj.iter().map(|p| Point3d::new(p.x, p.y, p.z)).collect();
     let img_cv: Vector<Point2d> = img.iter().map(|p| Point2d::new(p[0], p[1])).collect();
-    let k = intr.camera_matrix().map_err(cv)?;
-    let d = intr.dist_coeffs().map_err(cv)?;
+    let k = intr.camera_matrix()?;
+    let d = intr.dist_coeffs()?;
     let mut rvec = Mat::default();
     let mut tvec = Mat::default();
     let ok = opencv::calib3d::solve_pnp(
@@ -211,43 +173,36 @@ fn solve(
         &mut tvec,
         false,
         opencv::calib3d::SOLVEPNP_IPPE,
-    )
-    .map_err(cv)?;
+    )?;
     if !ok {
-        return Err((PoseError::Solver("IPPE found no solution".into()), None));
+        return Err(PoseError::Solver("IPPE found no solution".into()));
     }
     let criteria = TermCriteria::new(
         TermCriteria_Type::COUNT as i32 + TermCriteria_Type::EPS as i32,
         30,
         1e-10,
-    )
-    .map_err(cv)?;
-    opencv::calib3d::solve_pnp_refine_lm(&obj_cv, &img_cv, &k, &d, &mut rvec, &mut tvec, criteria).map_err(cv)?;
-    let rv = mat3(&rvec).map_err(|e| (e, None))?;
-    let tv = mat3(&tvec).map_err(|e| (e, None))?;
+    )?;
+    opencv::calib3d::solve_pnp_refine_lm(&obj_cv, &img_cv, &k, &d, &mut rvec, &mut tvec, criteria)?;
+    let rv = mat3(&rvec)?;
+    let tv = mat3(&tvec)?;
     let t_cam_board = isometry_from_rvec_tvec(&rv, &tv);
     if obj.iter().any(|p| (t_cam_board * p).z <= 0.0) {
-        return Err((PoseError::BehindCamera, None));
+        return Err(PoseError::BehindCamera);
     }
     let mut projected = Vector::<Point2d>::new();
     let mut jac = Mat::default();
-    opencv::calib3d::project_points(&obj_cv, &rvec, &tvec, &k, &d, &mut projected, &mut jac, 0.0).map_err(cv)?;
-    let errors: Vec<f64> = projected
-        .iter()
-        .zip(img)
-        .map(|(p, q)| (p.x - q[0]).powi(2) + (p.y - q[1]).powi(2))
-        .collect();
-    let sq: f64 = errors.iter().sum();
+    opencv::calib3d::project_points(&obj_cv, &rvec, &tvec, &k, &d, &mut projected, &mut jac, 0.0)?;
+    let mut sq = 0.0;
+    for (p, q) in projected.iter().zip(&img) {
+        sq += (p.x - q[0]).powi(2) + (p.y - q[1]).powi(2);
+    }
     let n = img.len();
     let rms = (sq / n as f64).sqrt();
     if rms.is_nan() || rms > cfg.max_reprojection_error_px {
-        return Err((
-            PoseError::HighReprojectionError {
-                rms_px: rms,
-                limit_px: cfg.max_reprojection_error_px,
-            },
-            Some(errors),
-        ));
+        return Err(PoseError::HighReprojectionError {
+            rms_px: rms,
+            limit_px: cfg.max_reprojection_error_px,
+        });
     }
     // JᵀJ over the first 6 Jacobian columns (rvec, tvec).
     let mut jtj = Matrix6::<f64>::zeros();

@@ -76,11 +76,6 @@ impl BoardTexture {
         BoardTexture { xs, ys, cells }
     }
 
-    /// The sorted grid lines (x, y) between the cells.
-    pub fn breakpoints(&self) -> (&[f64], &[f64]) {
-        (&self.xs, &self.ys)
-    }
-
     /// The cell index of a board point.
     #[inline]
     pub fn cell(&self, x: f64, y: f64) -> u32 {
@@ -123,20 +118,6 @@ pub struct Effects {
     /// Gaussian noise σ, grey levels.
     pub noise_sigma: f64,
     pub seed: u64,
-    /// Specular highlights (surgical-lamp glare on the drape/board), added before the blur.
-    pub highlights: Vec<Highlight>,
-    /// Motion blur: the image moves by this vector (px) during the exposure (box kernel along it).
-    pub motion_blur_px: [f64; 2],
-    /// Defocus: uniform disc kernel of this radius, px (0 = none).
-    pub defocus_radius_px: f64,
-}
-
-/// A Gaussian glare spot: + `peak` grey levels at the centre (the image saturates at 255).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Highlight {
-    pub centre_px: [f64; 2],
-    pub sigma_px: f64,
-    pub peak: f64,
 }
 
 impl Default for Effects {
@@ -149,9 +130,6 @@ impl Default for Effects {
             blur_sigma_px: 0.0,
             noise_sigma: 0.0,
             seed: 1,
-            highlights: Vec::new(),
-            motion_blur_px: [0.0, 0.0],
-            defocus_radius_px: 0.0,
         }
     }
 }
@@ -291,63 +269,6 @@ fn apply_effects(img: &mut Mat, intr: &Intrinsics, e: &Effects) -> opencv::Resul
             .collect();
         let polys = opencv::core::Vector::<opencv::core::Vector<opencv::core::Point>>::from_iter([pts]);
         opencv::imgproc::fill_poly_def(img, &polys, Scalar::all(occ.value as f64))?;
-    }
-    if !e.highlights.is_empty() {
-        let data = img.data_typed_mut::<f32>()?;
-        for hl in &e.highlights {
-            let r = (4.0 * hl.sigma_px).ceil() as i64;
-            let (cu, cv) = (hl.centre_px[0], hl.centre_px[1]);
-            for j in (cv as i64 - r).max(0)..(cv as i64 + r + 1).min(h as i64) {
-                for i in (cu as i64 - r).max(0)..(cu as i64 + r + 1).min(w as i64) {
-                    let d2 = (i as f64 - cu).powi(2) + (j as f64 - cv).powi(2);
-                    let v = &mut data[j as usize * w + i as usize];
-                    *v = (*v as f64 + hl.peak * (-d2 / (2.0 * hl.sigma_px * hl.sigma_px)).exp()).min(255.0) as f32;
-                }
-            }
-        }
-    }
-    let len = e.motion_blur_px[0].hypot(e.motion_blur_px[1]);
-    if len > 0.5 || e.defocus_radius_px > 0.5 {
-        // One kernel for both: a line segment (motion) and/or a disc (defocus), supersampled.
-        let rad = e.defocus_radius_px.max(0.0);
-        let half = (0.5 * len + rad).ceil() as i32 + 1;
-        let n = (2 * half + 1) as usize;
-        let mut k = vec![0.0f32; n * n];
-        let steps = (len * 4.0).ceil().max(1.0) as usize;
-        let ss = 4;
-        for a in 0..steps {
-            let f = if steps == 1 {
-                0.0
-            } else {
-                a as f64 / (steps - 1) as f64 - 0.5
-            };
-            let (mx, my) = (f * e.motion_blur_px[0], f * e.motion_blur_px[1]);
-            for j in 0..n {
-                for i in 0..n {
-                    let mut cov = 0.0;
-                    for sj in 0..ss {
-                        for si in 0..ss {
-                            let x = i as f64 - half as f64 + (si as f64 + 0.5) / ss as f64 - 0.5 - mx;
-                            let y = j as f64 - half as f64 + (sj as f64 + 0.5) / ss as f64 - 0.5 - my;
-                            let inside = if rad > 0.5 {
-                                x * x + y * y <= rad * rad
-                            } else {
-                                x.abs() <= 0.5 && y.abs() <= 0.5
-                            };
-                            cov += inside as i32 as f64;
-                        }
-                    }
-                    k[j * n + i] += cov as f32;
-                }
-            }
-        }
-        let total: f32 = k.iter().sum();
-        let kernel = Mat::new_rows_cols_with_data(n as i32, n as i32, &k)?.try_clone()?;
-        let mut kn = Mat::default();
-        kernel.convert_to(&mut kn, CV_32F, 1.0 / total as f64, 0.0)?;
-        let mut out = Mat::default();
-        opencv::imgproc::filter_2d_def(img, &mut out, -1, &kn)?;
-        *img = out;
     }
     if e.blur_sigma_px > 0.0 {
         let mut blurred = Mat::default();

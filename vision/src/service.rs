@@ -23,8 +23,7 @@ use crate::filter::{TrocarFilter, UpdateOutcome};
 use crate::intrinsics::Intrinsics;
 use crate::overlay::{DrawPath, Hud, Overlay};
 use crate::paths::PathShape;
-use crate::pose::{estimate_pose, BoardPose, PoseConfig};
-use crate::refine::{refine_pose, BoardEdges, RefineConfig};
+use crate::pose::{estimate_pose, BoardPose, PoseConfig, PoseError};
 use crate::source::Frame;
 pub use crate::stats::RunStats;
 use crate::stats::StatsRecorder;
@@ -48,8 +47,6 @@ pub struct Pipeline {
     pub chain: FrameChain,
     pub filter: TrocarFilter,
     pub last_pose: Option<Isometry3<f64>>,
-    /// Dense edge refinement after PnP (None: corner PnP only).
-    pub refine: Option<(RefineConfig, BoardEdges)>,
 }
 
 impl Pipeline {
@@ -60,9 +57,6 @@ impl Pipeline {
         chain: FrameChain,
         filter: TrocarFilter,
     ) -> Self {
-        let refine = BoardEdges::new(detector.board())
-            .ok()
-            .map(|e| (RefineConfig::default(), e));
         Pipeline {
             detector,
             intrinsics,
@@ -70,31 +64,7 @@ impl Pipeline {
             chain,
             filter,
             last_pose: None,
-            refine,
         }
-    }
-
-    /// Sets the refinement (`enabled = false`: corner PnP only).
-    pub fn with_refine(mut self, cfg: RefineConfig) -> Self {
-        self.refine = if cfg.enabled {
-            BoardEdges::new(self.detector.board()).ok().map(|e| (cfg, e))
-        } else {
-            None
-        };
-        self
-    }
-
-    /// Corner PnP, then (when configured) the dense edge refinement on the grey image.
-    pub fn board_pose(&self, image: &Mat, detection: &Detection) -> Result<BoardPose, String> {
-        let pose = estimate_pose(detection, self.detector.board(), &self.intrinsics, &self.pose_config)
-            .map_err(|e| e.to_string())?;
-        let Some((cfg, edges)) = &self.refine else {
-            return Ok(pose);
-        };
-        let grey = self.detector.grey(image);
-        refine_pose(grey, &pose, &detection.ids, edges, &self.intrinsics, cfg)
-            .map(|r| r.pose)
-            .map_err(|e| e.to_string())
     }
 
     /// A frame that could not even be read: advance the filter's clock and report.
@@ -117,7 +87,7 @@ impl Pipeline {
                 };
             }
         };
-        let pose = self.board_pose(image, &detection);
+        let pose = estimate_pose(&detection, self.detector.board(), &self.intrinsics, &self.pose_config);
         let (outcome, markers, reproj) = match &pose {
             Ok(p) => {
                 let z = self.chain.trocar_in_base(&p.t_cam_board).coords;
@@ -129,6 +99,10 @@ impl Pipeline {
                     p.markers_used,
                     p.reprojection_rms_px,
                 )
+            }
+            Err(PoseError::HighReprojectionError { rms_px, .. }) => {
+                self.filter.predict_to(capture_ns);
+                (None, 0, *rms_px)
             }
             Err(_) => {
                 self.filter.predict_to(capture_ns);
@@ -143,7 +117,7 @@ impl Pipeline {
         let estimate = self.message(capture_ns, frame_seq, outcome, markers, reproj);
         FrameResult {
             detection: Some(detection),
-            pose,
+            pose: pose.map_err(|e| e.to_string()),
             outcome,
             estimate,
         }
@@ -198,8 +172,7 @@ pub fn build(cfg: &VisionConfig) -> anyhow::Result<(Pipeline, Board, Vec<DrawPat
         .iter()
         .map(DrawPath::from_spec)
         .collect::<Result<Vec<_>, _>>()?;
-    let pipeline =
-        Pipeline::new(detector, intr, cfg.pose, chain, TrocarFilter::new(cfg.filter)).with_refine(cfg.refine);
+    let pipeline = Pipeline::new(detector, intr, cfg.pose, chain, TrocarFilter::new(cfg.filter));
     Ok((pipeline, board, paths))
 }
 

@@ -41,14 +41,7 @@ pub enum SourceError {
     #[error("source.world: {0}")]
     World(String),
     #[error("source: OpenCV: {0}")]
-    OpenCv(String),
-}
-
-// The OpenCV message only (not a `source`): anyhow's `{:#}` would otherwise print it twice.
-impl From<opencv::Error> for SourceError {
-    fn from(e: opencv::Error) -> Self {
-        SourceError::OpenCv(e.message)
-    }
+    OpenCv(#[from] opencv::Error),
 }
 
 /// Where frames come from. `Ok(None)` is the end of the stream.
