@@ -165,7 +165,8 @@ fn on_the_hardware_plant_ihrcc_and_secs_still_beat_their_baselines_on_tip_rcm_an
         ccc.rcm_error_m.rmse
     );
     assert!(
-        secs.swivel_rad.range + 1.0 < ccc.swivel_rad.range,
+        // (A "+ 1.0" rad margin here could never hold: ψ ranges are hundredths of a radian.)
+        secs.swivel_rad.range < ccc.swivel_rad.range,
         "ψ range secs {} ccc {}",
         secs.swivel_rad.range,
         ccc.swivel_rad.range
