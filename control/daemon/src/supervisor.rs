@@ -79,10 +79,8 @@ pub enum Reason {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Reaction {
-    /// Log only.
+    /// Log only (torque and rate limits: the shaper saturates every torque anyway).
     Warn,
-    /// Saturate the torque.
-    Clamp,
     /// Use the last good trocar estimate.
     FreezeTrocar,
     /// Freeze the desired tip (master stale).
