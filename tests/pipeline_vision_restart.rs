@@ -55,7 +55,7 @@ fn a_killed_vision_freezes_the_trocar_then_resumes_on_restart_or_stops_after_the
     let after: Vec<CycleRow> = run
         .cycles
         .iter()
-        .filter(|c| c.mono_ns > last_frozen + 500_000_000 && c.mode == "teleop")
+        .filter(|c| c.mono_ns > last_frozen + 500_000_000 && c.is_teleop())
         .cloned()
         .collect();
     assert!(after.len() > 200, "only {} cycles after the resume", after.len());

@@ -84,7 +84,7 @@ impl Finished {
         let pairs: Vec<(f64, f64)> = self
             .cycles
             .iter()
-            .filter(|c| c.mode == "teleop")
+            .filter(|c| c.is_teleop())
             .filter_map(|c| Some((report::truth_trocar_at(&self.truth, c.mono_ns)?[2], c.trocar[2])))
             .collect();
         let ptp = |f: &dyn Fn(&(f64, f64)) -> f64| {

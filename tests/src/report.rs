@@ -95,6 +95,14 @@ pub struct CycleRow {
     pub rcm_error_m: f64,
 }
 
+impl CycleRow {
+    /// A cycle of teleoperation: teleop mode before the daemon's stop ramp (the daemon's
+    /// metrics count the same cycles).
+    pub fn is_teleop(&self) -> bool {
+        self.mode == "teleop" && self.safety != "shutting_down"
+    }
+}
+
 pub fn read_cycles(path: &Path) -> Result<Vec<CycleRow>> {
     read_csv(path, |f| {
         Ok(CycleRow {
@@ -122,7 +130,7 @@ pub fn truth_trocar_at(truth: &[TruthRow], mono_ns: u64) -> Option<[f64; 3]> {
 pub fn trocar_errors(cycles: &[CycleRow], truth: &[TruthRow]) -> Vec<f64> {
     cycles
         .iter()
-        .filter(|c| c.mode == "teleop")
+        .filter(|c| c.is_teleop())
         .filter_map(|c| {
             let t = truth_trocar_at(truth, c.mono_ns)?;
             Some((0..3).map(|k| (c.trocar[k] - t[k]).powi(2)).sum::<f64>().sqrt())

@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 use trocar_shared::clock::monotonic_ns;
-use trocar_shared::Mode;
+use trocar_shared::{Mode, SafetyState};
 use trocar_sim::metrics::Stats;
 use trocar_sim::{Scenario, World};
 
@@ -247,7 +247,12 @@ fn metrics_json(
     log_dropped: u64,
     rt: &super::rt::RtReport,
 ) -> serde_json::Value {
-    let teleop: Vec<_> = out.cycles.iter().filter(|c| c.mode == Mode::Teleop.code()).collect();
+    // Teleoperation ends where the stop ramp begins (the operator no longer commands the tip).
+    let teleop: Vec<_> = out
+        .cycles
+        .iter()
+        .filter(|c| c.mode == Mode::Teleop.code() && c.safety != SafetyState::ShuttingDown.code())
+        .collect();
     let tip: Vec<f64> = teleop.iter().map(|c| c.tip_error_m).collect();
     let rcm: Vec<f64> = teleop.iter().map(|c| c.rcm_error_m).collect();
     let path: Vec<f64> = teleop

@@ -867,6 +867,7 @@ impl Tick {
         self.safety = match self.mode {
             Mode::SafeStop if self.stop_style == StopStyle::Gravity => SafetyState::GravityHold,
             Mode::SafeStop => SafetyState::Stopped,
+            _ if self.shutting_down => SafetyState::ShuttingDown,
             _ if frozen && teleop => SafetyState::FreezeTrocar,
             _ if obs.master_stale(&self.operator) && teleop => SafetyState::Hold,
             _ => SafetyState::Ok,

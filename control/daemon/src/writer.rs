@@ -50,6 +50,7 @@ pub fn safety_name(code: u32) -> &'static str {
         Some(S::FreezeTrocar) => "freeze_trocar",
         Some(S::GravityHold) => "gravity_hold",
         Some(S::Stopped) => "stopped",
+        Some(S::ShuttingDown) => "shutting_down",
         None => "unknown",
     }
 }

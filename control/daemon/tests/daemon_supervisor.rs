@@ -25,6 +25,8 @@ struct Rig {
     /// Publish the simulator's trocar as a vision estimate every tick (`trocar.source =
     /// "transport"` configs), through the tick's arrivals as the transport would.
     vision: bool,
+    /// The daemon is stopping (end of its run): the tick ramps the torque to zero.
+    shutdown: bool,
 }
 
 impl Rig {
@@ -37,6 +39,7 @@ impl Rig {
             robot,
             log,
             events: Vec::new(),
+            shutdown: false,
             vision: config.trocar.source == trocar_daemon::config::TrocarSource::Transport,
         }
     }
@@ -76,7 +79,7 @@ impl Rig {
             now_ns,
             robot: Wait::Sample(s),
             arrivals,
-            shutdown: false,
+            shutdown: self.shutdown,
         });
         let tau = out.torque.expect("a sample is answered");
         assert!(tau.iter().all(|x| x.is_finite()), "non-finite torque {tau}");
@@ -124,6 +127,44 @@ fn nan_in_the_trocar_estimate_is_a_safe_stop_with_finite_torque() {
     }
     assert!(rig.has("non_finite_input", "safe_stop"), "{:?}", rig.events);
     assert_eq!(rig.tick.mode, Mode::SafeStop);
+}
+
+#[test]
+fn the_stop_ramp_is_marked_shutting_down_and_takes_the_torque_to_zero_without_a_step() {
+    let s = scenario();
+    let mut rig = Rig::new(&config(), &s);
+    for _ in 0..600 {
+        rig.step(|_| {});
+    }
+    assert_eq!(rig.tick.mode, Mode::Teleop, "{:?}", rig.events);
+    let mut prev = rig.step(|_| {});
+    assert!(prev.amax() > 0.2, "nothing to ramp down: {prev}");
+    assert_eq!(rig.tick.safety(), trocar_shared::SafetyState::Ok);
+    rig.shutdown = true;
+    let step = rig.tick.shaper().limits.step;
+    let blend_cycles = (config().safety.blend_s * 1000.0).ceil() as usize;
+    let mut cycles = 0;
+    while prev.amax() > 0.0 {
+        let tau = rig.step(|_| {});
+        cycles += 1;
+        assert!(
+            (tau - prev).amax() <= step + 1e-9,
+            "torque stepped by {}",
+            (tau - prev).amax()
+        );
+        assert_eq!(rig.tick.safety(), trocar_shared::SafetyState::ShuttingDown);
+        // What the run's metrics and the report read to end the teleop window.
+        assert_eq!(
+            rig.tick.last_record.safety,
+            trocar_shared::SafetyState::ShuttingDown.code()
+        );
+        assert!(cycles <= blend_cycles + 1, "still {prev} after {cycles} cycles");
+        prev = tau;
+    }
+    assert!(
+        cycles > blend_cycles / 2,
+        "the ramp took only {cycles} cycles: a step, not a ramp"
+    );
 }
 
 #[test]

@@ -10,7 +10,16 @@ use trocar_sim::Scenario;
 
 type J = SVector<f64, 7>;
 
-fn free_plant(physics_hz: f64, drive: DriveConfig) -> Plant {
+/// How the motors start in [`free_plant`].
+#[derive(Clone, Copy)]
+enum Motors {
+    /// Turning with the links, springs relaxed: the springs carry no load.
+    WithLinks,
+    /// At rest while the links move: the springs wind up and exchange energy with the motors.
+    AtRest,
+}
+
+fn free_plant(physics_hz: f64, drive: DriveConfig, motors: Motors) -> Plant {
     let mut model = lwr4plus();
     model.gravity = Vector3::zeros();
     let config = PlantConfig {
@@ -24,8 +33,10 @@ fn free_plant(physics_hz: f64, drive: DriveConfig) -> Plant {
     };
     let mut p = Plant::new(model, "lwr_flange", config, J::from(DEFAULT_Q0)).unwrap();
     p.qd = J::from([0.4, -0.3, 0.5, 0.4, -0.6, 0.5, 0.8]);
-    // The motors turn with the links, the springs relaxed.
-    p.theta_d = p.qd;
+    p.theta_d = match motors {
+        Motors::WithLinks => p.qd,
+        Motors::AtRest => J::zeros(),
+    };
     p
 }
 
@@ -35,11 +46,11 @@ fn undamped_elastic() -> DriveConfig {
     DriveConfig::with(d.stiffness, d.rotor_inertia, d.torque_gain, 0.0)
 }
 
-/// Largest relative energy deviation over 1 s of free motion.
-fn energy_drift(physics_hz: f64, drive: DriveConfig) -> f64 {
-    let mut p = free_plant(physics_hz, drive);
+/// Largest relative energy deviation over `duration_s` of free motion.
+fn energy_drift(physics_hz: f64, drive: DriveConfig, motors: Motors, duration_s: f64) -> f64 {
+    let mut p = free_plant(physics_hz, drive, motors);
     let e0 = p.kinetic_energy();
-    let steps = physics_hz as usize;
+    let steps = (physics_hz * duration_s).round() as usize;
     let mut worst: f64 = 0.0;
     for _ in 0..steps {
         p.substep(&J::zeros(), |_, _, _, _| JointLoad::zero());
@@ -50,8 +61,8 @@ fn energy_drift(physics_hz: f64, drive: DriveConfig) -> f64 {
 
 #[test]
 fn energy_is_conserved_without_torque_friction_or_gravity() {
-    let drift_5k = energy_drift(5000.0, DriveConfig::rigid());
-    let drift_10k = energy_drift(10000.0, DriveConfig::rigid());
+    let drift_5k = energy_drift(5000.0, DriveConfig::rigid(), Motors::WithLinks, 1.0);
+    let drift_10k = energy_drift(10000.0, DriveConfig::rigid(), Motors::WithLinks, 1.0);
     eprintln!("max relative energy error over 1 s: {drift_5k:.3e} at 5 kHz, {drift_10k:.3e} at 10 kHz");
     assert!(drift_5k < 1e-3, "energy drift {drift_5k:e} at 5 kHz");
     // First-order integrator: halving the step roughly halves the energy error.
@@ -63,19 +74,34 @@ fn energy_is_conserved_without_torque_friction_or_gravity() {
 
 #[test]
 fn elastic_joints_conserve_energy_to_first_order_without_damping() {
-    // Link + apparent motor kinetic energy + joint springs; the springs are implicit, so their
-    // error is first order in h too.
-    let drift_5k = energy_drift(5000.0, undamped_elastic());
-    let drift_20k = energy_drift(20000.0, undamped_elastic());
-    eprintln!("elastic: max relative energy error over 1 s: {drift_5k:.3e} at 5 kHz, {drift_20k:.3e} at 20 kHz");
-    assert!(drift_5k < 1e-3, "energy drift {drift_5k:e} at 5 kHz");
-    // A 4× smaller step: first order predicts ¼; asserted with a factor-2 margin.
+    // Link + apparent motor kinetic energy + joint springs. The motors start at rest under
+    // moving links, so the springs wind up and carry energy back and forth (with co-moving
+    // motors they would stay relaxed and nothing here would exercise them).
+    //
+    // The springs are integrated implicitly (stable at any stiffness), which dissipates the
+    // spring mode like a joint damper of h·K (docs/simulator.md): 2 Nm·s/rad on A1 at 5 kHz,
+    // against the default drive damping of 10. The window is 20 ms, short against the
+    // spring mode's numerical decay (≈ 1/8 s on A1 at 5 kHz), so the loss is still a rate.
+    let window_s = 0.02;
+    let drift_5k = energy_drift(5000.0, undamped_elastic(), Motors::AtRest, window_s);
+    let drift_20k = energy_drift(20000.0, undamped_elastic(), Motors::AtRest, window_s);
+    let damped = energy_drift(5000.0, DriveConfig::lwr4plus(), Motors::AtRest, window_s);
+    eprintln!(
+        "elastic over {window_s} s: undamped {drift_5k:.3e} at 5 kHz, {drift_20k:.3e} at 20 kHz; \
+         default damping {damped:.3e} at 5 kHz"
+    );
+    // First order: a 4× smaller step predicts ¼ of the loss; asserted with a factor-2 margin.
     assert!(
         drift_20k < 0.5 * drift_5k,
         "drift at 20 kHz {drift_20k:e} vs 5 kHz {drift_5k:e}"
     );
-    // With the default joint damping the same motion loses energy (the check above is not vacuous).
-    assert!(energy_drift(5000.0, DriveConfig::lwr4plus()) > 2.0 * drift_5k);
+    // The integrator's dissipation is a fraction of the physical drive damping's (h·K / D =
+    // 0.2 on A1 at 5 kHz); asserted below 0.4. This also makes the measure non-vacuous: the
+    // default damping must show as a loss several times larger.
+    assert!(
+        drift_5k < 0.4 * damped,
+        "numerical loss {drift_5k:e} vs drive damping's {damped:e}"
+    );
 }
 
 #[test]

@@ -102,6 +102,9 @@ wire_enum! {
         GravityHold = 4,
         /// Stopped; needs an operator command to leave.
         Stopped = 5,
+        /// The daemon is stopping (end of its run, SIGINT/SIGTERM): the torque ramps to zero.
+        /// Cycles in this state are not teleoperation, whatever the mode.
+        ShuttingDown = 6,
     }
 }
 
