@@ -45,13 +45,37 @@ fn a_killed_vision_freezes_the_trocar_then_resumes_on_restart_or_stops_after_the
     assert!(!run.events_of("trocar_stale").is_empty(), "{}", run.brief());
     assert!(run.events_of("trocar_timeout").is_empty(), "{}", run.brief());
     // While frozen the trocar did not move; afterwards it follows the true one again.
-    let frozen_rows: Vec<&CycleRow> = run.cycles.iter().filter(|c| c.safety == "freeze_trocar").collect();
-    assert!(frozen_rows.len() > 10, "{} frozen cycles logged", frozen_rows.len());
-    for c in &frozen_rows {
-        let d: f64 = (0..3).map(|k| (c.trocar[k] - frozen_at[k]).powi(2)).sum::<f64>().sqrt();
-        assert!(d < 1e-6, "the frozen trocar moved by {d} m");
+    // Freeze episodes: runs of consecutive frozen cycles. The first is the kill; vision may
+    // also miss 100 ms later (a slow frame on a loaded machine), freezing elsewhere.
+    let mut episodes: Vec<Vec<&CycleRow>> = Vec::new();
+    let mut in_freeze = false;
+    for c in &run.cycles {
+        let frozen = c.safety == "freeze_trocar";
+        if frozen && !in_freeze {
+            episodes.push(Vec::new());
+        }
+        if frozen {
+            episodes.last_mut().unwrap().push(c);
+        }
+        in_freeze = frozen;
     }
-    let last_frozen = frozen_rows.last().unwrap().mono_ns;
+    let dist = |a: [f64; 3], b: [f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt();
+    let kill = episodes.first().expect("a freeze was logged");
+    assert!(kill.len() > 10, "{} frozen cycles logged after the kill", kill.len());
+    for c in kill {
+        let d = dist(c.trocar, frozen_at);
+        assert!(
+            d < 1e-6,
+            "the frozen trocar moved by {d} m from where telemetry saw it freeze"
+        );
+    }
+    for episode in &episodes {
+        for c in episode {
+            let d = dist(c.trocar, episode[0].trocar);
+            assert!(d < 1e-6, "the frozen trocar moved by {d} m within a freeze");
+        }
+    }
+    let last_frozen = kill.last().unwrap().mono_ns;
     let after: Vec<CycleRow> = run
         .cycles
         .iter()

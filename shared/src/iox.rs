@@ -138,7 +138,12 @@ impl<T: Message> IoxPublisher<T> {
     /// Stamp `msg` (sequence, `CLOCK_MONOTONIC` now) and send it; returns the stamped copy.
     /// Never blocks (safe overflow); no allocation.
     pub fn publish(&mut self, msg: &T) -> Result<T, TransportError> {
-        let stamped = msg.stamped(self.next_seq, monotonic_ns());
+        self.publish_at(msg, monotonic_ns())
+    }
+
+    /// [`IoxPublisher::publish`] with the header stamped `stamp_ns`.
+    pub fn publish_at(&mut self, msg: &T, stamp_ns: u64) -> Result<T, TransportError> {
+        let stamped = msg.stamped(self.next_seq, stamp_ns);
         let sample = self.publisher.loan_uninit().map_err(TransportError::Loan)?;
         sample.write_payload(stamped).send().map_err(TransportError::Send)?;
         self.next_seq += 1;

@@ -25,6 +25,7 @@ use std::io::ErrorKind;
 
 use iceoryx2::port::{LoanError, ReceiveError, SendError};
 
+use crate::clock::monotonic_ns;
 use crate::config::{Config, ConfigError, TransportKind};
 use crate::drops::DropCounters;
 use crate::frame::FrameCodec;
@@ -196,9 +197,15 @@ impl<T: Message> Publisher<T> {
     /// Stamp `msg` with the next sequence number and `CLOCK_MONOTONIC` now, and send it
     /// without blocking. Returns the stamped copy. No allocation.
     pub fn publish(&mut self, msg: &T) -> Result<T, TransportError> {
+        self.publish_at(msg, monotonic_ns())
+    }
+
+    /// [`Publisher::publish`] with the header stamped `stamp_ns` instead of this process's
+    /// clock: a sender on another host's clock (the cross-host clock tests stand one in).
+    pub fn publish_at(&mut self, msg: &T, stamp_ns: u64) -> Result<T, TransportError> {
         match self {
-            Publisher::Iceoryx2(p) => p.publish(msg),
-            Publisher::Udp(p) => p.publish(msg),
+            Publisher::Iceoryx2(p) => p.publish_at(msg, stamp_ns),
+            Publisher::Udp(p) => p.publish_at(msg, stamp_ns),
         }
     }
 }

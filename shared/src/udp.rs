@@ -325,7 +325,12 @@ impl<T: Message> UdpPublisher<T> {
     /// socket buffer drops the frame (counted in [`UdpPublisher::send_failures`]) instead of
     /// waiting. No allocation.
     pub fn publish(&mut self, msg: &T) -> Result<T, TransportError> {
-        let stamped = msg.stamped(self.next_msg_seq, monotonic_ns());
+        self.publish_at(msg, monotonic_ns())
+    }
+
+    /// [`UdpPublisher::publish`] with the header stamped `stamp_ns`.
+    pub fn publish_at(&mut self, msg: &T, stamp_ns: u64) -> Result<T, TransportError> {
+        let stamped = msg.stamped(self.next_msg_seq, stamp_ns);
         self.next_msg_seq += 1;
         let frame_len = self.frame(&stamped)?;
         match self.socket.send_to(&self.buf[..frame_len], self.peer) {

@@ -13,6 +13,11 @@
 //!   starting at the tip of the arm's initial pose: the operator starts on the path.
 
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use trocar_vision::config::{CameraPoseConfig, OverlayConfig, SourceConfig, VisionConfig};
+use trocar_vision::dataset::View;
+use trocar_vision::paths::{PathShape, TaskPathSpec};
+use trocar_vision::world::WorldConfig;
+use trocar_vision::BoardSpec;
 
 /// The board's layout (what vision's `[board]` says).
 #[derive(Clone, Copy, Debug)]
@@ -88,92 +93,72 @@ impl Rig {
         }
     }
 
-    /// The `trocar-vision run` config for this rig (paths relative to the config's folder).
-    #[allow(clippy::too_many_arguments)]
-    pub fn vision_toml(
+    /// The `trocar-vision run` config for this rig, in vision's own types (paths relative to
+    /// the config's folder): `toml::to_string` of it is what `trocar-vision run` loads.
+    pub fn vision_config(
         &self,
         transport_file: &str,
         world_prefix: &str,
         fps: f64,
         path: &PathSpec,
         strip_every_s: f64,
-    ) -> String {
+    ) -> VisionConfig {
         let m = self.t_base_cam.to_homogeneous();
-        let row = |i: usize| {
-            format!(
-                "[{:.12}, {:.12}, {:.12}, {:.12}]",
-                m[(i, 0)],
-                m[(i, 1)],
-                m[(i, 2)],
-                m[(i, 3)]
-            )
-        };
         let q = self.r_base_board;
-        let v = |p: &Vector3<f64>| format!("[{:.9}, {:.9}, {:.9}]", p.x, p.y, p.z);
         let b = &self.board;
-        format!(
-            r#"# Written by `trocar-demo`: the simulated camera of the pipeline (tests/src/rig.rs).
-intrinsics = "camera.yaml"
-transport = "{transport_file}"
-path_republish_mm = 0.1
-
-[source]
-kind = "synthetic"
-fps = {fps}
-supersample = 2
-
-[source.world]
-iox_prefix = "{world_prefix}"
-board_rotation_xyzw = [{qx:.12}, {qy:.12}, {qz:.12}, {qw:.12}]
-wait_s = 20.0
-
-[board]
-kind = "grid"
-dictionary = "DICT_5X5_100"
-markers_x = {mx}
-markers_y = {my}
-marker_length_m = {ml}
-separation_m = {sep}
-
-[trocar]
-offset_board_m = {trocar}
-
-[camera_pose]
-matrix = [{r0}, {r1}, {r2}, {r3}]
-
-[[paths]]
-name = "{name}"
-{shape}
-origin_m = {origin}
-u_axis = {u}
-v_axis = {vv}
-
-[overlay]
-window = "off"
-video = "overlay.avi"
-strip = "frame_strip.png"
-strip_frames = 6
-strip_every_s = {strip_every_s}
-"#,
-            qx = q.i,
-            qy = q.j,
-            qz = q.k,
-            qw = q.w,
-            mx = b.markers_x,
-            my = b.markers_y,
-            ml = b.marker_length_m,
-            sep = b.separation_m,
-            trocar = v(&self.trocar_in_board.coords),
-            r0 = row(0),
-            r1 = row(1),
-            r2 = row(2),
-            r3 = row(3),
-            name = path.name(),
-            shape = path.toml(),
-            origin = v(&self.path_origin_board.coords),
-            u = v(&self.path_u_board),
-            vv = v(&self.path_v_board),
-        )
+        let array = |p: &Vector3<f64>| [p.x, p.y, p.z];
+        VisionConfig {
+            intrinsics: "camera.yaml".into(),
+            path_republish_mm: 0.1,
+            transport: Some(transport_file.into()),
+            source: SourceConfig::Synthetic {
+                fps,
+                frames: 0,
+                rest: View::new(0.4, 20.0, 30.0),
+                breathing: Default::default(),
+                effects: Default::default(),
+                supersample: 2,
+                realtime: true,
+                world: Some(WorldConfig {
+                    iox_prefix: world_prefix.into(),
+                    board_rotation_xyzw: [q.i, q.j, q.k, q.w],
+                    wait_s: 20.0,
+                }),
+            },
+            board: BoardSpec::Grid {
+                dictionary: "DICT_5X5_100".into(),
+                markers_x: b.markers_x,
+                markers_y: b.markers_y,
+                marker_length_m: b.marker_length_m,
+                separation_m: b.separation_m,
+                first_id: 0,
+                margin_m: BoardSpec::DEFAULT_MARGIN_M,
+            },
+            trocar: trocar_vision::config::TrocarConfig {
+                offset_board_m: Some(array(&self.trocar_in_board.coords)),
+            },
+            camera_pose: CameraPoseConfig {
+                matrix: Some(std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))),
+                ..Default::default()
+            },
+            detector: Default::default(),
+            pose: Default::default(),
+            filter: Default::default(),
+            paths: vec![TaskPathSpec {
+                origin_m: array(&self.path_origin_board.coords),
+                u_axis: array(&self.path_u_board),
+                v_axis: array(&self.path_v_board),
+                ..TaskPathSpec::new(path.name(), path.shape())
+            }],
+            overlay: OverlayConfig {
+                window: "off".into(),
+                video: Some("overlay.avi".into()),
+                strip: Some("frame_strip.png".into()),
+                strip_frames: 6,
+                strip_every_s,
+                ..Default::default()
+            },
+        }
     }
 }
 
@@ -196,12 +181,22 @@ impl PathSpec {
         }
     }
 
-    /// The shape's keys in vision's `[[paths]]` (vision/src/paths.rs).
-    fn toml(&self) -> &'static str {
+    /// The shape in vision's `[[paths]]` (vision/src/paths.rs).
+    fn shape(&self) -> PathShape {
         match self {
-            PathSpec::HalfEllipse => "shape = \"half_ellipse\"\nwidth_m = 0.06\nheight_m = 0.03",
-            PathSpec::Sine => "shape = \"sine\"\nlength_m = 0.06\namplitude_m = 0.015\nperiods = 1.5",
-            PathSpec::Triangle => "shape = \"triangle\"\nbase_m = 0.06\nheight_m = 0.03",
+            PathSpec::HalfEllipse => PathShape::HalfEllipse {
+                width_m: 0.06,
+                height_m: 0.03,
+            },
+            PathSpec::Sine => PathShape::Sine {
+                length_m: 0.06,
+                amplitude_m: 0.015,
+                periods: 1.5,
+            },
+            PathSpec::Triangle => PathShape::Triangle {
+                base_m: 0.06,
+                height_m: 0.03,
+            },
         }
     }
 }
@@ -212,6 +207,22 @@ pub const CAMERA_YAML: &str = "image_width: 640\nimage_height: 480\ncamera_name:
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_vision_config_round_trips_through_toml_and_validates() {
+        let rig = Rig::new(
+            Vector3::new(-0.23, 0.49, 0.31),
+            Vector3::new(-0.24, 0.47, 0.21),
+            0.5,
+            15.0,
+        );
+        for path in [PathSpec::HalfEllipse, PathSpec::Sine, PathSpec::Triangle] {
+            let config = rig.vision_config("transport.toml", "p-world", 30.0, &path, 2.5);
+            let text = toml::to_string(&config).unwrap();
+            let back = VisionConfig::from_toml(&text).unwrap_or_else(|e| panic!("{e}\n{text}"));
+            assert_eq!(back, config, "{text}");
+        }
+    }
 
     #[test]
     fn the_chain_maps_the_board_trocar_onto_the_world_trocar() {

@@ -135,14 +135,18 @@ impl RunFolder {
         };
         let vision_toml = dir.join("vision").join("vision.toml");
         std::fs::write(dir.join("vision").join("camera.yaml"), CAMERA_YAML)?;
+        let vision_config = rig.vision_config(
+            &path_str(&vision_transport),
+            &format!("{}-world", options.iox_prefix),
+            options.camera_fps,
+            &path,
+            (options.duration_s / 6.0).max(0.5),
+        );
         std::fs::write(
             &vision_toml,
-            rig.vision_toml(
-                &path_str(&vision_transport),
-                &format!("{}-world", options.iox_prefix),
-                options.camera_fps,
-                &path,
-                (options.duration_s / 6.0).max(0.5),
+            format!(
+                "# Written by `trocar-demo` from tests/src/rig.rs: the simulated camera of the pipeline.\n{}",
+                toml::to_string(&vision_config)?
             ),
         )?;
 

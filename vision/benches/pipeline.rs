@@ -13,7 +13,7 @@ use trocar_vision::paths::paper_paths;
 use trocar_vision::phantom::Breathing;
 use trocar_vision::pose::PoseConfig;
 use trocar_vision::render::{Effects, Renderer};
-use trocar_vision::service::Pipeline;
+use trocar_vision::service::FrameProcessor;
 use trocar_vision::trocar::FrameChain;
 
 fn main() {
@@ -59,7 +59,7 @@ fn main() {
             )
             .unwrap();
             let chain = FrameChain::new(Isometry3::identity(), default_trocar_in_board(&board));
-            let mut pipe = Pipeline::new(
+            let mut pipe = FrameProcessor::new(
                 det,
                 intr.clone(),
                 PoseConfig::default(),

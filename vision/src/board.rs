@@ -50,7 +50,12 @@ pub enum BoardSpec {
 }
 
 fn default_margin() -> f64 {
-    0.01
+    BoardSpec::DEFAULT_MARGIN_M
+}
+
+impl BoardSpec {
+    /// White paper around the markers when the config does not say (m).
+    pub const DEFAULT_MARGIN_M: f64 = 0.01;
 }
 
 #[derive(Debug, thiserror::Error)]

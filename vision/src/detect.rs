@@ -1,6 +1,6 @@
 //! Marker detection with the OpenCV 4.6 contrib `aruco` API.
 //!
-//! Pipeline: `detectMarkers` (optionally the ArUco3 fast path) with OpenCV's own corner
+//! FrameProcessor: `detectMarkers` (optionally the ArUco3 fast path) with OpenCV's own corner
 //! refinement *off* → `refineDetectedMarkers` (recovers board markers among the rejected
 //! candidates by reprojection) → sub-pixel refinement of every corner with `cornerSubPix` and a
 //! **per-marker window** `min(corner_win_size_px, 0.3 · module size in px)`.

@@ -78,6 +78,19 @@ pub enum PathError {
 }
 
 impl TaskPathSpec {
+    /// A path of `shape` with every other field at its config default.
+    pub fn new(name: &str, shape: PathShape) -> Self {
+        Self {
+            name: name.into(),
+            shape,
+            origin_m: [0.0; 3],
+            u_axis: default_u(),
+            v_axis: default_v(),
+            samples: default_samples(),
+            colour: default_colour(),
+        }
+    }
+
     /// The path's points in the board frame.
     pub fn points_board(&self) -> Result<Vec<Point3<f64>>, PathError> {
         let field = |field, reason: &str| PathError::Field {

@@ -1,6 +1,6 @@
 //! The vision service: source → detect → pose → trocar chain → filter → publish + overlay.
 //!
-//! [`Pipeline`] is the per-frame core without I/O (tested directly); [`run`] wires it to the
+//! [`FrameProcessor`] is the per-frame core without I/O (tested directly); [`run`] wires it to the
 //! configured source, the trocar-shared transport (publishes `TrocarEstimate` every frame and
 //! `TaskPath`s when they change, subscribes to `ControlTelemetry`) and the overlay outputs
 //! (video, PNGs, window, report strip), collects [`RunStats`], and stops cleanly on
@@ -40,7 +40,7 @@ pub struct FrameResult {
 }
 
 /// Per-frame processing state.
-pub struct Pipeline {
+pub struct FrameProcessor {
     pub detector: Detector,
     pub intrinsics: Intrinsics,
     pub pose_config: PoseConfig,
@@ -49,7 +49,7 @@ pub struct Pipeline {
     pub last_pose: Option<Isometry3<f64>>,
 }
 
-impl Pipeline {
+impl FrameProcessor {
     pub fn new(
         detector: Detector,
         intrinsics: Intrinsics,
@@ -57,7 +57,7 @@ impl Pipeline {
         chain: FrameChain,
         filter: TrocarFilter,
     ) -> Self {
-        Pipeline {
+        FrameProcessor {
             detector,
             intrinsics,
             pose_config: pose,
@@ -159,7 +159,7 @@ impl Pipeline {
 }
 
 /// Builds the pipeline and the overlay paths from a config.
-pub fn build(cfg: &VisionConfig) -> anyhow::Result<(Pipeline, Board, Vec<DrawPath>)> {
+pub fn build(cfg: &VisionConfig) -> anyhow::Result<(FrameProcessor, Board, Vec<DrawPath>)> {
     let intr = Intrinsics::load(&cfg.intrinsics)?;
     let board = Board::new(&cfg.board)?;
     let chain = FrameChain::new(
@@ -172,7 +172,7 @@ pub fn build(cfg: &VisionConfig) -> anyhow::Result<(Pipeline, Board, Vec<DrawPat
         .iter()
         .map(DrawPath::from_spec)
         .collect::<Result<Vec<_>, _>>()?;
-    let pipeline = Pipeline::new(detector, intr, cfg.pose, chain, TrocarFilter::new(cfg.filter));
+    let pipeline = FrameProcessor::new(detector, intr, cfg.pose, chain, TrocarFilter::new(cfg.filter));
     Ok((pipeline, board, paths))
 }
 

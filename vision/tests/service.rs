@@ -17,7 +17,7 @@ use trocar_vision::intrinsics::Intrinsics;
 use trocar_vision::phantom::Breathing;
 use trocar_vision::pose::PoseConfig;
 use trocar_vision::render::{Effects, Renderer};
-use trocar_vision::service::{run, Outputs, Pipeline};
+use trocar_vision::service::{run, FrameProcessor, Outputs};
 use trocar_vision::trocar::FrameChain;
 
 fn small_camera() -> Intrinsics {
@@ -27,10 +27,10 @@ fn small_camera() -> Intrinsics {
     }
 }
 
-fn pipeline(intr: &Intrinsics, board: &Board, t_base_cam: Isometry3<f64>) -> Pipeline {
+fn pipeline(intr: &Intrinsics, board: &Board, t_base_cam: Isometry3<f64>) -> FrameProcessor {
     let chain = FrameChain::new(t_base_cam, default_trocar_in_board(board));
     let det = Detector::new(board.clone(), DetectorConfig::default()).unwrap();
-    Pipeline::new(
+    FrameProcessor::new(
         det,
         intr.clone(),
         PoseConfig::default(),

@@ -84,43 +84,18 @@ service_prefix = "{prefix}"
     assert_eq!(metrics["registrations"][0]["accepted"], false);
 }
 
-/// A UDP transport config on free loopback ports with `key_file` as the command key (commands
-/// and replies need the command family's own key, docs/transport.md).
-fn udp_transport(key_file: &std::path::Path) -> String {
-    let sockets: Vec<std::net::UdpSocket> = (0..6)
-        .map(|_| std::net::UdpSocket::bind("127.0.0.1:0").unwrap())
-        .collect();
-    let port = |i: usize| sockets[i].local_addr().unwrap().port();
-    format!(
-        "transport = \"udp\"\n[udp.keys]\ncommand = \"{}\"\n[udp.ports]\ntrocar_estimate = {}\ntask_path = {}\n\
-         control_telemetry = {}\nmaster_state = {}\ncommand = {}\nreply = {}\n",
-        key_file.display(),
-        port(0),
-        port(1),
-        port(2),
-        port(3),
-        port(4),
-        port(5)
-    )
-}
-
 #[test]
 fn ctl_reaches_a_daemon_over_authenticated_udp_and_a_wrong_key_does_not() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = temp_dir("ctl-udp");
     for (name, byte) in [("psk.hex", "5a"), ("wrong.hex", "a5")] {
-        let path = dir.join(name);
-        std::fs::write(&path, byte.repeat(32)).unwrap();
-        // Key files readable by their owner only (the transport refuses others).
-        std::fs::set_permissions(&path, std::os::unix::fs::PermissionsExt::from_mode(0o600)).unwrap();
+        write_key(&dir.join(name), byte);
     }
     let transport = udp_transport(&dir.join("psk.hex"));
     std::fs::write(dir.join("transport.toml"), &transport).unwrap();
     std::fs::write(dir.join("wrong.toml"), transport.replace("psk.hex", "wrong.hex")).unwrap();
     // The daemon's [transport] table is the same config, one level down.
-    let nested: String = transport
-        .replace("transport = \"udp\"\n", "[transport]\ntransport = \"udp\"\n")
-        .replace("[udp", "[transport.udp");
+    let nested = nested_transport(&transport);
     let config = format!(
         "[robot]\nbackend = \"sim\"\nscenario = \"{}\"\n[trocar]\nsource = \"sim\"\n[run]\ndir = \"{}\"\n\
          duration_s = 60.0\n{nested}",
@@ -154,5 +129,114 @@ fn ctl_reaches_a_daemon_over_authenticated_udp_and_a_wrong_key_does_not() {
         dropped >= 2,
         "wrong-key commands dropped: {}",
         metrics["transport_drops"]
+    );
+}
+
+/// The attacker binary of `trocar-shared`, built beside ours by `cargo test --workspace`.
+fn attacker() -> std::path::PathBuf {
+    let path = std::path::Path::new(BIN).with_file_name("trocar-udp-attacker");
+    assert!(
+        path.is_file(),
+        "{} is missing: build it with `cargo build -p trocar-shared --bins`",
+        path.display()
+    );
+    path
+}
+
+#[test]
+fn a_captured_hands_on_command_replayed_after_a_daemon_restart_is_rejected() {
+    use std::io::{BufRead, BufReader, Write};
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir("ctl-replay");
+    let transport = keyed_udp_transport(&dir);
+    let ports: toml::Table = toml::from_str(&transport).unwrap();
+    let command_port = ports["udp"]["ports"]["command"].as_integer().unwrap();
+
+    // The man in the middle, its own process: forwards ctl's datagrams to the daemon's
+    // command port and keeps a copy.
+    let mut relay = Command::new(attacker())
+        .args(["relay", "--to", &command_port.to_string()])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let (tx, lines) = std::sync::mpsc::channel::<String>();
+    let stdout = relay.stdout.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let next = |prefix: &str| loop {
+        let line = lines
+            .recv_timeout(Duration::from_secs(20))
+            .unwrap_or_else(|_| panic!("the relay never printed {prefix:?}"));
+        if let Some(rest) = line.strip_prefix(prefix) {
+            return rest.trim().to_string();
+        }
+    };
+    let relay_port = next("ready");
+    // ctl talks to the relay instead of the daemon (replies come back directly).
+    let via_relay = transport.replace(&format!("command = {command_port}"), &format!("command = {relay_port}"));
+    assert_ne!(via_relay, transport);
+    std::fs::write(dir.join("via-relay.toml"), via_relay).unwrap();
+    let config = format!(
+        "[robot]\nbackend = \"sim\"\nscenario = \"{}\"\n[trocar]\nsource = \"sim\"\n[run]\ndir = \"{}\"\n\
+         duration_s = 60.0\n{}",
+        scenario().display(),
+        dir.join("run").display(),
+        nested_transport(&transport)
+    );
+    std::fs::write(dir.join("daemon.toml"), config).unwrap();
+    let via = dir.join("via-relay.toml");
+    let via = ["--transport", via.to_str().unwrap()];
+
+    // 1. The genuine command, captured on its way.
+    let mut daemon = start_sim_daemon(&dir);
+    let r = ctl_with(&via, "hands-on");
+    assert!(r.contains("Some(Accepted), mode Some(HandsOn)"), "{r}");
+    let captured: u64 = next("captured").parse().unwrap();
+    assert!(captured >= 1);
+    terminate(&mut daemon, "daemon");
+
+    // 2. A new daemon (its run goes to run-2); the capture replayed from another socket while
+    //    we watch the daemon's telemetry (so no genuine command follows the replay in the same
+    //    tick, where it would supersede the replay unverified).
+    let mut daemon = start_sim_daemon(&dir);
+    let config = trocar_shared::Config::from_toml(&transport).unwrap();
+    let t = trocar_shared::Transport::new(&config).unwrap();
+    let mut telemetry = t.subscriber::<trocar_shared::ControlTelemetry>().unwrap();
+    let mut watch = |until_ticks: Option<u64>| -> trocar_shared::ControlTelemetry {
+        let deadline = std::time::Instant::now() + Duration::from_secs(20);
+        loop {
+            if let Some(m) = telemetry.receive().unwrap() {
+                assert_eq!(m.mode(), Some(trocar_shared::Mode::Monitor), "the replay was obeyed");
+                if until_ticks.is_none_or(|n| m.timing.ticks >= n) {
+                    return *m;
+                }
+            }
+            assert!(std::time::Instant::now() < deadline, "no telemetry");
+            // polling the telemetry port with a deadline
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    };
+    watch(None);
+    writeln!(relay.stdin.as_mut().unwrap(), "replay").unwrap();
+    let replayed: u64 = next("replayed").parse().unwrap();
+    assert!(replayed >= captured);
+    let now = watch(None).timing.ticks;
+    watch(Some(now + 200));
+    terminate(&mut daemon, "daemon");
+    relay.kill().ok();
+    relay.wait().ok();
+
+    let m = read_json(&dir.join("run-2/metrics.json"));
+    assert_eq!(m["final_mode"], "monitor");
+    let before_start = m["transport_drops"]["command"]["before_start"].as_u64().unwrap_or(0);
+    assert!(
+        before_start >= replayed,
+        "{replayed} replayed, {before_start} dropped as before_start: {}",
+        m["transport_drops"]
     );
 }

@@ -6,7 +6,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{SVector, Vector3};
 use std::hint::black_box;
-use trocar_controllers::interface::{ControlInputs, RobotState, SwivelBand, TrocarEstimate};
+use trocar_controllers::interface::{ControlInputs, RobotState, SwivelBand, TrocarMotion};
 use trocar_controllers::ControllerName;
 use trocar_model::lwr4plus;
 
@@ -23,9 +23,9 @@ fn bench_controllers(c: &mut Criterion) {
         })
         .collect();
     let inputs = ControlInputs {
-        tip_position: Vector3::new(-0.229, 0.485, 0.208),
-        tip_velocity: Vector3::new(0.01, 0.0, 0.0),
-        trocar: TrocarEstimate {
+        tip_desired: Vector3::new(-0.229, 0.485, 0.208),
+        tip_desired_velocity: Vector3::new(0.01, 0.0, 0.0),
+        trocar: TrocarMotion {
             position: Vector3::new(-0.24, 0.49, 0.31),
             velocity: Vector3::zeros(),
         },

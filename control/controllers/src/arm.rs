@@ -3,14 +3,12 @@
 //! elbow and shoulder, their Jacobians, the tool axis and the swivel angle.
 
 use nalgebra::{Cholesky, Matrix3, SMatrix, SVector, Vector3, Vector6};
-use trocar_model::{
-    Data, FrameId, Model, Swivel, SwivelFrames, LWR4PLUS_ELBOW, LWR4PLUS_SHOULDER, LWR4PLUS_TIP, LWR4PLUS_WRIST,
-};
+use trocar_model::{Data, FrameId, Model, Swivel, SwivelFrames};
 
 /// Joint-space vector of the 7-DoF LWR4+ (rad, rad/s or Nm by context), base to tip.
 pub type Joints = SVector<f64, 7>;
 
-/// Frames of the arm the controllers use. On the LWR4+ the wrist centre (origin of
+/// Frames of the arm the controllers use (named once, in the model). On the LWR4+ the wrist centre (origin of
 /// `lwr_link_6`, joint θₙ₋₁ of 000 Fig. 1) lies on the tool axis, so it is the shaft's holder
 /// point r₂ of 000 eq. 1 and the "wrist" N₁ of 001 Fig. 4.
 #[derive(Clone, Copy, Debug)]
@@ -28,16 +26,16 @@ pub struct ArmFrames {
 }
 
 impl ArmFrames {
-    /// The frames of the shipped LWR4+ (the `LWR4PLUS_*` link names) in `model`; fails with
-    /// `UnknownFrame` if the model lacks one of them.
-    pub fn lwr4plus(model: &Model<7>) -> Result<Self, trocar_model::ModelError> {
-        let swivel = model.swivel_frames(LWR4PLUS_SHOULDER, LWR4PLUS_ELBOW, LWR4PLUS_WRIST)?;
+    /// The arm frames `model` was described with ([`Model::with_arm_frames`]: the scenario's
+    /// `[robot]` names, or the shipped LWR4+'s); fails with `UnknownFrame` if it has none.
+    pub fn of(model: &Model<7>) -> Result<Self, trocar_model::ModelError> {
+        let arm = model.arm_frames()?;
         Ok(Self {
-            tip: model.frame_id(LWR4PLUS_TIP)?,
-            wrist: swivel.wrist,
-            elbow: swivel.elbow,
-            shoulder: swivel.shoulder,
-            swivel,
+            tip: arm.tip,
+            wrist: arm.swivel.wrist,
+            elbow: arm.swivel.elbow,
+            shoulder: arm.swivel.shoulder,
+            swivel: arm.swivel,
         })
     }
 }

@@ -37,13 +37,13 @@ pub struct PoseCompliance {
 }
 
 impl PoseCompliance {
-    /// `secs` when `safety`, else `ccc`, on the controller's own `model` (must have the LWR4+
-    /// frames, see [`ArmFrames::lwr4plus`]).
+    /// `secs` when `safety`, else `ccc`, on the controller's own `model` (its arm
+    /// frames named, see [`ArmFrames::of`]).
     pub fn new(model: Model<7>, gains: PoseGains, safety: bool) -> Result<Self, trocar_model::ModelError> {
         Ok(Self {
             safety,
             gains,
-            frames: ArmFrames::lwr4plus(&model)?,
+            frames: ArmFrames::of(&model)?,
             model,
             data: Data::new(),
             fuzzy: AdaptiveFuzzy::default(),
@@ -74,7 +74,7 @@ impl Controller for PoseCompliance {
         let r_des = rcm_orientation(
             &arm.tip_rotation,
             &arm.tool_axis,
-            &inputs.tip_position,
+            &inputs.tip_desired,
             &inputs.trocar.position,
         );
         let kp = Gains3 {
@@ -91,9 +91,9 @@ impl Controller for PoseCompliance {
             &arm.tip,
             &arm.tip_rotation,
             &arm.tip_twist,
-            &inputs.tip_position,
+            &inputs.tip_desired,
             &r_des,
-            &inputs.tip_velocity,
+            &inputs.tip_desired_velocity,
         );
         let n6 = nullspace_or_identity(&arm.j_tip, &m_inv);
         let mut tau_null = Joints::zeros();
@@ -129,10 +129,10 @@ impl Controller for PoseCompliance {
                 arm.swivel_rate,
             ]);
             let xi = fuzzy_basis(&z);
-            let pos_err = inputs.tip_position - arm.tip;
+            let pos_err = inputs.tip_desired - arm.tip;
             let rot_err = orientation_error(&arm.tip_rotation, &r_des);
             let e = Vector6::new(pos_err.x, pos_err.y, pos_err.z, rot_err.x, rot_err.y, rot_err.z) * MM;
-            let vel_err = inputs.tip_velocity - arm.tip_velocity();
+            let vel_err = inputs.tip_desired_velocity - arm.tip_velocity();
             // The RCM orientation task has two DoF: the roll about the tool axis is free (R_d
             // follows it), so it must not drive the adaptation nor receive compensation.
             let u = arm.tool_axis;

@@ -42,10 +42,10 @@ pub struct DecoupledAdmittance {
 }
 
 impl DecoupledAdmittance {
-    /// `neural-admittance` when `neural`, else `decoupled`, on the controller's own `model` (must
-    /// have the LWR4+ frames, see [`ArmFrames::lwr4plus`]).
+    /// `neural-admittance` when `neural`, else `decoupled`, on the controller's own `model` (its arm
+    /// frames named, see [`ArmFrames::of`]).
     pub fn new(model: Model<7>, gains: DecoupledGains, neural: bool) -> Result<Self, trocar_model::ModelError> {
-        let frames = ArmFrames::lwr4plus(&model)?;
+        let frames = ArmFrames::of(&model)?;
         let rbf = neural.then(|| {
             let mut s = RbfSettings::paper();
             s.rate = gains.rbf_rate;
@@ -135,8 +135,8 @@ impl Controller for DecoupledAdmittance {
             &adm,
             &self.tip_force_estimate,
             dt,
-            &inputs.tip_position,
-            &inputs.tip_velocity,
+            &inputs.tip_desired,
+            &inputs.tip_desired_velocity,
         );
 
         // RBF offset (000 eqs. 30–31, 33).

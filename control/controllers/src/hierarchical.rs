@@ -58,13 +58,13 @@ fn fuzzy_input(
 }
 
 impl HierarchicalRcm {
-    /// `ihrcc` when `compensated`, else `dcac`, on the controller's own `model` (must have the
-    /// LWR4+ frames, see [`ArmFrames::lwr4plus`]).
+    /// `ihrcc` when `compensated`, else `dcac`, on the controller's own `model` (its arm
+    /// frames named, see [`ArmFrames::of`]).
     pub fn new(model: Model<7>, gains: HierarchicalGains, compensated: bool) -> Result<Self, trocar_model::ModelError> {
         Ok(Self {
             compensated,
             gains,
-            frames: ArmFrames::lwr4plus(&model)?,
+            frames: ArmFrames::of(&model)?,
             model,
             data: Data::new(),
             rcm_error_rate: Differentiator::new(50.0),
@@ -98,7 +98,7 @@ impl Controller for HierarchicalRcm {
         let arm = ArmState::compute(&self.model, &mut self.data, &self.frames, q, qd);
         let jt = arm.j_tip_position();
         let (x, xd) = (arm.tip, arm.tip_velocity());
-        let (x_des, xd_des) = (inputs.tip_position, inputs.tip_velocity);
+        let (x_des, xd_des) = (inputs.tip_desired, inputs.tip_desired_velocity);
 
         let f_t = Vector3::from(g.tip_stiffness).component_mul(&(x_des - x))
             + Vector3::from(g.tip_damping).component_mul(&(xd_des - xd));

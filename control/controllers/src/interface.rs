@@ -54,9 +54,10 @@ impl RobotState {
     }
 }
 
-/// The trocar as the vision system reports it (base frame).
+/// Where the trocar is and how it moves, as the controllers use it (base frame); the wire
+/// message vision sends is `trocar_shared::TrocarEstimate`.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct TrocarEstimate {
+pub struct TrocarMotion {
     /// Trocar (incision point) P_t, base frame (m).
     pub position: Vector3<f64>,
     /// Its velocity Ṗ_t (a moving RCM, 000), base frame (m/s).
@@ -96,11 +97,11 @@ impl SwivelBand {
 pub struct ControlInputs {
     /// Desired tip position X_d and velocity Ẋ_d in the robot base frame, after the master→slave
     /// mapping and the interpolation of 001 eq. 15 (m, m/s).
-    pub tip_position: Vector3<f64>,
+    pub tip_desired: Vector3<f64>,
     /// Desired tip velocity Ẋ_d, base frame (m/s).
-    pub tip_velocity: Vector3<f64>,
+    pub tip_desired_velocity: Vector3<f64>,
     /// Where the trocar is now (vision estimate).
-    pub trocar: TrocarEstimate,
+    pub trocar: TrocarMotion,
     /// The safe swivel band the swivel safety force defends.
     pub swivel_band: SwivelBand,
     /// Control period (s).

@@ -1,6 +1,9 @@
 //! The black box: the last cycles, frozen on every stop and handed to the writer a few records
-//! per tick (libfranka keeps the last states for its reflex exceptions the same way).
+//! per tick — on silent cycles too, so a dump after a dead link reaches disk without the link —
+//! and whatever is left at the end of the run (libfranka keeps the last states for its reflex
+//! exceptions the same way).
 
+use super::log::{LogProducer, LogRecord};
 use serde::{Deserialize, Serialize};
 
 /// One black-box entry: the compact state of one cycle.
@@ -84,6 +87,27 @@ impl BlackBox {
         self.drain_at = end;
         Some((self.dumps, slice, end == self.snapshot_len))
     }
+
+    /// Frozen records not yet handed on.
+    pub fn pending(&self) -> usize {
+        self.snapshot_len - self.drain_at
+    }
+
+    /// Push up to `max` frozen records into the log ring (the writer's `blackbox-<n>.jsonl`);
+    /// the last record of a dump carries `last`. Allocation-free; the caller checks the ring's
+    /// free space (a full ring drops and counts, as every log push).
+    pub fn drain_into(&mut self, log: &mut LogProducer, max: usize) {
+        if let Some((dump, records, last)) = self.drain(max) {
+            let n = records.len();
+            for (k, r) in records.iter().enumerate() {
+                log.push(LogRecord::BlackBox {
+                    dump,
+                    record: *r,
+                    last: last && k + 1 == n,
+                });
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -107,5 +131,36 @@ mod tests {
         assert_eq!(rest[0].time_s, 9.0);
         assert!(last);
         assert!(b.drain(3).is_none());
+    }
+
+    #[test]
+    fn drain_into_hands_a_dump_to_the_ring_and_marks_its_last_record() {
+        let mut b = BlackBox::new(5);
+        for k in 0..5 {
+            b.push(&CycleRecord {
+                time_s: f64::from(k),
+                ..CycleRecord::default()
+            });
+        }
+        b.trigger();
+        let (mut log, mut rx) = crate::log::log_ring(64);
+        b.drain_into(&mut log, 3);
+        assert_eq!(b.pending(), 2);
+        b.drain_into(&mut log, 3);
+        assert_eq!(b.pending(), 0);
+        let mut seen = Vec::new();
+        while let Ok(LogRecord::BlackBox { dump, record, last }) = rx.pop() {
+            seen.push((dump, record.time_s, last));
+        }
+        assert_eq!(
+            seen,
+            vec![
+                (1, 0.0, false),
+                (1, 1.0, false),
+                (1, 2.0, false),
+                (1, 3.0, false),
+                (1, 4.0, true)
+            ]
+        );
     }
 }

@@ -6,6 +6,8 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use trocar_controllers::ControllerName;
 
+pub use super::trocar::TrocarGateConfig;
+
 /// A config that failed to load: the dotted field and the rule.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error("{field}: {rule}")]
@@ -149,6 +151,9 @@ pub struct OperatorConfig {
     pub path_period_s: f64,
     /// `vision-path`: k₀ of the 001 eq. 15 interpolation (1/s).
     pub k0: f64,
+    /// Fastest the desired tip X_d may move, whatever the operator asks (m/s): a path or
+    /// master jump is followed at this speed (`slew.rs`).
+    pub max_tip_speed_mps: f64,
 }
 
 impl Default for OperatorConfig {
@@ -160,6 +165,7 @@ impl Default for OperatorConfig {
             path_id: 0,
             path_period_s: 10.0,
             k0: 20.0,
+            max_tip_speed_mps: 0.1,
         }
     }
 }
@@ -175,8 +181,11 @@ pub struct TrocarConfig {
     /// Older than this: SafeStop (ms).
     pub stop_age_ms: f64,
     /// Extrapolate a fresh vision estimate to now with its velocity (p + v·(now − capture)):
-    /// compensates the camera-to-torque latency of a moving (breathing) trocar.
+    /// compensates the camera-to-torque latency of a moving (breathing) trocar. The horizon is
+    /// measured on one clock at a time (`trocar.rs`).
     pub predict: bool,
+    /// What a vision estimate must satisfy to be used (`[trocar.gate]`).
+    pub gate: TrocarGateConfig,
 }
 
 impl Default for TrocarConfig {
@@ -187,6 +196,7 @@ impl Default for TrocarConfig {
             max_age_ms: 100.0,
             stop_age_ms: 500.0,
             predict: true,
+            gate: TrocarGateConfig::default(),
         }
     }
 }
@@ -280,7 +290,8 @@ pub struct RtConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RunConfig {
-    /// Run folder (created if missing; the files of an earlier run in it are overwritten).
+    /// Run folder, used if it is missing or empty; else the run goes to the smallest free
+    /// `<dir>-2`, `<dir>-3`, … (nothing is overwritten: docs/operations.md § Records).
     pub dir: PathBuf,
     /// Stop after this long (s); `None`: until SIGINT/SIGTERM.
     pub duration_s: Option<f64>,
@@ -422,11 +433,18 @@ impl DaemonConfig {
         positive("operator.master_max_age_ms", self.operator.master_max_age_ms)?;
         positive("operator.path_period_s", self.operator.path_period_s)?;
         positive("operator.k0", self.operator.k0)?;
+        positive("operator.max_tip_speed_mps", self.operator.max_tip_speed_mps)?;
         let t = &self.trocar;
         positive("trocar.max_age_ms", t.max_age_ms)?;
         if !(t.stop_age_ms.is_finite() && t.stop_age_ms >= t.max_age_ms) {
             return fail("trocar.stop_age_ms", "must be ≥ trocar.max_age_ms");
         }
+        let g = &t.gate;
+        positive("trocar.gate.max_std_m", g.max_std_m)?;
+        positive("trocar.gate.max_reprojection_px", g.max_reprojection_px)?;
+        positive("trocar.gate.max_speed_mps", g.max_speed_mps)?;
+        positive("trocar.gate.max_step_m", g.max_step_m)?;
+        positive("trocar.gate.max_reacquire_m", g.max_reacquire_m)?;
         if t.source == TrocarSource::Sim && r.backend != Backend::Sim {
             return fail("trocar.source", "\"sim\" needs the sim backend");
         }

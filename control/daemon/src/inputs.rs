@@ -1,17 +1,21 @@
-//! The loop's inputs besides the robot: the trocar (vision over the transport, the simulator's
-//! stand-in, a registration or a fixed point), the operator (scripted path or haptic master) and
-//! the transport ports. Everything here is read without blocking: `receive()` drains what
+//! The loop's inputs besides the robot: the operator (scripted path or haptic master) and the
+//! transport ports (the trocar they carry is judged in `trocar.rs`). Everything here is read without blocking: `receive()` drains what
 //! arrived and keeps the newest valid sample.
 
 use super::path_follower::PathFollower;
 use super::tick_io::{Arrivals, Stamped, TickOutput};
 use anyhow::{Context, Result};
 use nalgebra::{Matrix3, Vector3};
+use trocar_shared::udp::VerifyBudget;
 use trocar_shared::{
     Command, ControlTelemetry, MasterState, Publisher, Reply, Subscriber, TaskPath as PublishedPath, Transport,
     TrocarEstimate,
 };
 use trocar_sim::teleoperator::{TaskPath, Teleoperator};
+
+/// HMAC verifications the tick spends on its UDP inputs (≈ 0.9 µs each with SHA-NI; the
+/// genuine streams need ≤ 3 per tick: one master frame, a vision frame, rarely a command).
+pub const VERIFY_BUDGET_PER_TICK: u32 = 16;
 
 /// A message the loop hands to the publisher thread.
 #[derive(Clone, Copy, Debug)]
@@ -79,8 +83,11 @@ impl TransportIo {
     /// What arrived on each port since the last call, stamped with its arrival. Never blocks,
     /// never allocates; a port error counts as nothing arrived (the subscriber counted it).
     pub fn poll(&mut self) -> Arrivals {
-        fn take<T: trocar_shared::messages::Message>(sub: &mut Subscriber<T>) -> Option<Stamped<T>> {
-            match sub.receive() {
+        fn take<T: trocar_shared::messages::Message>(
+            sub: &mut Subscriber<T>,
+            budget: &mut VerifyBudget,
+        ) -> Option<Stamped<T>> {
+            match sub.receive_within(budget) {
                 Ok(Some(_)) => {
                     let latest = sub.latest();
                     Some(Stamped {
@@ -91,11 +98,19 @@ impl TransportIo {
                 _ => None,
             }
         }
+        // One HMAC budget for all four UDP ports per tick (docs/safety.md U12): a flood costs
+        // the tick at most VERIFY_BUDGET_PER_TICK verifications. Commands first, so an operator's
+        // stop is verified before anything else; then the 1 kHz master, then vision.
+        let mut budget = VerifyBudget::new(VERIFY_BUDGET_PER_TICK);
+        let command = take(&mut self.command, &mut budget);
+        let master = take(&mut self.master, &mut budget);
+        let trocar = take(&mut self.trocar, &mut budget);
+        let path = take(&mut self.paths, &mut budget);
         Arrivals {
-            trocar: take(&mut self.trocar),
-            master: take(&mut self.master),
-            command: take(&mut self.command),
-            path: take(&mut self.paths),
+            trocar,
+            master,
+            command,
+            path,
         }
     }
 
@@ -156,146 +171,6 @@ fn publisher_thread(
             return;
         }
         std::thread::sleep(std::time::Duration::from_micros(500));
-    }
-}
-
-/// How usable the trocar is this tick.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum TrocarStatus {
-    Fresh,
-    /// Older than `max_age` (or lost): the last good value is used.
-    Frozen {
-        age_s: f64,
-    },
-    /// Older than `stop_age`.
-    Timeout {
-        age_s: f64,
-    },
-    /// A candidate with NaN/Inf (never used).
-    NonFinite,
-    /// Nothing good received yet.
-    Missing,
-}
-
-/// A trocar candidate: position, velocity, and the `CLOCK_MONOTONIC` stamp its age counts from.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct TrocarCandidate {
-    pub position: Vector3<f64>,
-    pub velocity: Vector3<f64>,
-    pub stamp_ns: u64,
-    /// When the position was true (a camera frame's capture; `stamp_ns` for other sources).
-    pub capture_ns: u64,
-    /// When the sender published it (its header stamp; `stamp_ns` for other sources).
-    pub published_ns: u64,
-    /// Vision says the track is lost (its position must not be followed).
-    pub lost: bool,
-}
-
-/// The last good trocar sample.
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct Good {
-    position: Vector3<f64>,
-    velocity: Vector3<f64>,
-    stamp_ns: u64,
-    capture_ns: u64,
-}
-
-/// Keeps the last good trocar and freezes at it when the input goes stale; optionally
-/// extrapolates a fresh sample to now with its velocity (latency compensation).
-#[derive(Clone, Debug)]
-pub struct TrocarTracker {
-    good: Option<Good>,
-    max_age_ns: u64,
-    stop_age_ns: u64,
-    predict: bool,
-    /// Set when an update accepted a new sample: (capture_ns, published_ns), taken by the loop
-    /// to measure the capture-to-torque latency.
-    pub new_sample: Option<(u64, u64)>,
-}
-
-impl TrocarTracker {
-    pub fn new(max_age_ms: f64, stop_age_ms: f64, predict: bool) -> Self {
-        Self {
-            good: None,
-            max_age_ns: (max_age_ms * 1e6) as u64,
-            stop_age_ns: (stop_age_ms * 1e6) as u64,
-            predict,
-            new_sample: None,
-        }
-    }
-
-    /// Seed with a known-good value (fixed or registered trocar, or the start of a run).
-    pub fn seed(&mut self, position: Vector3<f64>, now_ns: u64) {
-        self.good = Some(Good {
-            position,
-            velocity: Vector3::zeros(),
-            stamp_ns: now_ns,
-            capture_ns: now_ns,
-        });
-    }
-
-    /// The trocar to use this tick (position, velocity) and its status.
-    pub fn update(
-        &mut self,
-        candidate: Option<TrocarCandidate>,
-        now_ns: u64,
-    ) -> (Vector3<f64>, Vector3<f64>, TrocarStatus) {
-        let mut non_finite = false;
-        if let Some(c) = candidate {
-            let finite = c.position.iter().chain(c.velocity.iter()).all(|x| x.is_finite());
-            non_finite = !finite;
-            let newer = self.good.is_none_or(|g| c.stamp_ns > g.stamp_ns);
-            if finite && !c.lost && newer {
-                self.good = Some(Good {
-                    position: c.position,
-                    velocity: c.velocity,
-                    stamp_ns: c.stamp_ns,
-                    capture_ns: c.capture_ns,
-                });
-                self.new_sample = Some((c.capture_ns, c.published_ns));
-            }
-        }
-        let Some(Good {
-            position: p,
-            velocity: v,
-            stamp_ns: stamp,
-            capture_ns,
-        }) = self.good
-        else {
-            return (
-                Vector3::zeros(),
-                Vector3::zeros(),
-                if non_finite {
-                    TrocarStatus::NonFinite
-                } else {
-                    TrocarStatus::Missing
-                },
-            );
-        };
-        let age = now_ns.saturating_sub(stamp);
-        let age_s = age as f64 * 1e-9;
-        let status = if non_finite {
-            TrocarStatus::NonFinite
-        } else if age > self.stop_age_ns {
-            TrocarStatus::Timeout { age_s }
-        } else if age > self.max_age_ns {
-            TrocarStatus::Frozen { age_s }
-        } else {
-            TrocarStatus::Fresh
-        };
-        // A frozen trocar does not move: its last velocity would extrapolate it away.
-        if status != TrocarStatus::Fresh {
-            return (p, Vector3::zeros(), status);
-        }
-        // Where the trocar is now, not where the camera saw it (bounded by max_age: a capture
-        // stamp from the future or far past is not extrapolated beyond it).
-        let p = if self.predict {
-            let horizon = now_ns.saturating_sub(capture_ns).min(self.max_age_ns) as f64 * 1e-9;
-            p + v * horizon
-        } else {
-            p
-        };
-        (p, v, status)
     }
 }
 

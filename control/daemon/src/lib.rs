@@ -5,7 +5,9 @@
 //! | `config` | TOML config, validated with errors that name the field |
 //! | `rt` | SCHED_FIFO, mlockall, CPU pinning, with clear warnings |
 //! | `robot` | the `Robot` trait (wait for state / write torque): FRI over UDP, in-process simulator |
-//! | `inputs` | transport ports, trocar tracker (freeze at last good), scripted / master operator |
+//! | `inputs` | transport ports, scripted / master operator |
+//! | `trocar` | vision's trocar gated (quality, speed, step), frozen at the last good, predicted on one clock |
+//! | `slew` | the X_d speed limit every operator passes through (path and master jumps) |
 //! | `state_machine` | modes, command table, trocar-registration recorder |
 //! | `supervisor` | typed reasons and reactions, the table that joins them, latches and throttles |
 //! | `torque` | the torque shaper: NaN guard, hand-over blend, rate limit, clamp |
@@ -29,12 +31,14 @@ pub mod replay;
 pub mod robot;
 pub mod rt;
 pub mod run;
+pub mod slew;
 pub mod state_machine;
 pub mod stats;
 pub mod supervisor;
 pub mod tick;
 pub mod tick_io;
 pub mod torque;
+pub mod trocar;
 pub mod writer;
 
 pub use config::DaemonConfig;

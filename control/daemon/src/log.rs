@@ -1,9 +1,44 @@
 //! RT → non-RT logging: `Copy` records through a bounded lock-free SPSC ring (`rtrb`). The loop
 //! only ever `push`es; a full ring drops the record and counts it — logging never blocks or
-//! allocates in the tick. The writer thread (`writer.rs`) drains it.
+//! allocates in the tick. The writer thread (`writer.rs`) drains it and reports whether its
+//! files are being written through a [`WriteHealth`] the loop's driver reads once per cycle.
 
 use super::blackbox::CycleRecord;
 use super::supervisor::SafetyEvent;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+
+/// A writer thread's state as the loop sees it: set by the writer (`writer.rs`, the replay
+/// recorder), read by `run::cycle` into `TickInput::log_failing` — the tick never reads it
+/// itself, so a replay sees the recorded value. Lock-free (two atomics).
+#[derive(Debug, Default)]
+pub struct WriteHealth {
+    failing: AtomicBool,
+    errors: AtomicU64,
+}
+
+impl WriteHealth {
+    /// The last write or flush of one of the writer's files failed (cleared when they all
+    /// succeed again).
+    pub fn failing(&self) -> bool {
+        self.failing.load(Ordering::Relaxed)
+    }
+
+    /// Failed writes and flushes so far.
+    pub fn errors(&self) -> u64 {
+        self.errors.load(Ordering::Relaxed)
+    }
+
+    /// Writer side: one write or flush failed.
+    pub fn count_error(&self) {
+        self.errors.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Writer side: whether its files are failing now.
+    pub fn set_failing(&self, failing: bool) {
+        self.failing.store(failing, Ordering::Relaxed);
+    }
+}
 
 /// Loop statistics snapshot, logged every `run.stats_every_s` and at exit.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
@@ -54,6 +89,8 @@ pub enum LogRecord {
 pub struct LogProducer {
     tx: rtrb::Producer<LogRecord>,
     pub dropped: u64,
+    /// The writer's health (the writer holds the other `Arc`).
+    pub health: Arc<WriteHealth>,
 }
 
 impl LogProducer {
@@ -73,5 +110,6 @@ impl LogProducer {
 /// A ring of `capacity` records (allocated here, once).
 pub fn log_ring(capacity: usize) -> (LogProducer, rtrb::Consumer<LogRecord>) {
     let (tx, rx) = rtrb::RingBuffer::new(capacity);
-    (LogProducer { tx, dropped: 0 }, rx)
+    let health = Arc::new(WriteHealth::default());
+    (LogProducer { tx, dropped: 0, health }, rx)
 }

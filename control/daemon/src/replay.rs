@@ -8,25 +8,32 @@
 //! "TROCREPL" (8 bytes) | format version u32 LE | { record length u32 LE | bincode(ReplayRecord) }*
 //! ```
 //!
+//! A write error never stops the recorder: the record is dropped (a gap in `seq`, where a replay
+//! stops), counted, and its [`WriteHealth`] tells the loop (`log_write_failed`) until a later
+//! flush succeeds.
+//!
 //! [`replay_run`] builds a fresh [`Tick`] from the run folder's own `config.toml` and
 //! `scenario.toml`, feeds it the recorded inputs and compares every commanded torque bit for bit
 //! (`f64::to_bits`), reporting the first divergence. A truncated last record (a killed daemon) ends
 //! the log; a record dropped by a full ring makes the replay stop there and say so.
 
-use crate::log::log_ring;
+use crate::log::{log_ring, WriteHealth};
 use crate::tick::Tick;
 use crate::tick_io::ReplayRecord;
+use crate::writer::WriteErrors;
 use crate::DaemonConfig;
 use anyhow::{bail, Context, Result};
 use std::fs::File;
 use std::io::{BufReader, BufWriter, ErrorKind, Read, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use trocar_sim::Scenario;
 
 /// The replay log's name in a run folder.
 pub const REPLAY_FILE: &str = "inputs.bin";
 const MAGIC: &[u8; 8] = b"TROCREPL";
-const VERSION: u32 = 1;
+/// 2: `TickInput::log_failing`.
+const VERSION: u32 = 2;
 /// Records in flight between the loop and the recorder thread (≈ 2 s at 1 kHz).
 pub const REPLAY_RING: usize = 2048;
 
@@ -39,6 +46,8 @@ pub struct ReplayProducer {
     tx: rtrb::Producer<ReplayRecord>,
     /// Records dropped because the ring was full (the replay can then only reach the first).
     pub dropped: u64,
+    /// The recorder's writes (`inputs.bin`).
+    pub health: Arc<WriteHealth>,
 }
 
 impl ReplayProducer {
@@ -51,38 +60,65 @@ impl ReplayProducer {
 }
 
 /// Start the recorder thread writing `dir/inputs.bin`; it ends when the producer is dropped
-/// and returns the number of records written.
+/// and returns the number of records written. Only creating the file can fail.
 pub fn start_recorder(dir: &Path) -> Result<(ReplayProducer, std::thread::JoinHandle<Result<u64>>)> {
     let path = dir.join(REPLAY_FILE);
-    let mut file = BufWriter::new(File::create(&path).with_context(|| format!("create {}", path.display()))?);
-    file.write_all(MAGIC)?;
-    file.write_all(&VERSION.to_le_bytes())?;
+    // Room for the largest record (a TaskPath arrival), so each goes into the buffer whole.
+    let mut file = BufWriter::with_capacity(
+        1 << 16,
+        File::create(&path).with_context(|| format!("create {}", path.display()))?,
+    );
+    let mut head = MAGIC.to_vec();
+    head.extend_from_slice(&VERSION.to_le_bytes());
+    file.write_all(&head)?;
+    let health = Arc::new(WriteHealth::default());
+    let mut errors = WriteErrors::new(health.clone());
     let (tx, mut rx) = rtrb::RingBuffer::<ReplayRecord>::new(REPLAY_RING);
     let handle = std::thread::Builder::new()
         .name("trocar-replay-recorder".into())
         .spawn(move || -> Result<u64> {
             let mut written = 0u64;
+            let mut frame = Vec::new();
+            let mut failed = false;
             loop {
                 let mut drained = false;
                 while let Ok(record) = rx.pop() {
                     drained = true;
                     let bytes = bincode::serde::encode_to_vec(record, wire())?;
-                    file.write_all(&(bytes.len() as u32).to_le_bytes())?;
-                    file.write_all(&bytes)?;
-                    written += 1;
+                    // One write per record: a failed one drops it whole.
+                    frame.clear();
+                    frame.extend_from_slice(&(bytes.len() as u32).to_le_bytes());
+                    frame.extend_from_slice(&bytes);
+                    match file.write_all(&frame) {
+                        Ok(()) => written += 1,
+                        Err(e) => {
+                            failed = true;
+                            errors.report.dropped_records += 1;
+                            errors.failed(&path, &e);
+                        }
+                    }
                 }
-                if rx.is_abandoned() && rx.is_empty() {
-                    file.flush().with_context(|| format!("write {}", path.display()))?;
+                let done = rx.is_abandoned() && rx.is_empty();
+                if !drained || done {
+                    match file.flush() {
+                        Ok(()) => failed = false,
+                        Err(e) => {
+                            failed = true;
+                            errors.failed(&path, &e);
+                        }
+                    }
+                }
+                errors.shared.set_failing(failed);
+                if done {
                     return Ok(written);
                 }
                 if !drained {
-                    file.flush()?;
                     // Not synchronisation: the recorder polls its ring at a few hundred Hz.
                     std::thread::sleep(std::time::Duration::from_millis(2));
                 }
             }
         })?;
-    Ok((ReplayProducer { tx, dropped: 0 }, handle))
+    Ok((ReplayProducer { tx, dropped: 0, health }, handle))
 }
 
 /// Read every record of a replay log (a truncated last record ends it).

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use std::io;
 use std::net::SocketAddr;
 use std::time::Duration;
-use trocar_controllers::interface::{Joints, RobotState, TrocarEstimate};
+use trocar_controllers::interface::{Joints, RobotState, TrocarMotion};
 use trocar_fri::codec::{FriQuality, MsrPacket, JOINTS};
 use trocar_fri::remote::{FriRemote, SequenceStep};
 use trocar_fri::server::{FriServer, Received};
@@ -72,7 +72,7 @@ pub struct Sample {
     pub state: RobotState,
     pub link: LinkStatus,
     /// The simulator's vision stand-in (sim backend only).
-    pub sim_trocar: Option<TrocarEstimate>,
+    pub sim_trocar: Option<TrocarMotion>,
     /// How late this sample arrived against its expected time (wake-up jitter), ns.
     pub wakeup_late_ns: u64,
     /// When the torque for this sample must be written (ns, CLOCK_MONOTONIC).

@@ -1,5 +1,6 @@
-//! The daemon's driver: the run folder (config snapshot, `log.mcap`, `events.jsonl`,
-//! `metrics.json`), the writer thread, the RT setup and the loop itself.
+//! The daemon's driver: the run folder (a new one per run: config snapshot, `log.mcap`,
+//! `events.jsonl`, `cycles.csv`, `metrics.json`), the writer thread, the RT setup and the loop
+//! itself.
 
 use super::config::{Backend, DaemonConfig};
 use super::inputs::TransportIo;
@@ -8,17 +9,15 @@ use super::replay::{start_recorder, ReplayProducer};
 use super::robot::{FriRobot, LinkStatus, Robot, SimRobot, Wait};
 use super::tick::Tick;
 use super::tick_io::{Arrivals, ReplayRecord, TickInput};
-use super::writer::{mode_name, run_writer, WriterOutput};
+use super::writer::{mode_name, Writer, WriterOutput};
 use anyhow::{anyhow, Context, Result};
 use serde_json::json;
-use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use trocar_shared::clock::monotonic_ns;
-use trocar_shared::{Mode, SafetyState};
-use trocar_sim::metrics::Stats;
+use trocar_shared::Mode;
 use trocar_sim::{Scenario, World};
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -35,6 +34,15 @@ pub fn request_stop() {
 /// Whether SIGINT/SIGTERM (or [`request_stop`]) arrived.
 pub fn stop_requested() -> bool {
     STOP.load(Ordering::Relaxed)
+}
+
+/// A file grown past RLIMIT_FSIZE fails its write with EFBIG — a write error, the writer's
+/// `log_write_failed` — instead of SIGXFSZ killing the daemon with the arm under its control.
+pub fn ignore_file_size_signal() {
+    // SAFETY: setting a signal's disposition to SIG_IGN.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
 }
 
 /// SIGINT/SIGTERM set the stop flag (the loop finishes its run folder) instead of killing.
@@ -75,11 +83,14 @@ pub fn cycle(
         (Wait::Sample(_), Some(io)) => io.poll(),
         _ => Arrivals::default(),
     };
+    // The writer threads' state, read here so a replay sees what the tick saw.
+    let log_failing = tick.log.health.failing() || replay.as_deref().is_some_and(|r| r.health.failing());
     let input = TickInput {
         now_ns: t0,
         robot: wait,
         arrivals,
         shutdown,
+        log_failing,
     };
     let out = tick.step(&input);
     if let (Some(tau), Wait::Sample(sample)) = (&out.torque, &wait) {
@@ -116,18 +127,29 @@ pub struct RunSummary {
 /// Run the daemon until `run.duration_s` passes or SIGINT/SIGTERM. `on_ready` is called once
 /// the robot side is bound (with the FRI address for the FRI backend).
 pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr>)) -> Result<RunSummary> {
+    ignore_file_size_signal();
     let scenario = Scenario::from_file(&config.robot.scenario).map_err(|e| anyhow!("robot.scenario: {e}"))?;
-    let dir = config.run.dir.clone();
-    std::fs::create_dir_all(&dir).with_context(|| format!("run.dir {}", dir.display()))?;
-    std::fs::write(dir.join("config.toml"), config.to_toml())?;
-    std::fs::write(dir.join("scenario.toml"), &scenario.source)?;
+    let dir = claim_run_dir(&config.run.dir)?;
+    if dir != config.run.dir {
+        eprintln!(
+            "run.dir {} holds an earlier run: this run writes to {} (nothing is overwritten)",
+            config.run.dir.display(),
+            dir.display()
+        );
+    }
+    for (name, text) in [
+        ("config.toml", config.to_toml()),
+        ("scenario.toml", scenario.source.clone()),
+    ] {
+        let path = dir.join(name);
+        std::fs::write(&path, text).with_context(|| format!("write {}", path.display()))?;
+    }
 
     let (producer, consumer) = log_ring(config.run.log_ring_capacity);
-    let writer_dir = dir.clone();
-    let mcap = config.run.mcap;
+    let writer = Writer::create(&dir, config.run.mcap, producer.health.clone())?;
     let writer = std::thread::Builder::new()
         .name("trocar-log-writer".into())
-        .spawn(move || run_writer(consumer, writer_dir, mcap))?;
+        .spawn(move || writer.run(consumer))?;
 
     let mut robot: Box<dyn Robot> = match config.robot.backend {
         Backend::Fri => {
@@ -188,6 +210,7 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
         }
     }
 
+    flush_blackbox(&mut tick);
     let final_stats = tick.stats_record(&link);
     tick.log.push(LogRecord::Stats(final_stats));
     let loop_json = json!({
@@ -206,16 +229,21 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
     let transport_drops = io.as_ref().map(|io| io.drops_json());
     let replay_json = match recorder.take() {
         Some((replay, handle)) => {
-            let dropped = replay.dropped;
+            let (dropped, health) = (replay.dropped, replay.health.clone());
             drop(replay);
             let written = handle.join().map_err(|_| anyhow!("replay recorder panicked"))??;
-            json!({ "file": super::replay::REPLAY_FILE, "records": written, "dropped": dropped })
+            json!({
+                "file": super::replay::REPLAY_FILE,
+                "records": written,
+                "dropped": dropped,
+                "write_errors": health.errors(),
+            })
         }
         None => json!(null),
     };
     let log_dropped = tick.log.dropped;
     drop(tick); // closes the ring: the writer drains and finishes
-    let out = writer.join().map_err(|_| anyhow!("log writer panicked"))??;
+    let out = writer.join().map_err(|_| anyhow!("log writer panicked"))?;
 
     let mut metrics = metrics_json(
         config,
@@ -230,9 +258,67 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
     );
     metrics["transport_drops"] = transport_drops.unwrap_or_default();
     metrics["replay"] = replay_json;
-    write_cycles_csv(&out, &dir.join("cycles.csv"))?;
-    std::fs::write(dir.join("metrics.json"), serde_json::to_string_pretty(&metrics)?)?;
+    metrics["run_dir"] = json!(dir.display().to_string());
+    let path = dir.join("metrics.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&metrics)?)
+        .with_context(|| format!("write {}", path.display()))?;
     Ok(RunSummary { dir, metrics })
+}
+
+/// Most numbered run folders tried beside `run.dir`.
+const MAX_RUN_DIRS: u32 = 10_000;
+
+/// The run folder for `run.dir` = `base`: `base` itself if it is missing or an empty folder,
+/// else the smallest `<base>-<n>` (n ≥ 2) that is; created here. Nothing is ever deleted or
+/// truncated: a crashed run's log stays as it was (docs/operations.md § Records).
+pub fn claim_run_dir(base: &Path) -> Result<PathBuf> {
+    let base = match base.file_name() {
+        Some(_) => base.to_path_buf(),
+        None => base
+            .canonicalize()
+            .with_context(|| format!("run.dir {}: not a folder name", base.display()))?,
+    };
+    let name = base
+        .file_name()
+        .ok_or_else(|| anyhow!("run.dir {}: not a folder name", base.display()))?
+        .to_string_lossy()
+        .into_owned();
+    if let Some(parent) = base.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).with_context(|| format!("run.dir: create {}", parent.display()))?;
+    }
+    let empty = |p: &Path| std::fs::read_dir(p).is_ok_and(|mut d| d.next().is_none());
+    for n in 1..=MAX_RUN_DIRS {
+        let dir = match n {
+            1 => base.clone(),
+            n => base.with_file_name(format!("{name}-{n}")),
+        };
+        match std::fs::create_dir(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                if empty(&dir) {
+                    return Ok(dir);
+                }
+            }
+            Err(e) => return Err(e).with_context(|| format!("run.dir: create {}", dir.display())),
+        }
+    }
+    anyhow::bail!(
+        "run.dir {}: it and {name}-2 … {name}-{MAX_RUN_DIRS} all hold earlier runs: choose another run.dir",
+        base.display()
+    )
+}
+
+/// After the loop: hand the rest of a black-box dump to the writer, so a daemon stopped right
+/// after a stop (before the tick drained it) still leaves the whole dump. The loop is over, so
+/// waiting for ring space is allowed here; bounded.
+fn flush_blackbox(tick: &mut Tick) {
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while tick.blackbox.pending() > 0 && Instant::now() < deadline {
+        match tick.log.free() {
+            0 => std::thread::sleep(Duration::from_millis(1)),
+            free => tick.blackbox.drain_into(&mut tick.log, free),
+        }
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -247,48 +333,18 @@ fn metrics_json(
     log_dropped: u64,
     rt: &super::rt::RtReport,
 ) -> serde_json::Value {
-    // Teleoperation ends where the stop ramp begins (the operator no longer commands the tip).
-    let teleop: Vec<_> = out
-        .cycles
-        .iter()
-        .filter(|c| c.mode == Mode::Teleop.code() && c.safety != SafetyState::ShuttingDown.code())
-        .collect();
-    let tip: Vec<f64> = teleop.iter().map(|c| c.tip_error_m).collect();
-    let rcm: Vec<f64> = teleop.iter().map(|c| c.rcm_error_m).collect();
-    let path: Vec<f64> = teleop
-        .iter()
-        .map(|c| c.path_deviation_m)
-        .filter(|d| d.is_finite())
-        .collect();
-    let (teleop_s, window) = match (teleop.first(), teleop.last()) {
-        (Some(a), Some(b)) => (b.time_s - a.time_s, json!([a.mono_ns, b.mono_ns])),
-        _ => (0.0, json!(null)),
-    };
-    let mut reasons: BTreeMap<String, u64> = BTreeMap::new();
-    let mut reactions: BTreeMap<String, u64> = BTreeMap::new();
-    for (e, _) in &out.events {
-        let name = |v: serde_json::Value| v.as_str().unwrap_or("?").to_string();
-        *reasons.entry(name(json!(e.reason))).or_default() += 1;
-        *reactions.entry(name(json!(e.reaction))).or_default() += 1;
-    }
     json!({
         "controller": config.controller.name,
         "backend": config.robot.backend,
         "wall_time_s": wall_s,
         "final_mode": mode_name(final_mode.code()),
-        "teleop": {
-            "duration_s": teleop_s,
-            "mono_ns": window,
-            "tip_error_m": Stats::of(&tip),
-            "rcm_error_m": Stats::of(&rcm),
-            "path_deviation_m": if path.is_empty() { json!(null) } else { json!(Stats::of(&path)) },
-        },
+        "teleop": out.teleop.json(),
         "loop": loop_json,
         "torque": torque_json,
         "link": counters,
-        "events": reasons,
-        "reactions": reactions,
-        "first_events": out.events.iter().take(20).map(|(e, m)| {
+        "events": out.events_by_reason,
+        "reactions": out.events_by_reaction,
+        "first_events": out.first_events.iter().map(|(e, m)| {
             let mut v = serde_json::to_value(e).unwrap_or_default();
             v["mode"] = json!(mode_name(*m));
             v
@@ -296,36 +352,37 @@ fn metrics_json(
         "registrations": out.registrations,
         "blackbox_dumps": out.blackbox_dumps,
         "log_dropped": log_dropped,
+        "log_write": out.io,
+        "logged_cycles": out.cycles,
         "stats": out.stats,
         "rt": rt,
     })
 }
 
-/// The logged cycles (every `run.log_every`-th) as CSV, for analysis beside the MCAP log;
-/// `mono_ns` is CLOCK_MONOTONIC, to align with other processes' records.
-fn write_cycles_csv(out: &WriterOutput, path: &Path) -> Result<()> {
-    use std::fmt::Write as _;
-    let mut s = String::from(
-        "time_s,mono_ns,mode,safety,tip_x,tip_y,tip_z,tip_desired_x,tip_desired_y,tip_desired_z,trocar_x,trocar_y,\
-         trocar_z,tip_error_m,rcm_error_m,path_deviation_m,swivel_rad\n",
-    );
-    for c in &out.cycles {
-        let v = |a: &[f64; 3]| format!("{:.7},{:.7},{:.7}", a[0], a[1], a[2]);
-        let _ = writeln!(
-            s,
-            "{:.4},{},{},{},{},{},{},{:.8},{:.8},{:.8},{:.6}",
-            c.time_s,
-            c.mono_ns,
-            mode_name(c.mode),
-            super::writer::safety_name(c.safety),
-            v(&c.tip_m),
-            v(&c.tip_desired_m),
-            v(&c.trocar_m),
-            c.tip_error_m,
-            c.rcm_error_m,
-            c.path_deviation_m,
-            c.swivel_rad
-        );
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_dir_is_used_when_missing_or_empty_else_the_smallest_free_numbered_one() {
+        let root = std::env::temp_dir().join(format!("trocar-claim-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let base = root.join("nested/run");
+        // Missing (parents too): created and used.
+        assert_eq!(claim_run_dir(&base).unwrap(), base);
+        // Empty: used again.
+        assert_eq!(claim_run_dir(&base).unwrap(), base);
+        std::fs::write(base.join("log.mcap"), "earlier").unwrap();
+        assert_eq!(claim_run_dir(&base).unwrap(), root.join("nested/run-2"));
+        std::fs::write(root.join("nested/run-2/events.jsonl"), "earlier").unwrap();
+        std::fs::create_dir(root.join("nested/run-4")).unwrap();
+        std::fs::write(root.join("nested/run-4/x"), "").unwrap();
+        assert_eq!(claim_run_dir(&base).unwrap(), root.join("nested/run-3"));
+        // A file where the folder would be counts as taken; nothing was touched.
+        std::fs::write(root.join("file"), "keep").unwrap();
+        assert_eq!(claim_run_dir(&root.join("file")).unwrap(), root.join("file-2"));
+        assert_eq!(std::fs::read_to_string(root.join("file")).unwrap(), "keep");
+        assert_eq!(std::fs::read_to_string(base.join("log.mcap")).unwrap(), "earlier");
+        std::fs::remove_dir_all(&root).ok();
     }
-    std::fs::write(path, s).with_context(|| format!("write {}", path.display()))
 }

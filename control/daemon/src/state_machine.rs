@@ -5,7 +5,7 @@
 //! |---|---|---|
 //! | `hands-on` | monitor, teleop, register-trocar (abort), safe-stop (clears the latch) | hands-on |
 //! | `register-trocar` | hands-on | records shaft lines for `registration.duration_s`, solves, back to hands-on (`Completed` or `Rejected`) |
-//! | `teleop` | monitor, hands-on | teleop with the configured controller |
+//! | `teleop` | monitor, hands-on, while the run's records are written (`log_write_failed` clear) | teleop with the configured controller |
 //! | `stop` | any | safe-stop |
 //!
 //! Commands that need torque authority are rejected while the robot does not accept commands
@@ -88,8 +88,8 @@ pub struct Decision {
     pub enter: Option<Mode>,
 }
 
-/// The transition table above.
-pub fn decide(mode: Mode, command: CommandKind, commanding: bool) -> Decision {
+/// The transition table above; `records_ok`: the run's log is being written.
+pub fn decide(mode: Mode, command: CommandKind, commanding: bool, records_ok: bool) -> Decision {
     use Mode::*;
     let go = |m| Decision {
         result: ReplyResult::Accepted,
@@ -104,7 +104,7 @@ pub fn decide(mode: Mode, command: CommandKind, commanding: bool) -> Decision {
         _ if !commanding => no,
         CommandKind::HandsOn if mode != HandsOn => go(HandsOn),
         CommandKind::RegisterTrocar if mode == HandsOn => go(RegisterTrocar),
-        CommandKind::Teleop if matches!(mode, Monitor | HandsOn) => go(Teleop),
+        CommandKind::Teleop if matches!(mode, Monitor | HandsOn) && records_ok => go(Teleop),
         _ => no,
     }
 }
@@ -116,18 +116,22 @@ mod tests {
     #[test]
     fn transitions_follow_the_table() {
         use CommandKind::*;
-        assert_eq!(decide(Mode::Monitor, Teleop, true).enter, Some(Mode::Teleop));
-        assert_eq!(decide(Mode::Monitor, Teleop, false).result, ReplyResult::Rejected);
+        assert_eq!(decide(Mode::Monitor, Teleop, true, true).enter, Some(Mode::Teleop));
+        assert_eq!(decide(Mode::Monitor, Teleop, false, true).result, ReplyResult::Rejected);
         assert_eq!(
-            decide(Mode::Monitor, RegisterTrocar, true).result,
+            decide(Mode::Monitor, RegisterTrocar, true, true).result,
             ReplyResult::Rejected
         );
         assert_eq!(
-            decide(Mode::HandsOn, RegisterTrocar, true).enter,
+            decide(Mode::HandsOn, RegisterTrocar, true, true).enter,
             Some(Mode::RegisterTrocar)
         );
-        assert_eq!(decide(Mode::SafeStop, Teleop, true).result, ReplyResult::Rejected);
-        assert_eq!(decide(Mode::SafeStop, HandsOn, true).enter, Some(Mode::HandsOn));
-        assert_eq!(decide(Mode::Teleop, Stop, false).enter, Some(Mode::SafeStop));
+        assert_eq!(decide(Mode::SafeStop, Teleop, true, true).result, ReplyResult::Rejected);
+        assert_eq!(decide(Mode::SafeStop, HandsOn, true, true).enter, Some(Mode::HandsOn));
+        assert_eq!(decide(Mode::Teleop, Stop, false, true).enter, Some(Mode::SafeStop));
+        // A failing log refuses teleop but nothing else (the arm keeps its mode).
+        assert_eq!(decide(Mode::HandsOn, Teleop, true, false).result, ReplyResult::Rejected);
+        assert_eq!(decide(Mode::Teleop, Stop, true, false).enter, Some(Mode::SafeStop));
+        assert_eq!(decide(Mode::SafeStop, HandsOn, true, false).enter, Some(Mode::HandsOn));
     }
 }

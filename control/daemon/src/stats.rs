@@ -1,5 +1,10 @@
 //! Self-measured loop statistics: fixed-bucket histograms (no allocation after construction,
-//! O(1) record), missed deadlines, and percentiles read from the buckets.
+//! O(1) record), missed deadlines, and percentiles read from the buckets; the teleop error
+//! statistics of `metrics.json`, accumulated cycle by cycle in constant memory.
+
+use crate::blackbox::CycleRecord;
+use trocar_shared::{Mode, SafetyState};
+use trocar_sim::metrics::{round9, Stats};
 
 /// Log-linear histogram of nanosecond durations: 1 µs buckets up to 2 ms, then 100 µs buckets up
 /// to 100 ms, then one overflow bucket. Exact max and sum are kept beside the buckets.
@@ -181,6 +186,177 @@ impl LoopStats {
     }
 }
 
+/// Octaves the error histogram covers: 2^-40 (≈ 1e-12) to 2^10 (1024).
+const STREAM_MIN_EXP: i32 = -40;
+const STREAM_OCTAVES: usize = 50;
+/// Mantissa bits per bucket: 128 buckets per octave, each 2^-7 of its lower edge wide.
+const STREAM_SUB_BITS: u32 = 7;
+const STREAM_BUCKETS: usize = STREAM_OCTAVES << STREAM_SUB_BITS;
+
+/// [`Stats`] (RMSE, max, p95, mean) of non-negative magnitudes, one value at a time, in constant
+/// memory (one 51 KB histogram, allocated at construction).
+///
+/// RMSE, mean and max are exact: the same additions in the same order as `Stats::of`, so they
+/// come out bit for bit equal. p95 is the nearest-rank bucket of a log histogram (128 buckets
+/// per octave from 2^-40 to 2^10), reported at the bucket's middle and never above the max:
+/// within 2^-8 ≈ 0.4 % (relative) of the exact nearest-rank value; values below 2^-40 m count
+/// as 0, values from 2^10 up (and NaN) as the max.
+#[derive(Clone, Debug)]
+pub struct StreamStats {
+    n: u64,
+    sum: f64,
+    sum_sq: f64,
+    max: f64,
+    buckets: Box<[u64]>,
+    below: u64,
+    above: u64,
+}
+
+impl Default for StreamStats {
+    fn default() -> Self {
+        Self {
+            n: 0,
+            sum: 0.0,
+            sum_sq: 0.0,
+            max: f64::NEG_INFINITY,
+            buckets: vec![0; STREAM_BUCKETS].into_boxed_slice(),
+            below: 0,
+            above: 0,
+        }
+    }
+}
+
+impl StreamStats {
+    /// Add one value (allocation-free).
+    pub fn push(&mut self, x: f64) {
+        self.n += 1;
+        self.sum += x;
+        self.sum_sq += x * x;
+        if self.n == 1 || x.total_cmp(&self.max).is_gt() {
+            self.max = x;
+        }
+        match Self::bucket(x) {
+            Ok(i) => self.buckets[i] += 1,
+            Err(true) => self.above += 1,
+            Err(false) => self.below += 1,
+        }
+    }
+
+    pub fn count(&self) -> u64 {
+        self.n
+    }
+
+    /// The bucket of `x`; `Err(above)` outside the histogram.
+    fn bucket(x: f64) -> Result<usize, bool> {
+        if x.is_nan() {
+            return Err(true);
+        }
+        if x <= 0.0 {
+            return Err(false);
+        }
+        let bits = x.to_bits();
+        let octave = ((bits >> 52) & 0x7ff) as i32 - 1023 - STREAM_MIN_EXP;
+        if octave < 0 {
+            return Err(false);
+        }
+        if octave as usize >= STREAM_OCTAVES {
+            return Err(true);
+        }
+        let sub = (bits >> (52 - STREAM_SUB_BITS)) & ((1 << STREAM_SUB_BITS) - 1);
+        Ok(((octave as usize) << STREAM_SUB_BITS) | sub as usize)
+    }
+
+    /// The middle of bucket `i`.
+    fn bucket_mid(i: usize) -> f64 {
+        let exp = (i >> STREAM_SUB_BITS) as i32 + STREAM_MIN_EXP;
+        let sub = (i & ((1 << STREAM_SUB_BITS) - 1)) as f64;
+        let scale = 2f64.powi(exp);
+        scale * (1.0 + (sub + 0.5) / f64::from(1u32 << STREAM_SUB_BITS))
+    }
+
+    /// The nearest-rank p-quantile (as `Stats::of`), from the buckets.
+    fn quantile(&self, p: f64) -> f64 {
+        let rank = ((p * self.n as f64).ceil() as u64).clamp(1, self.n);
+        let mut seen = self.below;
+        if seen >= rank {
+            return 0.0;
+        }
+        for (i, &k) in self.buckets.iter().enumerate() {
+            seen += k;
+            if seen >= rank {
+                return Self::bucket_mid(i).min(self.max);
+            }
+        }
+        self.max
+    }
+
+    /// `Stats::of` of everything pushed (all zero when nothing was).
+    pub fn stats(&self) -> Stats {
+        if self.n == 0 {
+            return Stats::of(&[]);
+        }
+        let n = self.n as f64;
+        Stats {
+            rmse: round9((self.sum_sq / n).sqrt()),
+            max: round9(self.max),
+            p95: round9(self.quantile(0.95)),
+            mean: round9(self.sum / n),
+        }
+    }
+}
+
+/// The `teleop` section of metrics.json, accumulated from the logged cycles in constant memory
+/// (the daemon keeps no per-cycle records: a day of cycles would be gigabytes).
+#[derive(Clone, Debug, Default)]
+pub struct TeleopStats {
+    /// (time_s, mono_ns) of the first and the last teleop cycle.
+    first: Option<(f64, u64)>,
+    last: Option<(f64, u64)>,
+    pub tip_error_m: StreamStats,
+    pub rcm_error_m: StreamStats,
+    /// Only cycles that followed a vision path (finite deviation).
+    pub path_deviation_m: StreamStats,
+}
+
+impl TeleopStats {
+    /// Whether a cycle counts as teleoperation: teleop ends where the stop ramp begins (the
+    /// operator no longer commands the tip).
+    pub fn is_teleop(c: &CycleRecord) -> bool {
+        c.mode == Mode::Teleop.code() && c.safety != SafetyState::ShuttingDown.code()
+    }
+
+    /// Add one logged cycle (allocation-free).
+    pub fn push(&mut self, c: &CycleRecord) {
+        if !Self::is_teleop(c) {
+            return;
+        }
+        self.first.get_or_insert((c.time_s, c.mono_ns));
+        self.last = Some((c.time_s, c.mono_ns));
+        self.tip_error_m.push(c.tip_error_m);
+        self.rcm_error_m.push(c.rcm_error_m);
+        if c.path_deviation_m.is_finite() {
+            self.path_deviation_m.push(c.path_deviation_m);
+        }
+    }
+
+    /// `{duration_s, mono_ns: [first, last] | null, tip_error_m, rcm_error_m, path_deviation_m | null}`.
+    pub fn json(&self) -> serde_json::Value {
+        use serde_json::json;
+        let (duration_s, window) = match (self.first, self.last) {
+            (Some(a), Some(b)) => (b.0 - a.0, json!([a.1, b.1])),
+            _ => (0.0, json!(null)),
+        };
+        let path = &self.path_deviation_m;
+        json!({
+            "duration_s": duration_s,
+            "mono_ns": window,
+            "tip_error_m": self.tip_error_m.stats(),
+            "rcm_error_m": self.rcm_error_m.stats(),
+            "path_deviation_m": if path.count() == 0 { json!(null) } else { json!(path.stats()) },
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -199,5 +375,35 @@ mod tests {
         assert_eq!(h.percentile_ns(1.0), 50_000_000);
         h.record(10_000_000_000);
         assert_eq!(h.percentile_ns(1.0), 10_000_000_000);
+    }
+    #[test]
+    fn streamed_stats_match_the_batch_ones_and_p95_within_its_bound() {
+        // Errors spanning the decades a run sees (µm to cm), with exact zeros.
+        let mut xs = Vec::new();
+        let mut state = 12345u64;
+        for k in 0..20_000 {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let u = (state >> 11) as f64 / (1u64 << 53) as f64;
+            xs.push(if k % 97 == 0 { 0.0 } else { 1e-6 * 10f64.powf(4.0 * u) });
+        }
+        let mut s = StreamStats::default();
+        for &x in &xs {
+            s.push(x);
+        }
+        let (a, b) = (s.stats(), Stats::of(&xs));
+        assert_eq!((a.rmse, a.mean, a.max), (b.rmse, b.mean, b.max));
+        assert!(
+            (a.p95 - b.p95).abs() <= b.p95 / 256.0 + 1e-9,
+            "p95 {} vs exact {}",
+            a.p95,
+            b.p95
+        );
+        assert_eq!(StreamStats::default().stats(), Stats::of(&[]));
+        // Every bucket's middle is inside the bucket (so the bound above is the bucket's).
+        for i in [0, 1, 127, 128, STREAM_BUCKETS - 1] {
+            assert_eq!(StreamStats::bucket(StreamStats::bucket_mid(i)), Ok(i));
+        }
     }
 }

@@ -9,9 +9,11 @@
 //! | torque above the effort limit / rate above the limit | `Warn` (the shaper clamps) | at most 1/s |
 //! | trocar estimate older than `trocar.max_age_ms` or lost | `FreezeTrocar` (last good value) | on the edge |
 //! | trocar older than `trocar.stop_age_ms`, or none at all in teleop | `SafeStop` | on the edge |
+//! | a vision estimate refused: its σ, markers or reprojection error (`trocar_quality_low`), or faster / farther than a trocar moves (`trocar_jump`) | `Warn` (not used; the last good one is, then the two rows above) | at most 1/s |
+//! | X_d asked to move faster than `operator.max_tip_speed_mps` (path or master jump) | `Warn` (X_d slews at the limit) | at most 1/s |
 //! | master older than `operator.master_max_age_ms` | `HoldPose` (X_d frozen) | on the edge |
 //! | joint position near a limit (also at start-up), joint velocity limit | `SafeStop` | on the edge |
-//! | tracking error, RCM error above limit (teleop) | `SafeStop` | every tick it holds |
+//! | tracking error (teleop, after the hand-over), RCM error above limit (from the first teleop cycle) | `SafeStop` | every tick it holds |
 //! | NaN/Inf in the robot state or the controller's output | `GravityCompHold` (zero torque) | on the edge / every tick |
 //! | NaN/Inf in an input (trocar) | `SafeStop` | on the edge |
 //! | FRI quality below OK (UNACCEPTABLE and undefined values included) while commanding or just after, drives off | `GravityCompHold` | on the edge |
@@ -20,6 +22,7 @@
 //! | a datagram from an address other than the KRC's; a measurement whose sequence went backwards | `Warn` (dropped, never answered) | at most 1/s |
 //! | lost / duplicate / late packets, rejected datagrams | `Warn` | at most 1/s |
 //! | silence longer than `robot.comm_timeout_ms` (on our clock, or as a gap in the KRC's sequence) | `SafeStop` | once per stop |
+//! | the run's records fail to write (disk full, file too large: `log.mcap`, `events.jsonl`, `cycles.csv`, black boxes, `inputs.bin`) | `Warn` (the arm keeps its mode; teleop is not *entered* while it holds) | on the edge |
 //! | operator `stop` command | `SafeStop` | every time |
 //! | trocar registration refused | `Warn` | every time |
 //!
@@ -56,6 +59,9 @@ pub enum Reason {
     RcmError,
     TrocarStale,
     TrocarTimeout,
+    TrocarQualityLow,
+    TrocarJump,
+    DesiredSpeedLimited,
     MasterStale,
     NonFiniteState,
     NonFiniteInput,
@@ -71,6 +77,7 @@ pub enum Reason {
     PacketLate,
     DatagramRejected,
     CommunicationTimeout,
+    LogWriteFailed,
     OperatorStop,
     RegistrationRefused,
 }
@@ -139,6 +146,11 @@ impl Reason {
             Reason::TrackingError | Reason::RcmError => rule(SafeStop, Every),
             Reason::TrocarStale => rule(FreezeTrocar, Edge),
             Reason::TrocarTimeout => rule(SafeStop, Edge),
+            // Refused estimates are not used: the last good one is, and the stale / timeout
+            // rows above take over if nothing good follows.
+            Reason::TrocarQualityLow | Reason::TrocarJump => rule(Warn, Throttled),
+            // The slew limit has already bounded X_d.
+            Reason::DesiredSpeedLimited => rule(Warn, Throttled),
             Reason::MasterStale => rule(HoldPose, Edge),
             Reason::NonFiniteState => rule(GravityCompHold, Edge),
             Reason::NonFiniteInput => rule(SafeStop, Edge),
@@ -150,6 +162,9 @@ impl Reason {
                 rule(Warn, Throttled)
             }
             Reason::CommunicationTimeout => rule(SafeStop, Latched),
+            // Stopping a surgery because its log failed is the greater hazard: warn, keep the
+            // mode; the mode machine refuses to enter teleop while it holds.
+            Reason::LogWriteFailed => rule(Warn, Edge),
             Reason::OperatorStop => rule(SafeStop, Every),
             Reason::RegistrationRefused => rule(Warn, Every),
         }
@@ -232,6 +247,11 @@ impl Findings {
     /// this tick, with the count as its value.
     pub fn count(&mut self, reason: Reason, count: u64) {
         self.set_if(count > 0, reason, Finding::new(count as f64, 0.0, -1));
+    }
+
+    /// `reason` was evaluated: it holds with the finding if there is one, else it is clear.
+    pub fn set_or_clear(&mut self, reason: Reason, finding: Option<Finding>) {
+        self.slots[reason.index()] = finding.map_or(Slot::Clear, Slot::Active);
     }
 
     /// `reason` was evaluated and does not hold.

@@ -18,23 +18,25 @@
 
 use super::blackbox::{BlackBox, CycleRecord};
 use super::config::{DaemonConfig, OperatorSource, StartMode, TrocarSource};
-use super::inputs::{Operator, ScriptedPath, TrocarCandidate, TrocarStatus, TrocarTracker};
+use super::inputs::{Operator, ScriptedPath};
 use super::log::{LogProducer, LogRecord, RegistrationRecord, StatsRecord};
 use super::path_follower::PathFollower;
 use super::robot::{LinkStatus, Sample, Wait};
+use super::slew::SlewLimiter;
 use super::state_machine::{decide, Recorder};
 use super::stats::LoopStats;
 use super::supervisor::{Events, Finding, Findings, Reaction, Reason, Supervisor};
 use super::tick_io::{Stamped, TickInput, TickOutput};
 use super::torque::{TorqueLimits, TorqueShaper};
+use super::trocar::{Rejection, TrocarCandidate, TrocarStatus, TrocarTracker, TrocarUpdate, VisionQuality};
 use anyhow::{Context, Result};
 use nalgebra::Vector3;
 use trocar_controllers::interface::{
-    ControlInputs, Controller, JointPdGravity, Joints, RobotState, SwivelBand, TrocarEstimate,
+    ControlInputs, Controller, JointPdGravity, Joints, RobotState, SwivelBand, TrocarMotion,
 };
 use trocar_controllers::ControllerName;
 use trocar_model::registration::RegistrationConfig;
-use trocar_model::{Data, FrameId, Model, SwivelFrames, LWR4PLUS_ELBOW, LWR4PLUS_SHOULDER, LWR4PLUS_WRIST};
+use trocar_model::{Data, FrameId, Model, SwivelFrames};
 use trocar_shared::{
     staleness::Latest, Command, CommandKind, ControlTelemetry, ControllerKind, MasterState, MessageKind, Mode, Reply,
     ReplyResult, SafetyState,
@@ -61,6 +63,10 @@ pub struct TickCounters {
     pub foreign_datagrams: u64,
     /// Measurements whose sequence went backwards (dropped).
     pub sequence_regressed: u64,
+    /// Vision estimates refused on their own quality report (σ, markers, reprojection).
+    pub trocar_rejected_quality: u64,
+    /// Vision estimates refused as faster than a trocar moves (speed or step).
+    pub trocar_rejected_motion: u64,
     pub silent_cycles: u64,
     pub events: u64,
     pub gravity_mismatch_max_nm: f64,
@@ -106,12 +112,16 @@ struct Observation {
     trocar: Vector3<f64>,
     trocar_velocity: Vector3<f64>,
     trocar_status: TrocarStatus,
+    /// A vision estimate the gate refused this tick.
+    trocar_rejected: Option<Rejection>,
     /// A fresh master sample (master operator only).
     master: Option<MasterState>,
     master_age_ns: Option<u64>,
     /// X_d and Ẋ_d (the tip itself outside teleop).
     tip_d: Vector3<f64>,
     tip_d_velocity: Vector3<f64>,
+    /// The operator asked X_d to move faster than `operator.max_tip_speed_mps` (m/s asked).
+    tip_d_limited_from_mps: Option<f64>,
     /// Distance to the followed vision path (NaN: not following one).
     path_deviation: f64,
     /// An operator command not seen before, still within its age limit.
@@ -154,6 +164,8 @@ pub struct Tick {
     events: Events,
     limits: Limits,
     trocar: TrocarTracker,
+    /// X_d's speed limit (every operator).
+    slew: SlewLimiter,
     trocar_source: TrocarSource,
     fixed_trocar: Vector3<f64>,
     /// The fixed / registered trocar seeds the tracker at the first tick (its clock).
@@ -192,6 +204,8 @@ pub struct Tick {
     trocar_fresh: bool,
     /// Ramping down for shutdown (the hand-over to zero has started).
     shutting_down: bool,
+    /// This tick's `TickInput::log_failing`.
+    log_failing: bool,
 }
 
 impl Tick {
@@ -202,10 +216,9 @@ impl Tick {
         let controller = controller_name
             .build(config.controller.gains.as_ref(), model.clone())
             .with_context(|| format!("controller.{controller_name}"))?;
-        let flange = model.frame_id(&scenario.spec.robot.flange).context("robot.flange")?;
-        let swivel_frames = model
-            .swivel_frames(LWR4PLUS_SHOULDER, LWR4PLUS_ELBOW, LWR4PLUS_WRIST)
-            .context("swivel frames")?;
+        // The robot as the scenario describes it (`[robot]` frame names, resolved in the model).
+        let arm = model.arm_frames().context("robot frames")?;
+        let (flange, swivel_frames) = (arm.flange, arm.swivel);
         let s = &config.safety;
         let effort = Joints::from_fn(|i, _| model.limits[i].effort * s.torque_fraction);
         let rf = &scenario.spec.reference;
@@ -291,7 +304,9 @@ impl Tick {
                 config.trocar.max_age_ms,
                 config.trocar.stop_age_ms,
                 config.trocar.predict,
+                config.trocar.gate,
             ),
+            slew: SlewLimiter::new(config.operator.max_tip_speed_mps),
             trocar_source: config.trocar.source,
             fixed_trocar,
             trocar_seeded: false,
@@ -324,6 +339,7 @@ impl Tick {
             pending_latency: None,
             trocar_fresh: false,
             shutting_down: false,
+            log_failing: false,
         })
     }
 
@@ -332,6 +348,7 @@ impl Tick {
     pub fn step(&mut self, input: &TickInput) -> TickOutput {
         self.events.clear();
         self.store_arrivals(input);
+        self.log_failing = input.log_failing;
         let mut out = TickOutput::default();
         match input.robot {
             Wait::Silence {
@@ -350,6 +367,7 @@ impl Tick {
                 out.torque = Some(tau);
             }
         }
+        self.supervise_log();
         self.flush_events();
         out
     }
@@ -415,7 +433,17 @@ impl Tick {
             }
         }
         let candidate = self.trocar_candidate(sample, now_ns);
-        let (trocar, trocar_velocity, trocar_status) = self.trocar.update(candidate, now_ns);
+        let TrocarUpdate {
+            position: trocar,
+            velocity: trocar_velocity,
+            status: trocar_status,
+            rejected: trocar_rejected,
+        } = self.trocar.update(candidate, now_ns);
+        match trocar_rejected {
+            Some(Rejection::Quality { .. }) => self.counters.trocar_rejected_quality += 1,
+            Some(Rejection::Speed { .. } | Rejection::Step { .. }) => self.counters.trocar_rejected_motion += 1,
+            Some(Rejection::Lost) | None => {}
+        }
 
         // Master.
         let (master, master_age_ns) = if matches!(self.operator, Operator::Master { .. }) {
@@ -429,17 +457,20 @@ impl Tick {
         // Operator: X_d (teleop only; elsewhere the tip itself).
         let teleop = self.mode == Mode::Teleop;
         let master_stale = matches!(self.operator, Operator::Master { .. }) && master.is_none();
-        let (tip_d, tip_d_velocity) = if teleop {
-            self.operator.desired(
+        let (tip_d, tip_d_velocity, tip_d_limited_from_mps) = if teleop {
+            let (p, v) = self.operator.desired(
                 self.time_s,
                 now_ns,
                 self.dt,
                 master.as_ref(),
                 &trocar_velocity,
                 master_stale,
-            )
+            );
+            let slewed = self.slew.limit(p, v, self.dt);
+            (slewed.position, slewed.velocity, slewed.limited_from_mps)
         } else {
-            (tip, Vector3::zeros())
+            self.slew.restart(tip);
+            (tip, Vector3::zeros(), None)
         };
         let path_deviation = match &self.operator {
             Operator::VisionPath(f) if teleop && f.on_path(self.time_s) => f.deviation(&tip),
@@ -463,10 +494,12 @@ impl Tick {
             trocar,
             trocar_velocity,
             trocar_status,
+            trocar_rejected,
             master,
             master_age_ns,
             tip_d,
             tip_d_velocity,
+            tip_d_limited_from_mps,
             path_deviation,
             command,
         }
@@ -479,7 +512,7 @@ impl Tick {
             stamp_ns: now_ns,
             capture_ns: now_ns,
             published_ns: now_ns,
-            lost: false,
+            quality: None,
         };
         match self.trocar_source {
             TrocarSource::Transport => {
@@ -490,7 +523,13 @@ impl Tick {
                     stamp_ns: self.latest_trocar.stamp_ns()?,
                     capture_ns: e.capture_ns,
                     published_ns: e.header.stamp_ns,
-                    lost: e.status() == Some(trocar_shared::EstimateStatus::Lost),
+                    quality: Some(VisionQuality {
+                        // A validated message's code decodes; a bad one counts as lost.
+                        status: e.status().unwrap_or(trocar_shared::EstimateStatus::Lost),
+                        std_max_m: e.position_std_m.iter().copied().fold(0.0, f64::max),
+                        markers: e.markers_used,
+                        reprojection_px: e.reprojection_error_px,
+                    }),
                 })
             }
             TrocarSource::Sim => sample.sim_trocar.map(|t| at_now(t.position, t.velocity)),
@@ -625,8 +664,28 @@ impl Tick {
             );
         }
 
-        // Errors limited in teleop, once the hand-over has settled.
-        let settled = teleop && self.time_s - self.mode_since_s > l.settle_s;
+        // Vision's estimate refused by the gate (the last good one is used meanwhile).
+        let (quality, motion) = match obs.trocar_rejected {
+            Some(Rejection::Quality { value, limit }) => (Some(Finding::new(value, limit, -1)), None),
+            Some(Rejection::Speed { value, limit } | Rejection::Step { value, limit }) => {
+                (None, Some(Finding::new(value, limit, -1)))
+            }
+            Some(Rejection::Lost) | None => (None, None),
+        };
+        f.set_or_clear(Reason::TrocarQualityLow, quality);
+        f.set_or_clear(Reason::TrocarJump, motion);
+        // X_d held to its speed limit (a path or master jump).
+        f.set_or_clear(
+            Reason::DesiredSpeedLimited,
+            obs.tip_d_limited_from_mps
+                .map(|v| Finding::new(v, self.slew.max_speed_mps(), -1)),
+        );
+
+        // Tracking errors are limited once the hand-over has settled; the RCM error from the
+        // first teleop cycle (the tool must pass through the trocar before teleop begins).
+        // Neither while the daemon stops: the arm is being released on purpose.
+        let guarded = teleop && !self.shutting_down;
+        let settled = guarded && self.time_s - self.mode_since_s > l.settle_s;
         let tip_error = obs.tip_error();
         f.set_if(
             settled && tip_error > l.tracking_m,
@@ -635,7 +694,7 @@ impl Tick {
         );
         let rcm = obs.rcm_error();
         f.set_if(
-            settled && rcm > l.rcm_m,
+            guarded && rcm > l.rcm_m,
             Reason::RcmError,
             Finding::new(rcm, l.rcm_m, -1),
         );
@@ -687,12 +746,14 @@ impl Tick {
         if let Some(cmd) = obs.command {
             self.last_command_id = cmd.request_id;
             if let Some(kind) = cmd.command() {
-                let decision = decide(self.mode, kind, link.commanding);
+                let decision = decide(self.mode, kind, link.commanding, !self.log_failing);
                 if kind != CommandKind::Stop {
                     if let Some(mode) = decision.enter {
                         if mode == Mode::HandsOn {
                             // Leaving a stop: a persisting fault is raised again.
                             self.supervisor.rearm();
+                            // A trocar refused as a jump (the patient moved) is taken anew.
+                            self.trocar.reacquire_anywhere();
                         }
                         self.enter(mode);
                     }
@@ -701,8 +762,8 @@ impl Tick {
             }
         }
         // An automatic teleop start waits (in monitor) for a fresh trocar: teleop without one
-        // would be an immediate TrocarTimeout stop.
-        let start_ready = self.start_mode != StartMode::Teleop || self.trocar_fresh;
+        // would be an immediate TrocarTimeout stop. It also waits while the records fail.
+        let start_ready = self.start_mode != StartMode::Teleop || (self.trocar_fresh && !self.log_failing);
         if !self.started && link.commanding && link.sample_time_ok && obs.finite && start_ready {
             self.started = true;
             // A start-up fault (joint limits) already stopped: no automatic start then.
@@ -803,9 +864,9 @@ impl Tick {
     /// (τ_cmd before shaping, τ to send).
     fn command(&mut self, obs: &Observation, shutdown: bool) -> (Joints, Joints) {
         let inputs = ControlInputs {
-            tip_position: obs.tip_d,
-            tip_velocity: obs.tip_d_velocity,
-            trocar: TrocarEstimate {
+            tip_desired: obs.tip_d,
+            tip_desired_velocity: obs.tip_d_velocity,
+            trocar: TrocarMotion {
                 position: obs.trocar,
                 velocity: obs.trocar_velocity,
             },
@@ -905,19 +966,7 @@ impl Tick {
                 self.counters.gravity_mismatch_max_nm = self.counters.gravity_mismatch_max_nm.max(mismatch);
             }
         }
-        // Hand a frozen black box to the writer a few records per tick.
-        if self.log.free() > 64 {
-            if let Some((dump, records, last)) = self.blackbox.drain(16) {
-                let n = records.len();
-                for (k, r) in records.iter().enumerate() {
-                    self.log.push(LogRecord::BlackBox {
-                        dump,
-                        record: *r,
-                        last: last && k + 1 == n,
-                    });
-                }
-            }
-        }
+        self.drain_blackbox();
 
         if self.cycle % u64::from(self.telemetry_every) == 0 {
             let clamp3 = |v: Vector3<f64>| -> [f64; 3] {
@@ -977,6 +1026,25 @@ impl Tick {
         );
         // Nothing else is evaluated: a silence says nothing about the joints or the trocar,
         // whose edges stay as they are.
+        self.decide_and_react(&f);
+        // A dump after a dead link must reach disk without waiting for the link.
+        self.drain_blackbox();
+    }
+
+    /// Hand a frozen black box to the writer a few records per tick, so the bounded log ring
+    /// is not flooded in one.
+    fn drain_blackbox(&mut self) {
+        if self.log.free() > 64 {
+            self.blackbox.drain_into(&mut self.log, 16);
+        }
+    }
+
+    /// The run's records failing (the writer's or the replay recorder's files): a warning on
+    /// the edge. The arm keeps its mode — stopping a surgery because its log failed is the
+    /// greater hazard — but teleop is not entered while it holds (`run_mode_machine`).
+    fn supervise_log(&mut self) {
+        let mut f = Findings::default();
+        f.set_if(self.log_failing, Reason::LogWriteFailed, Finding::flag());
         self.decide_and_react(&f);
     }
 

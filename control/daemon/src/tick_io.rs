@@ -37,6 +37,10 @@ pub struct TickInput {
     /// zero over `safety.blend_s` instead of leaving the last one applied.
     #[serde(default)]
     pub shutdown: bool,
+    /// The run's records are failing to write (`crate::log::WriteHealth`, read by the driver
+    /// once per cycle): `LogWriteFailed`, and teleop is not entered.
+    #[serde(default)]
+    pub log_failing: bool,
 }
 
 impl TickInput {
@@ -47,6 +51,7 @@ impl TickInput {
             robot: Wait::Sample(sample),
             arrivals: Arrivals::default(),
             shutdown: false,
+            log_failing: false,
         }
     }
 }

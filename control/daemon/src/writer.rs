@@ -1,27 +1,115 @@
-//! The non-RT writer thread: drains the log ring into the run folder — `log.mcap` (Foxglove JSON
-//! schemas), `events.jsonl`, `blackbox-<n>.jsonl` — prints the stats lines, and keeps the
-//! decimated cycles for `metrics.json` and the plots.
+//! The non-RT writer thread: drains the log ring into the run folder as the records arrive —
+//! `log.mcap` (Foxglove JSON schemas), `events.jsonl`, `blackbox-<n>.jsonl`, `cycles.csv` (the
+//! logged cycles, streamed) — prints the stats lines, and accumulates what `metrics.json` needs
+//! in constant memory (no per-cycle record is kept).
+//!
+//! Records that survive (docs/operations.md § Records):
+//! - event lines and black-box records reach the kernel every batch (what the ring held when
+//!   the writer woke, every ≤ 2 ms): a daemon killed right after a stop leaves them on disk;
+//! - every [`SYNC_EVERY`] the current MCAP chunk is finished and `log.mcap`, `events.jsonl`,
+//!   `cycles.csv` (and an open black box) are fsynced: a killed daemon, or a power loss, leaves
+//!   an MCAP readable to within about a second (no footer: read it tolerating the end magic);
+//! - a write error never ends the thread. The record is dropped and counted and later writes
+//!   are tried again: a line file keeps what it could not write in its buffer and retries it;
+//!   an MCAP file that failed is left as it is (readable up to its last finished chunk) and the
+//!   log goes on in `log-2.mcap`, `log-3.mcap`, … opened after 1 s, doubling up to 60 s while
+//!   opening fails. While any file is failing the loop sees it ([`WriteHealth`]) and raises
+//!   `log_write_failed`. Stderr is written the same way (an error there is ignored, never a panic).
 
 use super::blackbox::CycleRecord;
-use super::log::{LogRecord, RegistrationRecord, StatsRecord};
+use super::log::{LogRecord, RegistrationRecord, StatsRecord, WriteHealth};
+use super::stats::TeleopStats;
 use super::supervisor::SafetyEvent;
 use anyhow::{Context, Result};
 use serde_json::json;
 use std::collections::BTreeMap;
+use std::fmt::Display;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
-/// What the writer collected, for metrics.json and the plots.
+/// How often the MCAP chunk is finished and the files are fsynced.
+pub const SYNC_EVERY: Duration = Duration::from_secs(1);
+/// First and longest wait before a failed MCAP file is replaced by the next segment.
+const MCAP_RETRY_MIN: Duration = Duration::from_secs(1);
+const MCAP_RETRY_MAX: Duration = Duration::from_secs(60);
+/// Events kept whole for metrics.json's `first_events` (the rest are counted).
+const FIRST_EVENTS: usize = 20;
+
+/// A line on stderr that never panics (a full disk may hold the journal file too).
+macro_rules! note {
+    ($($arg:tt)*) => {{
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
+/// What the writer collected, for metrics.json: constant size but for the registrations and
+/// mode changes (one per operator action or stop).
 #[derive(Debug, Default)]
 pub struct WriterOutput {
-    pub cycles: Vec<CycleRecord>,
-    pub events: Vec<(SafetyEvent, u32)>,
+    pub teleop: TeleopStats,
+    /// Logged cycles (rows of cycles.csv).
+    pub cycles: u64,
+    /// Events by reason and by reaction (snake_case names, as in events.jsonl).
+    pub events_by_reason: BTreeMap<String, u64>,
+    pub events_by_reaction: BTreeMap<String, u64>,
+    /// The first 20 events with the mode they happened in.
+    pub first_events: Vec<(SafetyEvent, u32)>,
     pub stats: Option<StatsRecord>,
     pub registrations: Vec<RegistrationRecord>,
     pub mode_changes: Vec<(f64, u32, u32)>,
     pub blackbox_dumps: u32,
+    pub io: WriteReport,
+}
+
+/// How the writing went (`metrics.json` `log_write`).
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct WriteReport {
+    /// Failed writes, flushes and fsyncs.
+    pub errors: u64,
+    /// Records (or MCAP messages) that could not be written.
+    pub dropped_records: u64,
+    pub last_error: Option<String>,
+    /// MCAP files written (1: `log.mcap` only).
+    pub mcap_segments: u32,
+    /// The periodic chunk finish + fsync: how many, and its cost on the writer thread.
+    pub syncs: u64,
+    pub sync_mean_ms: f64,
+    pub sync_max_ms: f64,
+}
+
+/// A writer thread's error bookkeeping: counts, the shared [`WriteHealth`], a throttled note.
+pub(crate) struct WriteErrors {
+    pub shared: Arc<WriteHealth>,
+    pub report: WriteReport,
+    last_note: Option<Instant>,
+}
+
+impl WriteErrors {
+    pub fn new(shared: Arc<WriteHealth>) -> Self {
+        Self {
+            shared,
+            report: WriteReport::default(),
+            last_note: None,
+        }
+    }
+
+    /// A write to `path` failed: count it and say so on stderr (at most once per second).
+    pub fn failed(&mut self, path: &Path, e: &dyn Display) {
+        self.report.errors += 1;
+        self.shared.count_error();
+        let text = format!("{}: {e}", path.display());
+        if self.last_note.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) {
+            self.last_note = Some(Instant::now());
+            note!(
+                "log: write {text} ({} write errors so far): records are dropped and later writes retried",
+                self.report.errors
+            );
+        }
+        self.report.last_error = Some(text);
+    }
 }
 
 const POSE_SCHEMA: &str = r#"{"title":"foxglove.PoseInFrame","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_id":{"type":"string"},"pose":{"type":"object","properties":{"position":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"orientation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}}}"#;
@@ -63,8 +151,12 @@ fn pose(time_s: f64, p: &[f64; 3]) -> serde_json::Value {
     })
 }
 
+/// One MCAP file.
 struct Mcap {
+    path: PathBuf,
     writer: mcap::Writer<BufWriter<File>>,
+    /// The same file, for fsync.
+    file: File,
     channels: BTreeMap<&'static str, u16>,
     sequence: u32,
     t0_ns: u64,
@@ -73,6 +165,7 @@ struct Mcap {
 impl Mcap {
     fn create(path: &Path) -> Result<Self> {
         let file = File::create(path).with_context(|| format!("create {}", path.display()))?;
+        let sync = file.try_clone()?;
         let mut writer = mcap::WriteOptions::new()
             .compression(None)
             .profile("")
@@ -94,7 +187,9 @@ impl Mcap {
             channels.insert(topic, writer.add_channel(id, topic, "json", &meta)?);
         }
         Ok(Self {
+            path: path.to_path_buf(),
             writer,
+            file: sync,
             channels,
             sequence: 0,
             t0_ns: trocar_shared::clock::realtime_ns(),
@@ -114,113 +209,435 @@ impl Mcap {
             .write_to_known_channel(&header, value.to_string().as_bytes())?;
         Ok(())
     }
+
+    /// Finish the chunk (readers can stream to here) and fsync.
+    fn sync(&mut self) -> Result<()> {
+        self.writer.flush()?;
+        self.file.sync_data()?;
+        Ok(())
+    }
+
+    /// The summary and footer, then fsync.
+    fn finish(mut self) -> Result<()> {
+        self.writer.finish()?;
+        self.writer.into_inner().flush()?;
+        self.file.sync_data()?;
+        Ok(())
+    }
+}
+
+/// The run's MCAP log: `log.mcap`, continued in `log-<k>.mcap` after a write failure.
+struct McapLog {
+    dir: PathBuf,
+    open: Option<Mcap>,
+    /// Segment number of `open` (or of the last one).
+    segment: u32,
+    retry_at: Instant,
+    backoff: Duration,
+}
+
+impl McapLog {
+    fn path(dir: &Path, segment: u32) -> PathBuf {
+        match segment {
+            1 => dir.join("log.mcap"),
+            k => dir.join(format!("log-{k}.mcap")),
+        }
+    }
+
+    fn create(dir: &Path) -> Result<Self> {
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            open: Some(Mcap::create(&Self::path(dir, 1))?),
+            segment: 1,
+            retry_at: Instant::now(),
+            backoff: MCAP_RETRY_MIN,
+        })
+    }
+
+    fn failing(&self) -> bool {
+        self.open.is_none()
+    }
+
+    /// The open file, or a new segment if the retry is due; `None` drops the message.
+    fn file(&mut self, errors: &mut WriteErrors) -> Option<&mut Mcap> {
+        if self.open.is_none() && Instant::now() >= self.retry_at {
+            let path = Self::path(&self.dir, self.segment + 1);
+            match Mcap::create(&path) {
+                Ok(m) => {
+                    note!("log: the MCAP log continues in {}", path.display());
+                    self.segment += 1;
+                    self.backoff = MCAP_RETRY_MIN;
+                    self.open = Some(m);
+                }
+                Err(e) => {
+                    errors.failed(&path, &format!("{e:#}"));
+                    self.wait();
+                }
+            }
+        }
+        self.open.as_mut()
+    }
+
+    fn wait(&mut self) {
+        self.retry_at = Instant::now() + self.backoff;
+        self.backoff = (self.backoff * 2).min(MCAP_RETRY_MAX);
+    }
+
+    /// A write failed: leave the file as it stands (its finished chunks stay readable; no
+    /// summary is written over a broken chunk) and try a new segment later.
+    fn abandon(&mut self, errors: &mut WriteErrors, e: &anyhow::Error) {
+        if let Some(m) = self.open.take() {
+            errors.failed(&m.path, &format!("{e:#}"));
+            drop(m.writer.into_inner());
+        }
+        self.wait();
+    }
+
+    fn write(&mut self, topic: &'static str, time_s: f64, value: &serde_json::Value, errors: &mut WriteErrors) {
+        let Some(m) = self.file(errors) else {
+            errors.report.dropped_records += 1;
+            return;
+        };
+        if let Err(e) = m.write(topic, time_s, value) {
+            errors.report.dropped_records += 1;
+            self.abandon(errors, &e);
+        }
+    }
+
+    fn sync(&mut self, errors: &mut WriteErrors) {
+        if let Some(m) = self.file(errors) {
+            if let Err(e) = m.sync() {
+                self.abandon(errors, &e);
+            }
+        }
+    }
+
+    fn finish(mut self, errors: &mut WriteErrors) -> u32 {
+        if let Some(m) = self.open.take() {
+            let path = m.path.clone();
+            if let Err(e) = m.finish() {
+                errors.failed(&path, &format!("{e:#}"));
+            }
+        }
+        self.segment
+    }
+}
+
+/// A line-oriented file (`events.jsonl`, `cycles.csv`, a black box): whole lines into a
+/// buffer, so a failed write drops a line whole and the buffered bytes are retried in order.
+struct LineFile {
+    path: PathBuf,
+    out: BufWriter<File>,
+    /// The last write or flush failed.
+    failed: bool,
+    /// Lines written since the last flush.
+    dirty: bool,
+}
+
+impl LineFile {
+    fn create(path: PathBuf) -> std::io::Result<Self> {
+        Ok(Self {
+            out: BufWriter::new(File::create(&path)?),
+            path,
+            failed: false,
+            dirty: false,
+        })
+    }
+
+    /// `line` must end with its newline.
+    fn line(&mut self, line: &str, errors: &mut WriteErrors) {
+        self.dirty = true;
+        if let Err(e) = self.out.write_all(line.as_bytes()) {
+            self.failed = true;
+            errors.report.dropped_records += 1;
+            errors.failed(&self.path, &e);
+        }
+    }
+
+    /// To the kernel, if anything was written or is waiting for a retry.
+    fn flush(&mut self, errors: &mut WriteErrors) {
+        if !(self.dirty || self.failed) {
+            return;
+        }
+        self.dirty = false;
+        match self.out.flush() {
+            Ok(()) => self.failed = false,
+            Err(e) => {
+                self.failed = true;
+                errors.failed(&self.path, &e);
+            }
+        }
+    }
+
+    /// Flush, then fsync.
+    fn sync(&mut self, errors: &mut WriteErrors) {
+        self.flush(errors);
+        if self.failed {
+            return;
+        }
+        if let Err(e) = self.out.get_ref().sync_data() {
+            self.failed = true;
+            errors.failed(&self.path, &e);
+        }
+    }
 }
 
 fn joint_json(r: &CycleRecord) -> serde_json::Value {
     json!({"time_s": r.time_s, "q": r.q, "qd": r.qd, "tau_cmd": r.tau_cmd, "tau_sent": r.tau_sent, "tau_measured": r.tau_measured})
 }
 
-/// Drain `rx` until the producer is gone and the ring is empty.
-pub fn run_writer(mut rx: rtrb::Consumer<LogRecord>, dir: PathBuf, mcap_enabled: bool) -> Result<WriterOutput> {
-    let mut out = WriterOutput::default();
-    let mut mcap = if mcap_enabled {
-        Some(Mcap::create(&dir.join("log.mcap"))?)
-    } else {
-        None
-    };
-    let mut events = BufWriter::new(File::create(dir.join("events.jsonl"))?);
-    let mut blackbox: Option<BufWriter<File>> = None;
-    loop {
-        let mut drained = 0;
-        while let Ok(record) = rx.pop() {
-            drained += 1;
-            match record {
-                LogRecord::Cycle(r) => {
-                    if let Some(m) = mcap.as_mut() {
-                        m.write("/joint_state", r.time_s, &joint_json(&r))?;
-                        m.write("/tip", r.time_s, &pose(r.time_s, &r.tip_m))?;
-                        m.write("/tip_desired", r.time_s, &pose(r.time_s, &r.tip_desired_m))?;
-                        m.write("/trocar", r.time_s, &pose(r.time_s, &r.trocar_m))?;
-                        m.write(
-                            "/errors",
-                            r.time_s,
-                            &json!({"time_s": r.time_s, "tip_error_m": r.tip_error_m, "rcm_error_m": r.rcm_error_m,
-                                    "swivel_rad": r.swivel_rad, "mode": mode_name(r.mode), "safety": safety_name(r.safety)}),
-                        )?;
-                    }
-                    out.cycles.push(r);
+/// The header of `cycles.csv`.
+pub const CYCLES_CSV_HEADER: &str =
+    "time_s,mono_ns,mode,safety,tip_x,tip_y,tip_z,tip_desired_x,tip_desired_y,tip_desired_z,\
+trocar_x,trocar_y,trocar_z,tip_error_m,rcm_error_m,path_deviation_m,swivel_rad\n";
+
+/// One row of `cycles.csv` (the logged cycles, every `run.log_every`-th; `mono_ns` is
+/// CLOCK_MONOTONIC, to align with other processes' records), with its newline.
+pub fn cycle_row(c: &CycleRecord) -> String {
+    let v = |a: &[f64; 3]| format!("{:.7},{:.7},{:.7}", a[0], a[1], a[2]);
+    format!(
+        "{:.4},{},{},{},{},{},{},{:.8},{:.8},{:.8},{:.6}\n",
+        c.time_s,
+        c.mono_ns,
+        mode_name(c.mode),
+        safety_name(c.safety),
+        v(&c.tip_m),
+        v(&c.tip_desired_m),
+        v(&c.trocar_m),
+        c.tip_error_m,
+        c.rcm_error_m,
+        c.path_deviation_m,
+        c.swivel_rad
+    )
+}
+
+/// The writer thread's state.
+pub struct Writer {
+    dir: PathBuf,
+    mcap: Option<McapLog>,
+    events: LineFile,
+    cycles: LineFile,
+    /// The black box being written: (dump number, its file); `None` between dumps (or while
+    /// its file cannot be created).
+    blackbox: Option<(u32, LineFile)>,
+    errors: WriteErrors,
+    out: WriterOutput,
+    next_sync: Instant,
+    sync_total: Duration,
+}
+
+impl Writer {
+    /// Create the run folder's log files; an error here refuses the start (it names the file).
+    pub fn create(dir: &Path, mcap: bool, health: Arc<WriteHealth>) -> Result<Self> {
+        let line_file = |name: &str| {
+            let path = dir.join(name);
+            LineFile::create(path.clone()).with_context(|| format!("create {}", path.display()))
+        };
+        let mut errors = WriteErrors::new(health);
+        let mut cycles = line_file("cycles.csv")?;
+        cycles.line(CYCLES_CSV_HEADER, &mut errors);
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            mcap: match mcap {
+                true => {
+                    Some(McapLog::create(dir).with_context(|| format!("write {}", dir.join("log.mcap").display()))?)
                 }
-                LogRecord::Event { event, mode } => {
-                    let mut v = serde_json::to_value(event)?;
-                    v["mode"] = json!(mode_name(mode));
-                    writeln!(events, "{v}")?;
-                    events.flush()?;
-                    eprintln!(
-                        "safety: t={:.3}s {:?} → {:?} (value {:.4}, limit {:.4}, joint {})",
-                        event.time_s, event.reason, event.reaction, event.value, event.limit, event.joint
-                    );
-                    if let Some(m) = mcap.as_mut() {
-                        m.write("/safety_events", event.time_s, &v)?;
-                    }
-                    out.events.push((event, mode));
+                false => None,
+            },
+            events: line_file("events.jsonl")?,
+            cycles,
+            blackbox: None,
+            errors,
+            out: WriterOutput::default(),
+            next_sync: Instant::now() + SYNC_EVERY,
+            sync_total: Duration::ZERO,
+        })
+    }
+
+    /// Drain `rx` until the loop is gone and the ring is empty, then finish the files. Write
+    /// errors are counted, never fatal.
+    pub fn run(mut self, mut rx: rtrb::Consumer<LogRecord>) -> WriterOutput {
+        loop {
+            let mut drained = 0;
+            while let Ok(record) = rx.pop() {
+                drained += 1;
+                self.record(record);
+            }
+            if drained > 0 {
+                // Events and black boxes to the kernel now: they must survive a kill.
+                self.events.flush(&mut self.errors);
+                if let Some((_, f)) = self.blackbox.as_mut() {
+                    f.flush(&mut self.errors);
                 }
-                LogRecord::BlackBox { dump, record, last } => {
-                    let file = match blackbox.as_mut() {
-                        Some(f) => f,
-                        None => blackbox.insert(BufWriter::new(File::create(
-                            dir.join(format!("blackbox-{dump}.jsonl")),
-                        )?)),
-                    };
-                    writeln!(file, "{}", serde_json::to_string(&record)?)?;
-                    if let Some(m) = mcap.as_mut() {
-                        m.write("/blackbox", record.time_s, &joint_json(&record))?;
-                    }
-                    if last {
-                        file.flush()?;
-                        blackbox = None;
-                        out.blackbox_dumps = out.blackbox_dumps.max(dump);
-                        eprintln!("safety: black box dump {dump} written");
-                    }
+            }
+            if Instant::now() >= self.next_sync {
+                self.sync();
+            }
+            self.publish_health();
+            if drained == 0 {
+                if rx.is_abandoned() && rx.is_empty() {
+                    break;
                 }
-                LogRecord::Stats(s) => {
-                    eprintln!(
-                        "stats: t={:.1}s ticks={} compute p50/p99/max={:.1}/{:.1}/{:.1} µs wake-up p99/max={:.1}/{:.1} µs missed={} lost={} rejected={} log-dropped={}",
-                        s.time_s, s.ticks, s.compute_p50_us, s.compute_p99_us, s.compute_max_us, s.wakeup_p99_us,
-                        s.wakeup_max_us, s.missed_deadlines, s.packets_lost, s.datagrams_rejected, s.log_dropped
-                    );
-                    if let Some(m) = mcap.as_mut() {
-                        m.write("/stats", s.time_s, &serde_json::to_value(s)?)?;
-                    }
-                    out.stats = Some(s);
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        self.finish()
+    }
+
+    fn mcap(&mut self, topic: &'static str, time_s: f64, value: &serde_json::Value) {
+        if let Some(m) = self.mcap.as_mut() {
+            m.write(topic, time_s, value, &mut self.errors);
+        }
+    }
+
+    fn record(&mut self, record: LogRecord) {
+        match record {
+            LogRecord::Cycle(r) => {
+                self.mcap("/joint_state", r.time_s, &joint_json(&r));
+                self.mcap("/tip", r.time_s, &pose(r.time_s, &r.tip_m));
+                self.mcap("/tip_desired", r.time_s, &pose(r.time_s, &r.tip_desired_m));
+                self.mcap("/trocar", r.time_s, &pose(r.time_s, &r.trocar_m));
+                self.mcap(
+                    "/errors",
+                    r.time_s,
+                    &json!({"time_s": r.time_s, "tip_error_m": r.tip_error_m, "rcm_error_m": r.rcm_error_m,
+                            "swivel_rad": r.swivel_rad, "mode": mode_name(r.mode), "safety": safety_name(r.safety)}),
+                );
+                self.cycles.line(&cycle_row(&r), &mut self.errors);
+                self.out.teleop.push(&r);
+                self.out.cycles += 1;
+            }
+            LogRecord::Event { event, mode } => {
+                let mut v = json!(event);
+                v["mode"] = json!(mode_name(mode));
+                self.events.line(&format!("{v}\n"), &mut self.errors);
+                note!(
+                    "safety: t={:.3}s {:?} → {:?} (value {:.4}, limit {:.4}, joint {})",
+                    event.time_s,
+                    event.reason,
+                    event.reaction,
+                    event.value,
+                    event.limit,
+                    event.joint
+                );
+                self.mcap("/safety_events", event.time_s, &v);
+                let name = |v: serde_json::Value| v.as_str().unwrap_or("?").to_string();
+                *self.out.events_by_reason.entry(name(json!(event.reason))).or_default() += 1;
+                *self
+                    .out
+                    .events_by_reaction
+                    .entry(name(json!(event.reaction)))
+                    .or_default() += 1;
+                if self.out.first_events.len() < FIRST_EVENTS {
+                    self.out.first_events.push((event, mode));
                 }
-                LogRecord::Registration(r) => {
-                    eprintln!(
-                        "registration: {} trocar {:?} residual {:.2} mm, {} inliers of {}, spread {:.1}°",
-                        if r.accepted { "accepted" } else { "refused" },
-                        r.trocar_m,
-                        r.residual_rms_mm,
-                        r.inliers,
-                        r.lines,
-                        r.spread_deg
-                    );
-                    out.registrations.push(r);
-                }
-                LogRecord::ModeChange { time_s, from, to } => {
-                    eprintln!("mode: t={time_s:.3}s {} → {}", mode_name(from), mode_name(to));
-                    out.mode_changes.push((time_s, from, to));
+            }
+            LogRecord::BlackBox { dump, record, last } => {
+                self.blackbox_record(dump, &record, last);
+                self.mcap("/blackbox", record.time_s, &joint_json(&record));
+            }
+            LogRecord::Stats(s) => {
+                note!(
+                    "stats: t={:.1}s ticks={} compute p50/p99/max={:.1}/{:.1}/{:.1} µs wake-up p99/max={:.1}/{:.1} µs missed={} lost={} rejected={} log-dropped={}",
+                    s.time_s, s.ticks, s.compute_p50_us, s.compute_p99_us, s.compute_max_us, s.wakeup_p99_us,
+                    s.wakeup_max_us, s.missed_deadlines, s.packets_lost, s.datagrams_rejected, s.log_dropped
+                );
+                self.mcap("/stats", s.time_s, &json!(s));
+                self.out.stats = Some(s);
+            }
+            LogRecord::Registration(r) => {
+                note!(
+                    "registration: {} trocar {:?} residual {:.2} mm, {} inliers of {}, spread {:.1}°",
+                    if r.accepted { "accepted" } else { "refused" },
+                    r.trocar_m,
+                    r.residual_rms_mm,
+                    r.inliers,
+                    r.lines,
+                    r.spread_deg
+                );
+                self.out.registrations.push(r);
+            }
+            LogRecord::ModeChange { time_s, from, to } => {
+                note!("mode: t={time_s:.3}s {} → {}", mode_name(from), mode_name(to));
+                self.out.mode_changes.push((time_s, from, to));
+            }
+        }
+    }
+
+    /// One record of black box `dump` into `blackbox-<dump>.jsonl` (a new dump replaces an
+    /// unfinished one: the tick re-freezes the ring on a second stop).
+    fn blackbox_record(&mut self, dump: u32, record: &CycleRecord, last: bool) {
+        if self.blackbox.as_ref().is_some_and(|(d, _)| *d != dump) {
+            if let Some((_, mut f)) = self.blackbox.take() {
+                f.sync(&mut self.errors);
+            }
+        }
+        if self.blackbox.is_none() {
+            let path = self.dir.join(format!("blackbox-{dump}.jsonl"));
+            match LineFile::create(path.clone()) {
+                Ok(f) => self.blackbox = Some((dump, f)),
+                Err(e) => {
+                    // Retried with the dump's next record.
+                    self.errors.report.dropped_records += 1;
+                    self.errors.failed(&path, &e);
+                    return;
                 }
             }
         }
-        if drained == 0 {
-            if rx.is_abandoned() && rx.is_empty() {
-                break;
+        let Some((_, file)) = self.blackbox.as_mut() else {
+            return;
+        };
+        let line = match serde_json::to_string(record) {
+            Ok(l) => l + "\n",
+            Err(e) => {
+                self.errors.failed(&file.path, &e);
+                return;
             }
-            std::thread::sleep(Duration::from_millis(2));
+        };
+        file.line(&line, &mut self.errors);
+        if last {
+            file.sync(&mut self.errors);
+            self.blackbox = None;
+            self.out.blackbox_dumps = self.out.blackbox_dumps.max(dump);
+            note!("safety: black box dump {dump} written");
         }
     }
-    events.flush()?;
-    if let Some(mut m) = mcap {
-        m.writer.finish()?;
+
+    /// Finish the MCAP chunk and fsync every file (the periodic sync), timed.
+    fn sync(&mut self) {
+        let t0 = Instant::now();
+        if let Some(m) = self.mcap.as_mut() {
+            m.sync(&mut self.errors);
+        }
+        self.events.sync(&mut self.errors);
+        self.cycles.sync(&mut self.errors);
+        if let Some((_, f)) = self.blackbox.as_mut() {
+            f.sync(&mut self.errors);
+        }
+        let took = t0.elapsed();
+        let r = &mut self.errors.report;
+        r.syncs += 1;
+        self.sync_total += took;
+        r.sync_mean_ms = self.sync_total.as_secs_f64() * 1e3 / r.syncs as f64;
+        r.sync_max_ms = r.sync_max_ms.max(took.as_secs_f64() * 1e3);
+        self.next_sync = Instant::now() + SYNC_EVERY;
     }
-    Ok(out)
+
+    fn publish_health(&self) {
+        let failing = self.events.failed
+            || self.cycles.failed
+            || self.blackbox.as_ref().is_some_and(|(_, f)| f.failed)
+            || self.mcap.as_ref().is_some_and(McapLog::failing);
+        self.errors.shared.set_failing(failing);
+    }
+
+    fn finish(mut self) -> WriterOutput {
+        self.sync();
+        if let Some(m) = self.mcap.take() {
+            self.errors.report.mcap_segments = m.finish(&mut self.errors);
+        }
+        self.publish_health();
+        self.out.io = self.errors.report.clone();
+        self.out
+    }
 }

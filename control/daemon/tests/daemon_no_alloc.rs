@@ -4,7 +4,10 @@
 //! replay record into the recorder's ring — plus FRI measurement decode and command encode
 //! (pre-filled packet), under the shared counting global allocator (per thread). Its own test binary,
 //! so the allocator applies only here. (iceoryx2 `publish()` allocates once per call, which is why
-//! telemetry and replies leave through `TransportIo`'s publisher thread.)
+//! telemetry and replies leave through `TransportIo`'s publisher thread.) A second test runs
+//! the same body on the hardware path — FRI over a real UDP socket against the KRC emulator on
+//! its own thread, vision's estimates through authenticated UDP subscribers — and through the
+//! stop ramp.
 
 use std::path::Path;
 use trocar_daemon::inputs::TransportIo;
@@ -18,6 +21,8 @@ use trocar_sim::{Scenario, World};
 
 #[path = "../../test-support/counting_alloc.rs"]
 mod counting_alloc;
+#[path = "../../test-support/keys.rs"]
+mod keys;
 use counting_alloc::{allocations, assert_counter_sees_allocations};
 
 #[test]
@@ -198,4 +203,129 @@ fn the_vision_path_in_the_tick_allocates_nothing() {
         allocated, 0,
         "{allocated} allocations in 10 000 ticks with vision in the loop"
     );
+}
+
+/// The FRI robot over a loopback UDP socket (the KRC emulator on another thread), the UDP
+/// subscribers verifying vision's HMAC-signed estimates, and the stop ramp: nothing allocates.
+#[test]
+fn the_fri_robot_path_udp_subscribers_and_the_stop_ramp_allocate_nothing() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    use std::time::Duration;
+    use trocar_daemon::config::{Backend, TrocarSource};
+    use trocar_daemon::FriRobot;
+    use trocar_sim::fri_emulator::{run_emulator, EmulatorConfig, Faults};
+
+    assert_counter_sees_allocations();
+    let scenario =
+        Scenario::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/001_teleop.toml")).unwrap();
+    let dir = std::env::temp_dir().join(format!("trocar-noalloc-fri-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let transport = keys::keyed_udp_transport(&dir);
+    let mut config = DaemonConfig::in_process_teleop();
+    config.robot.backend = Backend::Fri;
+    config.trocar.source = TrocarSource::Transport;
+    config.run.transport = true;
+    config.transport = trocar_shared::Config::from_toml(&transport).unwrap();
+    let mut io = TransportIo::new(&config.transport).unwrap();
+    let mut robot = FriRobot::bind("127.0.0.1:0".parse().unwrap(), Duration::from_millis(250), None, 1e-3).unwrap();
+    let daemon_addr = robot.local_addr().unwrap();
+
+    // The KRC and vision, each on its own thread (the counter counts this thread only).
+    let stop = Arc::new(AtomicBool::new(false));
+    let krc = {
+        let (scenario, stop) = (scenario.clone(), stop.clone());
+        std::thread::spawn(move || {
+            let config = EmulatorConfig {
+                remote: daemon_addr,
+                duration_s: None,
+                fallback_misses: 100,
+                command_after_s: 0.0,
+                faults: Faults::default(),
+            };
+            run_emulator(&scenario, &config, |_| {}, |_| {}, || stop.load(Ordering::Relaxed)).unwrap()
+        })
+    };
+    let vision = {
+        let (stop, transport) = (stop.clone(), config.transport.clone());
+        let trocar: [f64; 3] = scenario.trocar_position().into();
+        std::thread::spawn(move || {
+            let t = trocar_shared::Transport::new(&transport).unwrap();
+            let mut p = t.publisher::<trocar_shared::TrocarEstimate>().unwrap();
+            let mut k = 0;
+            while !stop.load(Ordering::Relaxed) {
+                k += 1;
+                let _ = p.publish(&trocar_shared::TrocarEstimate {
+                    capture_ns: trocar_shared::clock::monotonic_ns(),
+                    frame_seq: k,
+                    position_m: trocar,
+                    position_std_m: [0.0005; 3],
+                    markers_used: 20,
+                    status: trocar_shared::EstimateStatus::Tracking.code(),
+                    ..Default::default()
+                });
+                // vision's frame rate (pacing a sender, not synchronising)
+                std::thread::sleep(Duration::from_millis(33));
+            }
+        })
+    };
+
+    let (producer, mut consumer) = log_ring(1 << 15);
+    let mut tick = Tick::new(&config, &scenario, producer, 1e-3).unwrap();
+    let mut seq = 0;
+    let drain = |consumer: &mut rtrb::Consumer<trocar_daemon::log::LogRecord>| while consumer.pop().is_ok() {};
+    // Warm-up: sockets, the first MSR latching the KRC, teleop entry on the first estimate.
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    while tick.mode != trocar_shared::Mode::Teleop {
+        cycle(&mut robot, Some(&mut io), &mut tick, None, &mut seq, false).unwrap();
+        drain(&mut consumer);
+        assert!(std::time::Instant::now() < deadline, "never reached teleop");
+    }
+    for _ in 0..500 {
+        cycle(&mut robot, Some(&mut io), &mut tick, None, &mut seq, false).unwrap();
+    }
+    drain(&mut consumer);
+
+    let before = allocations();
+    let mut teleop = 0u32;
+    let mut fresh_trocar = 0u32;
+    for k in 0..3000 {
+        cycle(&mut robot, Some(&mut io), &mut tick, None, &mut seq, false).unwrap();
+        teleop += u32::from(tick.mode == trocar_shared::Mode::Teleop);
+        fresh_trocar += u32::from(tick.safety() == trocar_shared::SafetyState::Ok);
+        if k % 500 == 0 {
+            drain(&mut consumer);
+        }
+    }
+    let in_teleop = allocations() - before;
+    // The stop ramp, as at the end of a run: the torque blends to zero.
+    let ramp_start = allocations();
+    let mut ramp = 0;
+    while tick.shaper().last().amax() > 0.0 && ramp < 2000 {
+        cycle(&mut robot, Some(&mut io), &mut tick, None, &mut seq, true).unwrap();
+        ramp += 1;
+    }
+    let in_ramp = allocations() - ramp_start;
+    stop.store(true, Ordering::Relaxed);
+    let report = krc.join().unwrap();
+    vision.join().unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+
+    assert!(teleop >= 2900, "teleop in only {teleop} of 3000 counted cycles");
+    assert!(
+        fresh_trocar >= 2900,
+        "vision's estimates kept the trocar fresh in only {fresh_trocar} cycles"
+    );
+    assert!(tick.counters.trocar_rejected_quality + tick.counters.trocar_rejected_motion == 0);
+    assert!(
+        ramp > 100 && tick.shaper().last().amax() == 0.0,
+        "ramp of {ramp} cycles did not reach zero"
+    );
+    assert!(
+        report.cmd_cycles > 3000,
+        "the KRC commanded only {} cycles",
+        report.cmd_cycles
+    );
+    assert_eq!(in_teleop, 0, "{in_teleop} allocations in 3000 FRI/UDP cycles");
+    assert_eq!(in_ramp, 0, "{in_ramp} allocations in the {ramp}-cycle stop ramp");
 }

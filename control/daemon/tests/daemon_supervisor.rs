@@ -27,6 +27,8 @@ struct Rig {
     vision: bool,
     /// The daemon is stopping (end of its run): the tick ramps the torque to zero.
     shutdown: bool,
+    /// A task path to deliver with the next step (as vision would publish it).
+    path: Option<trocar_shared::TaskPath>,
 }
 
 impl Rig {
@@ -40,6 +42,7 @@ impl Rig {
             log,
             events: Vec::new(),
             shutdown: false,
+            path: None,
             vision: config.trocar.source == trocar_daemon::config::TrocarSource::Transport,
         }
     }
@@ -66,11 +69,22 @@ impl Rig {
                 position_m: t.position.into(),
                 velocity_mps: t.velocity.into(),
                 capture_ns: now_ns,
+                // What a good ArUco fit reports (the daemon's gate checks these).
+                position_std_m: [0.0005; 3],
+                reprojection_error_px: 0.3,
+                markers_used: 4,
+                status: trocar_shared::EstimateStatus::Tracking.code(),
                 ..Default::default()
             };
             vision(&mut estimate);
             arrivals.trocar = Some(Stamped {
                 value: estimate,
+                arrival_ns: now_ns,
+            });
+        }
+        if let Some(path) = self.path.take() {
+            arrivals.path = Some(Stamped {
+                value: path,
                 arrival_ns: now_ns,
             });
         }
@@ -80,6 +94,7 @@ impl Rig {
             robot: Wait::Sample(s),
             arrivals,
             shutdown: self.shutdown,
+            log_failing: false,
         });
         let tau = out.torque.expect("a sample is answered");
         assert!(tau.iter().all(|x| x.is_finite()), "non-finite torque {tau}");
@@ -164,6 +179,83 @@ fn the_stop_ramp_is_marked_shutting_down_and_takes_the_torque_to_zero_without_a_
     assert!(
         cycles > blend_cycles / 2,
         "the ramp took only {cycles} cycles: a step, not a ramp"
+    );
+}
+
+#[test]
+fn a_10_cm_task_path_jump_moves_x_d_at_no_more_than_the_tip_speed_limit() {
+    let s = scenario();
+    let mut c = config();
+    c.operator.source = trocar_daemon::config::OperatorSource::VisionPath;
+    let limit = c.operator.max_tip_speed_mps;
+    let mut rig = Rig::new(&c, &s);
+    let tip = s.initial_tip();
+    let path = |dx: f64| {
+        let p = |x: f64, y: f64| [tip.x + dx + x, tip.y + y, tip.z];
+        trocar_shared::TaskPath::new(
+            1,
+            trocar_shared::PathKind::Custom,
+            1,
+            &[p(0.0, 0.0), p(0.02, 0.0), p(0.02, 0.02)],
+        )
+    };
+    let mut steps = Vec::new();
+    let mut last = rig.tick.last_record.tip_desired_m;
+    let mut run = |rig: &mut Rig, ticks: usize, dx: f64, steps: &mut Vec<f64>| {
+        for k in 0..ticks {
+            if k % 33 == 0 {
+                rig.path = Some(path(dx)); // re-published at 30 Hz
+            }
+            rig.step(|_| {});
+            let now = rig.tick.last_record.tip_desired_m;
+            if rig.tick.mode == Mode::Teleop {
+                steps.push((0..3).map(|i| (now[i] - last[i]).powi(2)).sum::<f64>().sqrt());
+            }
+            last = now;
+        }
+    };
+    // Tracing the path: never limited (the limit does not distort normal teleop).
+    run(&mut rig, 4000, 0.0, &mut steps);
+    assert_eq!(rig.tick.mode, Mode::Teleop, "{:?}", rig.events);
+    assert!(!rig.has("desired_speed_limited", "warn"), "{:?}", rig.events);
+    let traced: f64 = steps.iter().sum();
+    assert!(traced > 0.005, "X_d moved only {traced} m: the path was not traced");
+    // The path jumps 10 cm: eq. 15 alone would slew at k₀ · 0.1 m = 2 m/s.
+    steps.clear();
+    run(&mut rig, 300, 0.10, &mut steps);
+    let worst = steps.iter().copied().fold(0.0, f64::max);
+    assert!(worst <= limit * 1e-3 * (1.0 + 1e-9), "X_d moved {worst} m in one tick");
+    assert!(
+        worst > 0.99 * limit * 1e-3,
+        "X_d never reached the limit ({worst} m/tick): no jump seen"
+    );
+    assert!(rig.has("desired_speed_limited", "warn"), "{:?}", rig.events);
+}
+
+#[test]
+fn the_rcm_guard_acts_from_the_first_teleop_cycle() {
+    // The daemon's trocar 3 cm off the shaft: teleop must not run a single settling period
+    // with the tool outside the trocar.
+    let s = scenario();
+    let mut c = config();
+    c.trocar.source = trocar_daemon::config::TrocarSource::Fixed;
+    let t = s.trocar_position();
+    c.trocar.fixed_m = Some([t.x + 0.03, t.y, t.z]);
+    let mut rig = Rig::new(&c, &s);
+    let mut teleop_cycles = 0;
+    for _ in 0..200 {
+        rig.step(|_| {});
+        if rig.tick.last_record.mode == Mode::Teleop.code() {
+            teleop_cycles += 1;
+        }
+        if rig.tick.mode == Mode::SafeStop {
+            break;
+        }
+    }
+    assert!(rig.has("rcm_error", "safe_stop"), "{:?}", rig.events);
+    assert!(
+        teleop_cycles <= 1,
+        "{teleop_cycles} teleop cycles with the tool 3 cm off the trocar"
     );
 }
 

@@ -25,6 +25,7 @@
 //! # Ok::<(), trocar_model::ModelError>(())
 //! ```
 
+pub mod arm_frames;
 mod chain;
 mod coriolis;
 mod dynamics;
@@ -38,6 +39,7 @@ pub mod spatial;
 mod swivel;
 mod urdf;
 
+pub use arm_frames::{ArmFrameIds, ArmFrameNames};
 pub use chain::{Chain, ChainFrame, ChainJoint, JointKind, JointLimits};
 pub use dynamics::ExternalWrench;
 pub use error::ModelError;
@@ -51,6 +53,8 @@ pub const LWR4PLUS_URDF: &str = include_str!("../../robots/lwr4plus.urdf");
 pub const LWR4PLUS_BASE: &str = "lwr_base";
 /// Tip frame of the shipped description: the tool tip, 0.22 m from the flange along its z axis.
 pub const LWR4PLUS_TIP: &str = "tool_tip";
+/// Link where the tool is mounted (the shaft runs from its origin to the tip).
+pub const LWR4PLUS_FLANGE: &str = "lwr_flange";
 /// Link whose origin is the shoulder S of the swivel angle ψ.
 pub const LWR4PLUS_SHOULDER: &str = "lwr_link_2";
 /// Link whose origin is the elbow E of the swivel angle ψ.
@@ -62,5 +66,6 @@ pub const LWR4PLUS_WRIST: &str = "lwr_link_6";
 pub fn lwr4plus() -> Model<7> {
     Chain::from_urdf_str(LWR4PLUS_URDF, LWR4PLUS_BASE, LWR4PLUS_TIP, &LoadOptions::default())
         .and_then(|c| c.to_model())
+        .and_then(|m| m.with_arm_frames(&ArmFrameNames::lwr4plus()))
         .expect("the shipped LWR4+ URDF is valid (tested)")
 }

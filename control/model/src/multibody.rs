@@ -53,6 +53,8 @@ pub struct Model<const N: usize> {
     pub friction: SVector<f64, N>,
     /// Gravity acceleration in the base frame (default [`STANDARD_GRAVITY`]).
     pub gravity: Vector3<f64>,
+    /// The arm's named frames beyond the chain ([`Model::with_arm_frames`]); `None` until set.
+    pub(crate) arm: Option<crate::arm_frames::ArmFrameIds>,
 }
 
 /// Workspace and results of the algorithms for a `Model<N>`.
@@ -137,6 +139,7 @@ impl Chain {
             damping: SVector::from_fn(|i, _| self.joints[i].damping),
             friction: SVector::from_fn(|i, _| self.joints[i].friction),
             gravity: STANDARD_GRAVITY,
+            arm: None,
         })
     }
 }

@@ -22,7 +22,7 @@ use rand_chacha::ChaCha8Rng;
 use std::io::{self, ErrorKind};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
-use trocar_controllers::interface::{ControlInputs, Controller, JointPdGravity, Joints, SwivelBand, TrocarEstimate};
+use trocar_controllers::interface::{ControlInputs, Controller, JointPdGravity, Joints, SwivelBand, TrocarMotion};
 use trocar_fri::codec::{
     control_mode, flags, CmdPacket, FriQuality, FriState, Header, MsrPacket, CMD_SIZE, MSR_ID, MSR_SIZE,
 };
@@ -79,7 +79,7 @@ pub struct CycleTruth<'a> {
     /// The KRC is in command mode and the daemon's torque was applied this cycle.
     pub commanding: bool,
     /// The true trocar (wall) position and velocity, base frame, after this cycle.
-    pub trocar: TrocarEstimate,
+    pub trocar: TrocarMotion,
     /// Ground truth measured at the start of this cycle (tip, RCM error, forces).
     pub truth: &'a crate::Truth,
 }
@@ -345,9 +345,9 @@ pub fn run_emulator(
 
         // The KRC's joint-impedance law.
         let inputs = ControlInputs {
-            tip_position: truth.tip,
-            tip_velocity: Default::default(),
-            trocar: TrocarEstimate {
+            tip_desired: truth.tip,
+            tip_desired_velocity: Default::default(),
+            trocar: TrocarMotion {
                 position: truth.trocar,
                 velocity: Default::default(),
             },
@@ -402,7 +402,7 @@ pub fn run_emulator(
         on_cycle(&CycleTruth {
             cycle: k,
             commanding: state == FriState::Command && last_cmd.is_some(),
-            trocar: TrocarEstimate {
+            trocar: TrocarMotion {
                 position: world.wall.position,
                 velocity: world.wall.velocity,
             },

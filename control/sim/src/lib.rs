@@ -36,6 +36,6 @@ pub use metrics::Metrics;
 pub use runner::{build_controller, run_scenario, run_with_controller, write_run, RunOptions, RunOutput, SimError};
 pub use scenario::{Scenario, ScenarioError};
 pub use trocar_controllers::interface::{
-    ControlInputs, Controller, JointPdGravity, Joints, RobotState, SwivelBand, TrocarEstimate,
+    ControlInputs, Controller, JointPdGravity, Joints, RobotState, SwivelBand, TrocarMotion,
 };
 pub use world::{Truth, World};

@@ -13,7 +13,10 @@ use super::teleoperator::TaskPath;
 use nalgebra::{SMatrix, SVector, Vector3};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
-use trocar_model::{lwr4plus, Chain, Data, LoadOptions, Model, LWR4PLUS_BASE, LWR4PLUS_TIP};
+use trocar_model::{
+    lwr4plus, ArmFrameNames, Chain, Data, LoadOptions, Model, LWR4PLUS_BASE, LWR4PLUS_ELBOW, LWR4PLUS_FLANGE,
+    LWR4PLUS_SHOULDER, LWR4PLUS_TIP, LWR4PLUS_WRIST,
+};
 
 /// A validation error: the dotted field path and the rule it breaks.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -108,7 +111,13 @@ pub struct RobotSpec {
     pub urdf: String,
     pub base: String,
     pub tip: String,
+    /// The arm's named frames (URDF links): the tool's mount, and the shoulder, elbow and
+    /// wrist of the swivel angle. With `urdf`, `base` and `tip` they describe the robot once
+    /// for the controllers, the simulator and the daemon (`trocar_model::ArmFrameNames`).
     pub flange: String,
+    pub shoulder: String,
+    pub elbow: String,
+    pub wrist: String,
     pub q0: [f64; 7],
     pub friction_scale: f64,
     pub coulomb_velocity_rad_s: f64,
@@ -129,7 +138,10 @@ impl Default for RobotSpec {
             urdf: "builtin:lwr4plus".into(),
             base: LWR4PLUS_BASE.into(),
             tip: LWR4PLUS_TIP.into(),
-            flange: "lwr_flange".into(),
+            flange: LWR4PLUS_FLANGE.into(),
+            shoulder: LWR4PLUS_SHOULDER.into(),
+            elbow: LWR4PLUS_ELBOW.into(),
+            wrist: LWR4PLUS_WRIST.into(),
             q0: DEFAULT_Q0,
             friction_scale: 1.0,
             coulomb_velocity_rad_s: 0.01,
@@ -748,6 +760,28 @@ fn build_models(r: &RobotSpec, payload_error: f64, base_dir: &Path) -> Result<(M
             message: format!("cannot load a 7-DoF chain {} → {}: {e}", r.base, r.tip),
         })?
     };
+    let names = ArmFrameNames {
+        flange: r.flange.clone(),
+        shoulder: r.shoulder.clone(),
+        elbow: r.elbow.clone(),
+        wrist: r.wrist.clone(),
+    };
+    let nominal = nominal.with_arm_frames(&names).map_err(|e| {
+        // Name the [robot] key whose link is missing.
+        let field = [
+            ("robot.flange", &r.flange),
+            ("robot.shoulder", &r.shoulder),
+            ("robot.elbow", &r.elbow),
+            ("robot.wrist", &r.wrist),
+        ]
+        .into_iter()
+        .find(|(_, name)| nominal_has_no(&e, name))
+        .map_or("robot", |(f, _)| f);
+        ScenarioError {
+            field: field.into(),
+            message: format!("{e} (a link of {} → {})", r.base, r.tip),
+        }
+    })?;
     for (i, s) in r.mass_scale.iter().enumerate() {
         positive(&format!("robot.mass_scale[{i}]"), *s)?;
     }
@@ -757,6 +791,11 @@ fn build_models(r: &RobotSpec, payload_error: f64, base_dir: &Path) -> Result<(M
     let payload = r.payload_kg + payload_error * last_body;
     let plant = nominal.with_inertial_error(&r.mass_scale, payload, &Vector3::from(r.payload_point));
     Ok((nominal, plant))
+}
+
+/// Whether `e` is the missing-frame error for `name`.
+fn nominal_has_no(e: &trocar_model::ModelError, name: &str) -> bool {
+    matches!(e, trocar_model::ModelError::UnknownFrame { frame } if frame == name)
 }
 
 fn validate_robot(r: &RobotSpec, model: &Model<7>) -> Result<(), ScenarioError> {

@@ -20,8 +20,8 @@ use super::teleoperator::Teleoperator;
 use super::tissue::Tissue;
 use super::wall::{rcm_error, Wall, WallConfig};
 use nalgebra::{SVector, Vector3};
-use trocar_controllers::interface::{ControlInputs, Joints, RobotState, SwivelBand, TrocarEstimate};
-use trocar_model::{SwivelFrames, LWR4PLUS_ELBOW, LWR4PLUS_SHOULDER, LWR4PLUS_WRIST};
+use trocar_controllers::interface::{ControlInputs, Joints, RobotState, SwivelBand, TrocarMotion};
+use trocar_model::SwivelFrames;
 
 /// True quantities at the observation instant (never shown to the controller).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -117,9 +117,7 @@ impl World {
             Tissue::new(point, normal, t.stiffness_n_m, t.damping_ns_m)
         });
         let m = &plant.model;
-        let swivel_frames = m
-            .swivel_frames(LWR4PLUS_SHOULDER, LWR4PLUS_ELBOW, LWR4PLUS_WRIST)
-            .map_err(bad_frame)?;
+        let swivel_frames = m.arm_frames().map_err(bad_frame)?.swivel;
         let elbow_body = m.frame_body(swivel_frames.elbow).unwrap_or(3);
         let nurse = Nurse::new(
             &s.pushes,
@@ -131,9 +129,10 @@ impl World {
             },
         );
         let psi0 = m.swivel(&plant.data, &swivel_frames).angle;
+        let around = SwivelBand::around(psi0);
         let swivel_band = SwivelBand {
-            min: spec.swivel.band_min_rad.unwrap_or(psi0 - 0.35),
-            max: spec.swivel.band_max_rad.unwrap_or(psi0 + 0.35),
+            min: spec.swivel.band_min_rad.unwrap_or(around.min),
+            max: spec.swivel.band_max_rad.unwrap_or(around.max),
         };
         let rf = &spec.reference;
         let rotation = trocar_model::spatial::rotation_from_rpy(rf.rotation_rpy);
@@ -192,9 +191,9 @@ impl World {
             }
         }
         let inputs = ControlInputs {
-            tip_position: self.teleop.desired,
-            tip_velocity: self.teleop.desired_velocity,
-            trocar: TrocarEstimate {
+            tip_desired: self.teleop.desired,
+            tip_desired_velocity: self.teleop.desired_velocity,
+            trocar: TrocarMotion {
                 position: trocar,
                 velocity: self.wall.velocity,
             },

@@ -224,20 +224,71 @@ pub struct VisionStubArgs {
     pub hz: f64,
     #[arg(long, default_value = "trocar")]
     pub iox_prefix: String,
+    /// Publish on the transport of this config (a `trocar_shared` transport TOML, e.g. UDP
+    /// with its keys) instead of iceoryx2 under `--iox-prefix`.
+    #[arg(long)]
+    pub transport_config: Option<PathBuf>,
+    /// Report this trocar velocity (m/s, "x,y,z"); the position stays put.
+    #[arg(long, value_parser = parse_vector, default_value = "0,0,0")]
+    pub velocity_mps: [f64; 3],
+    /// Each estimate was captured this long before it is published (ms): vision's latency.
+    #[arg(long, default_value_t = 0.0)]
+    pub capture_age_ms: f64,
+    /// Stamp capture and publication on a clock this far from ours (ms, signed): a vision PC
+    /// whose CLOCK_MONOTONIC is not the daemon's.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub clock_offset_ms: f64,
+    /// From this many seconds after start, move the published trocar by `--jump-m`.
+    #[arg(long)]
+    pub jump_at_s: Option<f64>,
+    /// The jump (m, "x,y,z").
+    #[arg(long, value_parser = parse_vector, default_value = "0.015,0,0")]
+    pub jump_m: [f64; 3],
 }
 
-/// Publish a constant trocar estimate until killed (a vision process stand-in for tests).
+fn parse_vector(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x:?}: {e}")))
+        .collect::<Result<_, _>>()?;
+    match v.as_slice() {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
+        _ => Err(format!("{s:?}: expected three finite numbers x,y,z")),
+    }
+}
+
+/// Publish a trocar estimate until killed (a vision process stand-in for tests): the
+/// scenario's trocar, optionally with a reported velocity, a capture latency, another host's
+/// clock, or a jump part-way.
 pub fn run_vision_stub(args: VisionStubArgs) -> Result<()> {
     let scenario = Scenario::from_file(&args.scenario).map_err(|e| anyhow!("{}: {e}", args.scenario.display()))?;
     let position: [f64; 3] = scenario.trocar_position().into();
-    let transport = Transport::new(&iox_config(&args.iox_prefix))?;
+    let config = match &args.transport_config {
+        Some(path) => {
+            trocar_shared::Config::load(path).map_err(|e| anyhow!("--transport-config {}: {e}", path.display()))?
+        }
+        None => iox_config(&args.iox_prefix),
+    };
+    let transport = Transport::new(&config)?;
     let mut publisher = transport.publisher::<TrocarEstimate>()?;
     let period_ns = (1e9 / args.hz) as u64;
     let mut clock = trocar_shared::timing::DeadlineClock::new(period_ns);
+    let offset_ns = (args.clock_offset_ms * 1e6) as i64;
+    let age_ns = (args.capture_age_ms * 1e6) as u64;
+    let start = monotonic_ns();
     install_signal_handlers();
     let mut ready = false;
     while !stop_requested() {
-        publisher.publish(&estimate(position, [0.0; 3]))?;
+        let now = monotonic_ns();
+        let theirs = now.saturating_add_signed(offset_ns);
+        let jumped = args.jump_at_s.is_some_and(|t| (now - start) as f64 * 1e-9 >= t);
+        let p = match jumped {
+            true => std::array::from_fn(|k| position[k] + args.jump_m[k]),
+            false => position,
+        };
+        let mut e = estimate(p, args.velocity_mps);
+        e.capture_ns = theirs.saturating_sub(age_ns).max(1);
+        publisher.publish_at(&e, theirs)?;
         if !ready {
             ready = true;
             println!("ready vision-stub");

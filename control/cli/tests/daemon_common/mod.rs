@@ -230,3 +230,15 @@ pub fn run_pair_with(
         daemon_stderr: std::fs::read_to_string(dir.join("daemon.err")).unwrap_or_default(),
     }
 }
+
+/// A transport config as the daemon's `[transport]` table (the same keys one level down).
+pub fn nested_transport(transport: &str) -> String {
+    transport
+        .replace("transport = \"udp\"\n", "[transport]\ntransport = \"udp\"\n")
+        .replace("[udp", "[transport.udp")
+}
+
+#[path = "../../../test-support/keys.rs"]
+mod keys;
+#[allow(unused_imports)] // each test binary uses a part
+pub use keys::{keyed_udp_transport, udp_transport, write_key};

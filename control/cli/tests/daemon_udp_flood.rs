@@ -1,0 +1,116 @@
+//! A bad-tag flood at 100 000 datagrams/s on the daemon's four UDP input ports (issue 19):
+//! three processes — the daemon (in-process simulator, 1 kHz deadline loop, teleop), the
+//! attacker (`trocar-udp-attacker flood`: well-formed headers, random tags) and this test. The
+//! daemon spends at most its per-tick HMAC budget on the flood, counts every frame it read,
+//! and keeps teleoperating; the missed deadlines are compared with a run without the flood.
+
+mod daemon_common;
+use daemon_common::*;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+/// The attacker binary of `trocar-shared`, built beside ours by `cargo test --workspace`.
+fn attacker() -> std::path::PathBuf {
+    let path = std::path::Path::new(BIN).with_file_name("trocar-udp-attacker");
+    assert!(
+        path.is_file(),
+        "{} is missing: build it with `cargo build -p trocar-shared --bins`",
+        path.display()
+    );
+    path
+}
+
+struct Run {
+    metrics: serde_json::Value,
+    sent: u64,
+}
+
+fn run(name: &str, flood: bool) -> Run {
+    let dir = temp_dir(name);
+    // Every family with its own key, as between two PCs.
+    let transport = keyed_udp_transport(&dir);
+    let ports: toml::Table = toml::from_str(&transport).unwrap();
+    let port = |m: &str| ports["udp"]["ports"][m].as_integer().unwrap();
+    let config = format!(
+        "[robot]\nbackend = \"sim\"\nscenario = \"{}\"\n[trocar]\nsource = \"sim\"\n[start]\nmode = \"teleop\"\n\
+         [run]\ndir = \"{}\"\nduration_s = 4.0\n{}",
+        scenario().display(),
+        dir.join("run").display(),
+        nested_transport(&transport)
+    );
+    std::fs::write(dir.join("daemon.toml"), config).unwrap();
+    let mut daemon = start_sim_daemon(&dir);
+    let mut sent = 0;
+    if flood {
+        let mut a = Command::new(attacker());
+        a.args(["flood", "--rate-pps", "100000", "--seconds", "3"]);
+        for m in ["trocar_estimate", "task_path", "master_state", "command"] {
+            a.args(["--target", &format!("{m}={}", port(m))]);
+        }
+        let out = a.stderr(Stdio::inherit()).output().expect("run the attacker");
+        assert!(out.status.success(), "attacker failed");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        sent = stdout
+            .lines()
+            .find_map(|l| l.strip_prefix("sent ")?.split_whitespace().next()?.parse().ok())
+            .unwrap_or_else(|| panic!("no 'sent' line in {stdout:?}"));
+    }
+    wait_exit(&mut daemon, Duration::from_secs(40), "daemon");
+    Run {
+        metrics: read_json(&dir.join("run/metrics.json")),
+        sent,
+    }
+}
+
+#[test]
+fn a_bad_tag_flood_at_100k_per_second_is_counted_within_the_hmac_budget_and_teleop_goes_on() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let quiet = run("flood-baseline", false);
+    let flooded = run("flood", true);
+    let m = &flooded.metrics;
+    assert_eq!(m["final_mode"], "teleop", "events {}", m["events"]);
+    assert!(flooded.sent > 200_000, "the attacker sent only {}", flooded.sent);
+
+    // Every frame the daemon read is counted, and no more were hashed than the budget allows.
+    let drops = &m["transport_drops"];
+    let sum = |reason: &str| -> u64 {
+        ["trocar_estimate", "task_path", "master_state", "command"]
+            .iter()
+            .map(|p| drops[p][reason].as_u64().unwrap_or(0))
+            .sum()
+    };
+    let (bad_tag, over_budget) = (sum("bad_tag"), sum("over_budget"));
+    let ticks = m["loop"]["ticks"].as_u64().unwrap();
+    let budget = trocar_daemon::inputs::VERIFY_BUDGET_PER_TICK as u64;
+    assert!(bad_tag > 0 && over_budget > 0, "drops {drops}");
+    assert!(
+        bad_tag <= budget * ticks,
+        "{bad_tag} HMACs in {ticks} ticks: over the budget of {budget}"
+    );
+    // The kernel may drop some of a 100 k/s stream from full socket buffers; what was read is counted.
+    assert!(
+        bad_tag + over_budget <= flooded.sent && bad_tag + over_budget > flooded.sent / 2,
+        "counted {bad_tag} + {over_budget} of {} sent",
+        flooded.sent
+    );
+
+    let missed = |r: &Run| r.metrics["loop"]["missed_deadlines"].as_u64().unwrap();
+    let p99 = |r: &Run| r.metrics["loop"]["compute_us"]["p99_us"].as_f64().unwrap_or(f64::NAN);
+    eprintln!(
+        "flood: {} sent, {bad_tag} hashed (bad_tag), {over_budget} over budget, {ticks} ticks; missed deadlines {} \
+         (without the flood {}); compute p99 {:.0} µs (without {:.0} µs)",
+        flooded.sent,
+        missed(&flooded),
+        missed(&quiet),
+        p99(&flooded),
+        p99(&quiet)
+    );
+    // The attacker shares these two cores with the daemon, so some extra lateness is the
+    // scheduler's, not the HMACs'; the bound is 1 % of the ticks beyond the quiet run.
+    assert!(
+        missed(&flooded) <= missed(&quiet) + ticks / 100,
+        "missed deadlines {} under the flood, {} without",
+        missed(&flooded),
+        missed(&quiet)
+    );
+}

@@ -1,0 +1,185 @@
+//! What a vision input may do to the arm (issue 19 item 4, docs/safety.md "Vision input"):
+//! three processes — the daemon, the simulated KRC (`sim-robot`, FRI over loopback) and a
+//! vision stand-in that misbehaves (`vision-stub`: the attacker holding the vision channel).
+//! - A 15 mm trocar jump is refused (`trocar_jump`), the trocar stays where it was, freezes and
+//!   then stops the arm; the arm never moves toward the jumped position.
+//! - A vision PC whose CLOCK_MONOTONIC is 100 ms ahead of or behind the daemon's does not
+//!   change how far the daemon predicts the trocar (the horizon is measured on one clock at a
+//!   time): the trocar used is the estimate moved by its velocity over vision's own latency
+//!   plus the time since arrival, with either skew.
+
+mod daemon_common;
+use daemon_common::*;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+fn vision_stub(prefix: &str, extra: &[&str]) -> Child {
+    let mut stub = Command::new(BIN)
+        .args(["vision-stub", "--hz", "100", "--iox-prefix", prefix, "--scenario"])
+        .arg(scenario())
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_ready(&mut stub, "vision-stub");
+    stub
+}
+
+fn events(dir: &std::path::Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(dir.join("events.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+/// `cycles.csv` rows: (time_s, mode, trocar).
+fn cycles(dir: &std::path::Path) -> Vec<(f64, String, [f64; 3])> {
+    std::fs::read_to_string(dir.join("cycles.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let x = |i: usize| f[i].parse::<f64>().unwrap();
+            (x(0), f[2].to_string(), [x(10), x(11), x(12)])
+        })
+        .collect()
+}
+
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt()
+}
+
+#[test]
+fn a_15_mm_trocar_jump_is_refused_then_the_trocar_freezes_and_the_arm_stops() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir("vision-jump");
+    let prefix = prefix("vision-jump");
+    let trocar: [f64; 3] = trocar_sim::Scenario::from_file(&scenario())
+        .unwrap()
+        .trocar_position()
+        .into();
+    // The jump comes 4 s after the stub starts: the daemon is in teleop by then (checked below).
+    let mut vision = vision_stub(&prefix, &["--jump-at-s", "4", "--jump-m", "0.015,0,0"]);
+    let mut daemon = start_daemon(&dir, &prefix, 7.0, "", "");
+    let mut robot = start_robot(&dir, daemon.port, &prefix, 30.0, &[]);
+    wait_exit(&mut daemon.child, Duration::from_secs(40), "daemon");
+    terminate(&mut robot, "sim-robot");
+    terminate(&mut vision, "vision-stub");
+
+    let events = events(&daemon.dir);
+    let first = |reason: &str| {
+        events
+            .iter()
+            .position(|e| e["reason"] == reason)
+            .unwrap_or_else(|| panic!("no {reason}: {events:?}"))
+    };
+    let (jump, stale, stop) = (first("trocar_jump"), first("trocar_stale"), first("trocar_timeout"));
+    assert_eq!(events[jump]["reaction"], "warn");
+    assert_eq!(
+        events[jump]["mode"], "teleop",
+        "the jump came before teleop: {events:?}"
+    );
+    let value = events[jump]["value"].as_f64().unwrap();
+    assert!((value - 0.015).abs() < 0.002, "refused a {value} m step");
+    assert!(jump < stale && stale < stop, "refuse → freeze → stop: {events:?}");
+    assert_eq!(events[stop]["reaction"], "safe_stop");
+    let metrics = read_json(&daemon.dir.join("metrics.json"));
+    assert_eq!(metrics["final_mode"], "safe_stop");
+    assert!(
+        metrics["link"]["trocar_rejected_motion"].as_u64().unwrap() > 10,
+        "{}",
+        metrics["link"]
+    );
+
+    // The daemon's trocar never moved toward the jumped position; the arm did not follow.
+    let rows = cycles(&daemon.dir);
+    let teleop: Vec<_> = rows.iter().filter(|r| r.1 == "teleop").collect();
+    assert!(teleop.len() > 100, "{} teleop cycles logged", teleop.len());
+    let worst = rows.iter().map(|r| dist(r.2, trocar)).fold(0.0, f64::max);
+    assert!(worst < 1e-3, "the trocar used moved {worst} m from the genuine one");
+    let t = |k: usize| events[k]["time_s"].as_f64().unwrap();
+    eprintln!(
+        "jump refused {} times; stale after {:.3} s, stop after {:.3} s; trocar used moved ≤ {:.2e} m",
+        metrics["link"]["trocar_rejected_motion"],
+        t(stale) - t(jump),
+        t(stop) - t(jump),
+        worst
+    );
+    let emulator = read_json(&dir.join("emulator.json"));
+    assert_eq!(emulator["bad_commands"], 0);
+    assert!(emulator["peak_step_nm"].as_f64().unwrap() <= 1.0 + 1e-3);
+}
+
+#[test]
+fn a_100_ms_clock_skew_between_vision_and_control_hosts_does_not_change_the_prediction() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let trocar: [f64; 3] = trocar_sim::Scenario::from_file(&scenario())
+        .unwrap()
+        .trocar_position()
+        .into();
+    // Vision reports 40 mm/s upward (within the gate's 50 mm/s) with a 20 ms capture latency.
+    let (v, latency_s, period_s) = (0.04, 0.020, 0.010);
+    for skew_ms in ["100", "-100"] {
+        let dir = temp_dir(&format!("vision-skew{skew_ms}"));
+        // Over UDP (iceoryx2 is one host by construction), each family with its own key.
+        let transport = keyed_udp_transport(&dir);
+        std::fs::write(dir.join("transport.toml"), &transport).unwrap();
+        let prefix = prefix(&format!("vision-skew{skew_ms}"));
+        let mut vision = vision_stub(
+            &prefix,
+            &[
+                "--transport-config",
+                dir.join("transport.toml").to_str().unwrap(),
+                "--velocity-mps",
+                &format!("0,0,{v}"),
+                "--capture-age-ms",
+                &(latency_s * 1e3).to_string(),
+                "--clock-offset-ms",
+                skew_ms,
+            ],
+        );
+        let mut daemon = start_daemon(&dir, &prefix, 3.0, "", &nested_transport(&transport));
+        let mut robot = start_robot(&dir, daemon.port, &prefix, 30.0, &[]);
+        wait_exit(&mut daemon.child, Duration::from_secs(40), "daemon");
+        terminate(&mut robot, "sim-robot");
+        terminate(&mut vision, "vision-stub");
+
+        let metrics = read_json(&daemon.dir.join("metrics.json"));
+        assert_eq!(
+            metrics["final_mode"], "teleop",
+            "skew {skew_ms} ms: {}",
+            metrics["events"]
+        );
+        let rows = cycles(&daemon.dir);
+        let teleop: Vec<_> = rows.iter().filter(|r| r.1 == "teleop").collect();
+        assert!(teleop.len() > 200, "skew {skew_ms} ms: {} teleop cycles", teleop.len());
+        // How far each cycle's trocar was predicted, in seconds of the reported velocity.
+        let horizons: Vec<f64> = teleop.iter().map(|r| (r.2[2] - trocar[2]) / v).collect();
+        let lo = horizons.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = horizons.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        // Vision's latency, plus up to one publication period and the loopback hop and a
+        // descheduled tick (5 ms) since arrival. Subtracting the two hosts' clocks would give
+        // 0 (+100 ms: a capture "from the future") or the 100 ms cap (−100 ms).
+        assert!(
+            lo >= latency_s - 1e-4 && hi <= latency_s + period_s + 0.005,
+            "skew {skew_ms} ms: horizons {lo:.4}..{hi:.4} s, expected {latency_s}..{} s",
+            latency_s + period_s + 0.005
+        );
+        eprintln!(
+            "skew {skew_ms} ms: horizon {:.1}..{:.1} ms over {} teleop cycles",
+            lo * 1e3,
+            hi * 1e3,
+            teleop.len()
+        );
+        for r in &teleop {
+            assert!(
+                dist([r.2[0], r.2[1], trocar[2]], trocar) < 1e-6,
+                "moved sideways: {:?}",
+                r.2
+            );
+        }
+    }
+}

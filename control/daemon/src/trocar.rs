@@ -1,0 +1,470 @@
+//! The trocar the tick uses. Vision's estimates pass a gate (its own quality report, a speed
+//! limit and a step limit: faster than breathing can move a trocar is rejected), the last good
+//! one is kept and frozen when the input goes stale, and a fresh one is predicted to the tick
+//! over a horizon measured on one clock at a time (docs/safety.md, "Vision input").
+//!
+//! The horizon of a vision sample is `(published − capture)`, both stamped by the vision host,
+//! plus `(now − arrival)`, both stamped by this host: never a difference of two hosts' clocks.
+//! What it leaves out is the transport hop itself (publish → arrival, 0.5 ms p50 on iceoryx2 in
+//! the demo); the Breathing issue's clock offset estimate will add it.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use trocar_shared::EstimateStatus;
+
+/// The gate's limits (`[trocar.gate]`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrocarGateConfig {
+    /// Largest 1-σ position uncertainty vision may report, any axis (m). An estimate less
+    /// certain than the RCM error allowed (3 mm max) cannot keep that goal.
+    pub max_std_m: f64,
+    /// Fewest markers a measured (`Tracking`) estimate may use (vision's own default is 3).
+    pub min_markers: u32,
+    /// Largest mean reprojection error of a measured estimate (px; vision rejects above 2).
+    pub max_reprojection_px: f64,
+    /// Fastest trocar motion accepted (m/s), on vision's velocity and between samples.
+    /// Breathing moves the abdominal wall at ≤ 15 mm/s (10 mm at 0.25 Hz, Lujan profile).
+    pub max_speed_mps: f64,
+    /// Largest step from where the last good sample predicts the trocar, beyond what
+    /// `max_speed_mps` allows in the time between the two captures (m): noise and the
+    /// constant-velocity model's error.
+    pub max_step_m: f64,
+    /// After a gap longer than `trocar.max_age_ms` (vision restarted, markers hidden), the
+    /// farthest a new estimate may be from the last good one (m): a breath's excursion. Further
+    /// is a jump (a wrong board, a re-initialised filter, the patient moved): never accepted,
+    /// so the trocar freezes and then stops the arm (`trocar.stop_age_ms`).
+    pub max_reacquire_m: f64,
+}
+
+impl Default for TrocarGateConfig {
+    fn default() -> Self {
+        Self {
+            max_std_m: 0.003,
+            min_markers: 3,
+            max_reprojection_px: 2.0,
+            max_speed_mps: 0.05,
+            max_step_m: 0.005,
+            max_reacquire_m: 0.012,
+        }
+    }
+}
+
+/// What vision says about its own estimate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VisionQuality {
+    pub status: EstimateStatus,
+    /// Largest 1-σ position uncertainty over the axes (m).
+    pub std_max_m: f64,
+    pub markers: u32,
+    pub reprojection_px: f64,
+}
+
+/// Why the gate refused a candidate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Rejection {
+    /// Vision says the track is lost (not followed, not an event: the input goes stale).
+    Lost,
+    /// One of vision's own quality figures is out of bounds: (value, limit).
+    Quality { value: f64, limit: f64 },
+    /// Faster than a trocar moves: (speed m/s, limit).
+    Speed { value: f64, limit: f64 },
+    /// Too far from where the last good sample predicts it: (distance m, allowed).
+    Step { value: f64, limit: f64 },
+}
+
+/// How usable the trocar is this tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TrocarStatus {
+    Fresh,
+    /// Older than `max_age` (or lost): the last good value is used.
+    Frozen {
+        age_s: f64,
+    },
+    /// Older than `stop_age`.
+    Timeout {
+        age_s: f64,
+    },
+    /// A candidate with NaN/Inf (never used).
+    NonFinite,
+    /// Nothing good received yet.
+    Missing,
+}
+
+/// A trocar candidate: position, velocity, and the `CLOCK_MONOTONIC` stamp its age counts from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrocarCandidate {
+    pub position: Vector3<f64>,
+    pub velocity: Vector3<f64>,
+    /// When it arrived, on this host's clock (its age counts from here).
+    pub stamp_ns: u64,
+    /// When the position was true (a camera frame's capture, on the sender's clock;
+    /// `stamp_ns` for other sources).
+    pub capture_ns: u64,
+    /// When the sender published it (its header stamp, sender's clock; `stamp_ns` for others).
+    pub published_ns: u64,
+    /// Vision's own quality report (`None`: a trusted source — the simulator, a registration).
+    pub quality: Option<VisionQuality>,
+}
+
+/// The last good trocar sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Good {
+    position: Vector3<f64>,
+    velocity: Vector3<f64>,
+    stamp_ns: u64,
+    capture_ns: u64,
+    published_ns: u64,
+}
+
+/// This tick's trocar.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrocarUpdate {
+    pub position: Vector3<f64>,
+    pub velocity: Vector3<f64>,
+    pub status: TrocarStatus,
+    /// A new candidate was refused this tick, and why.
+    pub rejected: Option<Rejection>,
+}
+
+/// Keeps the last good trocar and freezes at it when the input goes stale; optionally
+/// extrapolates a fresh sample to now with its velocity (latency compensation).
+#[derive(Clone, Debug)]
+pub struct TrocarTracker {
+    good: Option<Good>,
+    /// The arrival stamp of the last candidate judged (each is judged once).
+    judged_ns: Option<u64>,
+    /// The last good sample bounds the next one's step (false after
+    /// [`TrocarTracker::reacquire_anywhere`]).
+    step_anchor: bool,
+    max_age_ns: u64,
+    stop_age_ns: u64,
+    predict: bool,
+    gate: TrocarGateConfig,
+    /// Set when an update accepted a new sample: (capture_ns, published_ns), taken by the loop
+    /// to measure the capture-to-torque latency.
+    pub new_sample: Option<(u64, u64)>,
+}
+
+impl TrocarTracker {
+    pub fn new(max_age_ms: f64, stop_age_ms: f64, predict: bool, gate: TrocarGateConfig) -> Self {
+        Self {
+            good: None,
+            judged_ns: None,
+            step_anchor: true,
+            max_age_ns: (max_age_ms * 1e6) as u64,
+            stop_age_ns: (stop_age_ms * 1e6) as u64,
+            predict,
+            gate,
+            new_sample: None,
+        }
+    }
+
+    /// Seed with a known-good value (fixed or registered trocar, or the start of a run).
+    pub fn seed(&mut self, position: Vector3<f64>, now_ns: u64) {
+        self.good = Some(Good {
+            position,
+            velocity: Vector3::zeros(),
+            stamp_ns: now_ns,
+            capture_ns: now_ns,
+            published_ns: now_ns,
+        });
+    }
+
+    /// Forget the last good sample's claim on the next one (an operator re-enabled the arm
+    /// after a stop: the next estimate is taken wherever it is, if vision vouches for it).
+    pub fn reacquire_anywhere(&mut self) {
+        self.step_anchor = false;
+    }
+
+    /// Vision's quality figures against the gate.
+    fn judge_quality(&self, q: &VisionQuality) -> Option<Rejection> {
+        let g = &self.gate;
+        let out = |value: f64, limit: f64| Some(Rejection::Quality { value, limit });
+        match q.status {
+            EstimateStatus::Lost => return Some(Rejection::Lost),
+            EstimateStatus::Tracking => {
+                if q.markers < g.min_markers {
+                    return out(q.markers as f64, g.min_markers as f64);
+                }
+                // NaN fails too.
+                if q.reprojection_px.is_nan() || q.reprojection_px > g.max_reprojection_px {
+                    return out(q.reprojection_px, g.max_reprojection_px);
+                }
+            }
+            // Coasting: markers and reprojection describe the frame that failed.
+            EstimateStatus::Predicted => {}
+        }
+        if q.std_max_m.is_nan() || q.std_max_m > g.max_std_m {
+            return out(q.std_max_m, g.max_std_m);
+        }
+        None
+    }
+
+    /// Speed and step against the last good sample (vision sources only).
+    fn judge_motion(&self, c: &TrocarCandidate) -> Option<Rejection> {
+        let g = &self.gate;
+        let speed = c.velocity.norm();
+        if speed > g.max_speed_mps {
+            return Some(Rejection::Speed {
+                value: speed,
+                limit: g.max_speed_mps,
+            });
+        }
+        let last = self.good.filter(|_| self.step_anchor)?;
+        // Both captures are on the sender's clock. A gap longer than max_age (or a capture
+        // older than the last) is a re-acquisition: bounded by a breath's excursion, not
+        // extrapolated with a velocity that old.
+        let dt_ns = c
+            .capture_ns
+            .checked_sub(last.capture_ns)
+            .filter(|&d| d <= self.max_age_ns);
+        let (expected, allowed) = match dt_ns {
+            Some(d) => {
+                let dt = d as f64 * 1e-9;
+                (last.position + last.velocity * dt, g.max_step_m + g.max_speed_mps * dt)
+            }
+            None => (last.position, g.max_reacquire_m),
+        };
+        let step = (c.position - expected).norm();
+        (step > allowed).then_some(Rejection::Step {
+            value: step,
+            limit: allowed,
+        })
+    }
+
+    /// The trocar to use this tick.
+    pub fn update(&mut self, candidate: Option<TrocarCandidate>, now_ns: u64) -> TrocarUpdate {
+        let mut non_finite = false;
+        let mut rejected = None;
+        if let Some(c) = candidate {
+            let finite = c.position.iter().chain(c.velocity.iter()).all(|x| x.is_finite());
+            non_finite = !finite;
+            let new =
+                self.judged_ns.is_none_or(|s| c.stamp_ns > s) && self.good.is_none_or(|g| c.stamp_ns > g.stamp_ns);
+            if finite && new {
+                self.judged_ns = Some(c.stamp_ns);
+                rejected = c
+                    .quality
+                    .and_then(|q| self.judge_quality(&q).or_else(|| self.judge_motion(&c)));
+                if rejected.is_none() {
+                    self.good = Some(Good {
+                        position: c.position,
+                        velocity: c.velocity,
+                        stamp_ns: c.stamp_ns,
+                        capture_ns: c.capture_ns,
+                        published_ns: c.published_ns,
+                    });
+                    self.new_sample = Some((c.capture_ns, c.published_ns));
+                    self.step_anchor = true;
+                }
+            }
+        }
+        let done = |position, velocity, status| TrocarUpdate {
+            position,
+            velocity,
+            status,
+            rejected,
+        };
+        let Some(g) = self.good else {
+            let status = if non_finite {
+                TrocarStatus::NonFinite
+            } else {
+                TrocarStatus::Missing
+            };
+            return done(Vector3::zeros(), Vector3::zeros(), status);
+        };
+        let age = now_ns.saturating_sub(g.stamp_ns);
+        let age_s = age as f64 * 1e-9;
+        let status = if non_finite {
+            TrocarStatus::NonFinite
+        } else if age > self.stop_age_ns {
+            TrocarStatus::Timeout { age_s }
+        } else if age > self.max_age_ns {
+            TrocarStatus::Frozen { age_s }
+        } else {
+            TrocarStatus::Fresh
+        };
+        // A frozen trocar does not move: its last velocity would extrapolate it away.
+        if status != TrocarStatus::Fresh {
+            return done(g.position, Vector3::zeros(), status);
+        }
+        // Where the trocar is now, not where the camera saw it; each difference on one clock
+        // (module doc), and no further than max_age in all.
+        let position = if self.predict {
+            let on_sender = g.published_ns.saturating_sub(g.capture_ns);
+            let horizon_ns = (on_sender + age).min(self.max_age_ns);
+            g.position + g.velocity * (horizon_ns as f64 * 1e-9)
+        } else {
+            g.position
+        };
+        done(position, g.velocity, status)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+    /// The vision host's clock runs 100 s ahead of ours (another PC).
+    const SKEW_NS: u64 = 100_000 * MS;
+
+    fn quality() -> VisionQuality {
+        VisionQuality {
+            status: EstimateStatus::Tracking,
+            std_max_m: 0.0005,
+            markers: 4,
+            reprojection_px: 0.3,
+        }
+    }
+
+    /// A vision sample captured at `t_ms` (sender clock = ours + skew), published 20 ms later,
+    /// arriving 0.5 ms after that on our clock.
+    fn sample(t_ms: f64, position: Vector3<f64>, velocity: Vector3<f64>) -> TrocarCandidate {
+        let capture = (t_ms * 1e6) as u64 + SKEW_NS;
+        TrocarCandidate {
+            position,
+            velocity,
+            stamp_ns: (t_ms * 1e6) as u64 + 20 * MS + MS / 2,
+            capture_ns: capture,
+            published_ns: capture + 20 * MS,
+            quality: Some(quality()),
+        }
+    }
+
+    fn tracker() -> TrocarTracker {
+        TrocarTracker::new(100.0, 500.0, true, TrocarGateConfig::default())
+    }
+
+    /// The Lujan breathing profile of the demo (10 mm, 4 s), as a trocar height and its rate.
+    fn breathing(t_s: f64) -> (Vector3<f64>, Vector3<f64>) {
+        let w = std::f64::consts::PI / 4.0;
+        let c = (w * t_s).cos();
+        let z = 0.010 * (1.0 - c.powi(6));
+        let vz = 0.010 * 6.0 * c.powi(5) * (w * t_s).sin() * w;
+        (Vector3::new(0.0, 0.0, z), Vector3::new(0.0, 0.0, vz))
+    }
+
+    #[test]
+    fn breathing_at_30_fps_with_measurement_noise_is_accepted_throughout() {
+        let mut t = tracker();
+        let mut noise = 0.0003_f64;
+        for k in 0..600 {
+            let t_ms = k as f64 * 33.3;
+            let (p, v) = breathing(t_ms * 1e-3);
+            noise = -noise; // ±0.3 mm, alternating: the worst case for a step check
+            let c = sample(t_ms, p + Vector3::new(noise, 0.0, noise), v);
+            let u = t.update(Some(c), c.stamp_ns);
+            assert_eq!(u.rejected, None, "frame {k} at {t_ms} ms refused");
+            assert_eq!(u.status, TrocarStatus::Fresh);
+        }
+    }
+
+    #[test]
+    fn a_15_mm_jump_is_never_accepted_so_the_trocar_freezes_then_times_out() {
+        let mut t = tracker();
+        let p0 = Vector3::new(0.1, 0.2, 0.3);
+        let mut now = 0;
+        for k in 0..30 {
+            let c = sample(k as f64 * 33.3, p0, Vector3::zeros());
+            now = c.stamp_ns;
+            assert_eq!(t.update(Some(c), now).rejected, None);
+        }
+        let jumped = p0 + Vector3::new(0.015, 0.0, 0.0);
+        let mut statuses = Vec::new();
+        for k in 30..60 {
+            let c = sample(k as f64 * 33.3, jumped, Vector3::zeros());
+            now = c.stamp_ns;
+            let u = t.update(Some(c), now);
+            assert!(
+                matches!(u.rejected, Some(Rejection::Step { value, .. }) if (value - 0.015).abs() < 1e-9),
+                "frame {k}: {u:?}"
+            );
+            // The trocar used stays where it was.
+            assert_eq!(u.position, p0);
+            statuses.push(u.status);
+        }
+        assert!(statuses.iter().any(|s| matches!(s, TrocarStatus::Frozen { .. })));
+        assert!(
+            matches!(statuses.last(), Some(TrocarStatus::Timeout { .. })),
+            "{statuses:?}"
+        );
+        let _ = now;
+        // After an operator re-enabled the arm, the new place is taken.
+        t.reacquire_anywhere();
+        let c = sample(61.0 * 33.3, jumped, Vector3::zeros());
+        let u = t.update(Some(c), c.stamp_ns);
+        assert_eq!(u.rejected, None);
+        assert_eq!(u.status, TrocarStatus::Fresh);
+    }
+
+    #[test]
+    fn after_a_gap_a_breaths_excursion_is_reacquired_and_more_is_not() {
+        let p0 = Vector3::new(0.1, 0.2, 0.3);
+        for (offset, accepted) in [(0.010, true), (0.014, false)] {
+            let mut t = tracker();
+            let c = sample(0.0, p0, Vector3::zeros());
+            t.update(Some(c), c.stamp_ns);
+            // Vision restarted 2 s later; the wall breathed meanwhile.
+            let c = sample(2000.0, p0 + Vector3::new(0.0, 0.0, offset), Vector3::zeros());
+            let u = t.update(Some(c), c.stamp_ns);
+            assert_eq!(u.rejected.is_none(), accepted, "{offset} m after the gap: {u:?}");
+        }
+    }
+
+    #[test]
+    fn quality_figures_and_speed_beyond_the_gate_are_refused() {
+        let p0 = Vector3::new(0.1, 0.2, 0.3);
+        type Case = (&'static str, fn(&mut TrocarCandidate), bool);
+        let cases: [Case; 7] = [
+            ("σ 4 mm", |c| c.quality.as_mut().unwrap().std_max_m = 0.004, false),
+            ("2 markers", |c| c.quality.as_mut().unwrap().markers = 2, false),
+            ("2.5 px", |c| c.quality.as_mut().unwrap().reprojection_px = 2.5, false),
+            (
+                "NaN px",
+                |c| c.quality.as_mut().unwrap().reprojection_px = f64::NAN,
+                false,
+            ),
+            ("0.2 m/s", |c| c.velocity = Vector3::new(0.2, 0.0, 0.0), false),
+            (
+                "coasting with no markers",
+                |c| {
+                    let q = c.quality.as_mut().unwrap();
+                    q.status = EstimateStatus::Predicted;
+                    q.markers = 0;
+                },
+                true,
+            ),
+            ("a good fit", |_| {}, true),
+        ];
+        for (what, edit, accepted) in cases {
+            let mut t = tracker();
+            let c = sample(0.0, p0, Vector3::zeros());
+            t.update(Some(c), c.stamp_ns);
+            let mut c = sample(33.3, p0, Vector3::zeros());
+            edit(&mut c);
+            let u = t.update(Some(c), c.stamp_ns);
+            assert_eq!(u.rejected.is_none(), accepted, "{what}: {u:?}");
+            if !accepted {
+                // Judged once: the same sample again raises nothing new.
+                assert_eq!(t.update(Some(c), c.stamp_ns + MS).rejected, None, "{what}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_prediction_horizon_never_subtracts_two_hosts_clocks() {
+        // Sender's clock 100 s ahead: (now − capture) would be negative (clamped to 0) or, the
+        // other way round, 100 s (clamped to max_age). The horizon is 20 ms on the sender's
+        // clock plus the time since arrival on ours.
+        let mut t = tracker();
+        let p = Vector3::new(0.1, 0.2, 0.3);
+        let v = Vector3::new(0.0, 0.0, 0.01);
+        let c = sample(1000.0, p, v);
+        let now = c.stamp_ns + 2 * MS;
+        let u = t.update(Some(c), now);
+        let expected = p + v * 0.022;
+        assert!((u.position - expected).norm() < 1e-12, "{} vs {}", u.position, expected);
+    }
+}
