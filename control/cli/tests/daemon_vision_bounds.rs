@@ -7,6 +7,8 @@
 //!   change how far the daemon predicts the trocar (the horizon is measured on one clock at a
 //!   time): the trocar used is the estimate moved by its velocity over vision's own latency
 //!   plus the time since arrival, with either skew.
+//! - A 10 cm jump of the AR task path vision publishes moves X_d at no more than
+//!   `operator.max_tip_speed_mps`, and says so (`desired_speed_limited`).
 
 mod daemon_common;
 use daemon_common::*;
@@ -182,4 +184,63 @@ fn a_100_ms_clock_skew_between_vision_and_control_hosts_does_not_change_the_pred
             );
         }
     }
+}
+
+#[test]
+fn a_10_cm_task_path_jump_moves_the_desired_tip_at_the_speed_limit_only() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir("path-jump");
+    let prefix = prefix("path-jump");
+    // The path jumps 10 cm 3 s after the stub starts (teleop traces it from ≈ 0.5 s).
+    let mut vision = vision_stub(
+        &prefix,
+        &["--path", "--path-jump-at-s", "3", "--path-jump-m", "0.1,0,0"],
+    );
+    let config = format!(
+        "[robot]\nbackend = \"sim\"\nscenario = \"{}\"\n[trocar]\nsource = \"sim\"\n[operator]\nsource = \"vision-path\"\n\
+         [start]\nmode = \"teleop\"\n[run]\ndir = \"{}\"\nduration_s = 5.0\nlog_every = 1\n\
+         [transport.iceoryx2]\nservice_prefix = \"{prefix}\"\n",
+        scenario().display(),
+        dir.join("run").display()
+    );
+    std::fs::write(dir.join("daemon.toml"), config).unwrap();
+    let mut daemon = start_sim_daemon(&dir);
+    wait_exit(&mut daemon, Duration::from_secs(30), "daemon");
+    terminate(&mut vision, "vision-stub");
+
+    let run = dir.join("run");
+    let metrics = read_json(&run.join("metrics.json"));
+    let limit = 0.1; // operator.max_tip_speed_mps, the default
+                     // X_d per logged cycle (every tick here), teleop only.
+    let text = std::fs::read_to_string(run.join("cycles.csv")).unwrap();
+    let rows: Vec<(f64, String, [f64; 3])> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let x = |i: usize| f[i].parse::<f64>().unwrap();
+            (x(0), f[2].to_string(), [x(7), x(8), x(9)])
+        })
+        .collect();
+    let teleop: Vec<_> = rows.iter().filter(|r| r.1 == "teleop").collect();
+    assert!(teleop.len() > 2000, "{} teleop cycles", teleop.len());
+    let speeds: Vec<f64> = teleop
+        .windows(2)
+        .map(|w| dist(w[1].2, w[0].2) / (w[1].0 - w[0].0).max(1e-4))
+        .collect();
+    let worst = speeds.iter().copied().fold(0.0, f64::max);
+    let at_limit = speeds.iter().filter(|v| **v > 0.9 * limit).count();
+    eprintln!("X_d: fastest {worst:.4} m/s, {at_limit} cycles within 10 % of the limit");
+    // 10 cm at 0.1 m/s: about a second at the limit (the CSV rounds to 0.1 µm and 0.1 ms).
+    assert!(worst <= limit * 1.05, "X_d moved at {worst} m/s");
+    assert!(
+        at_limit > 500,
+        "only {at_limit} cycles near the limit: was the jump seen?"
+    );
+    assert!(
+        metrics["events"]["desired_speed_limited"].as_u64().unwrap_or(0) >= 1,
+        "{}",
+        metrics["events"]
+    );
+    assert_eq!(metrics["final_mode"], "teleop", "{}", metrics["events"]);
 }

@@ -244,6 +244,16 @@ pub struct VisionStubArgs {
     /// The jump (m, "x,y,z").
     #[arg(long, value_parser = parse_vector, default_value = "0.015,0,0")]
     pub jump_m: [f64; 3],
+    /// Also publish a task path (an L of 2 + 2 cm from the scenario's initial tip, path id 1)
+    /// at 30 Hz, as vision's AR path.
+    #[arg(long)]
+    pub path: bool,
+    /// From this many seconds after start, move the published path by `--path-jump-m`.
+    #[arg(long)]
+    pub path_jump_at_s: Option<f64>,
+    /// The path's jump (m, "x,y,z").
+    #[arg(long, value_parser = parse_vector, default_value = "0.1,0,0")]
+    pub path_jump_m: [f64; 3],
 }
 
 fn parse_vector(s: &str) -> Result<[f64; 3], String> {
@@ -271,6 +281,13 @@ pub fn run_vision_stub(args: VisionStubArgs) -> Result<()> {
     };
     let transport = Transport::new(&config)?;
     let mut publisher = transport.publisher::<TrocarEstimate>()?;
+    let mut paths = match args.path {
+        true => Some(transport.publisher::<trocar_shared::TaskPath>()?),
+        false => None,
+    };
+    let tip = scenario.initial_tip();
+    let path_every = (args.hz / 30.0).round().max(1.0) as u64;
+    let mut k = 0u64;
     let period_ns = (1e9 / args.hz) as u64;
     let mut clock = trocar_shared::timing::DeadlineClock::new(period_ns);
     let offset_ns = (args.clock_offset_ms * 1e6) as i64;
@@ -289,6 +306,18 @@ pub fn run_vision_stub(args: VisionStubArgs) -> Result<()> {
         let mut e = estimate(p, args.velocity_mps);
         e.capture_ns = theirs.saturating_sub(age_ns).max(1);
         publisher.publish_at(&e, theirs)?;
+        if let (Some(paths), true) = (paths.as_mut(), k % path_every == 0) {
+            let since_s = (now - start) as f64 * 1e-9;
+            let d = match args.path_jump_at_s.is_some_and(|t| since_s >= t) {
+                true => args.path_jump_m,
+                false => [0.0; 3],
+            };
+            let p = |x: f64, y: f64| [tip.x + d[0] + x, tip.y + d[1] + y, tip.z + d[2]];
+            let points = [p(0.0, 0.0), p(0.02, 0.0), p(0.02, 0.02)];
+            let msg = trocar_shared::TaskPath::new(1, trocar_shared::PathKind::Custom, e.capture_ns, &points);
+            paths.publish_at(&msg, theirs)?;
+        }
+        k += 1;
         if !ready {
             ready = true;
             println!("ready vision-stub");
