@@ -26,6 +26,23 @@ pub struct Plan {
 }
 
 impl Plan {
+    /// The plan of `controllers` in `runs` situations of seed `seed` on the base scenario file
+    /// `base` (its text goes into the plan).
+    pub fn new(base: &Path, seed: u64, runs: u64, controllers: Vec<GainSet>, situations_per_job: u64) -> Result<Self> {
+        let base_toml = std::fs::read_to_string(base).with_context(|| format!("base scenario {}", base.display()))?;
+        Ok(Self {
+            seed,
+            runs,
+            base_name: base
+                .file_name()
+                .map(|f| f.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            base_toml,
+            controllers,
+            situations_per_job: situations_per_job.max(1),
+        })
+    }
+
     pub fn jobs(&self) -> u64 {
         self.runs.div_ceil(self.situations_per_job.max(1))
     }
@@ -140,13 +157,16 @@ const METRICS: [Metric; 4] = [
     ("time outside the swivel band", "s", 1.0, |r| r.swivel_outside_band_s),
 ];
 
-const COLOURS: [RGBColor; 6] = [
+/// One colour per gain set of `reproduce`'s sweep (eight), so no two curves share one.
+const COLOURS: [RGBColor; 8] = [
     RED,
     BLUE,
     BLACK,
     RGBColor(0, 150, 0),
     RGBColor(255, 140, 0),
     RGBColor(140, 0, 160),
+    RGBColor(0, 170, 190),
+    RGBColor(150, 90, 30),
 ];
 
 fn ensure_font() {

@@ -1,7 +1,7 @@
 //! `trocar-control sweep`: deterministic for a seed (two local runs give the same `sweep.json`
 //! bytes), a plan run job by job and merged gives the local run's bytes, and — on a local
 //! single-node Ray cluster (`scripts/sweep_ray.py`, Ray from the project's .venv) — so does the
-//! distributed run.
+//! distributed run. `reproduce --sweep-runs` adds a sweep of every gain set to its report.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -112,4 +112,75 @@ fn the_plan_run_on_a_local_ray_cluster_gives_the_local_sweep_json() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert_eq!(std::fs::read_to_string(p.join("sweep.json")).unwrap(), expected);
+}
+
+#[test]
+fn reproduce_adds_a_sweep_section_of_every_gain_set_and_stability_columns() {
+    let out = dir("reproduce");
+    let report = out.join("results.md");
+    ok(bin()
+        .args([
+            "reproduce",
+            "--only",
+            "002_fixed",
+            "--sweep-runs",
+            "2",
+            "--sweep-seed",
+            "5",
+            "--out",
+        ])
+        .arg(&out));
+    let text = std::fs::read_to_string(&report).unwrap();
+    assert!(
+        text.contains(&format!(
+            "`trocar-control reproduce --out {} --only 002_fixed --sweep-runs 2 --sweep-seed 5`",
+            out.display()
+        )),
+        "the header does not name the command:\n{text}"
+    );
+    // The experiment's table carries the stability columns.
+    assert!(
+        text.contains("| sat % | v-lim % | end stop | chatter % | stability |"),
+        "{text}"
+    );
+    let section = &text[text.find("## Robustness sweep").expect("no sweep section")..];
+    let sets = trocar_control::reproduce::gain_sets();
+    assert!(sets.len() >= 8, "{} gain sets", sets.len());
+    for g in &sets {
+        assert!(
+            section.contains(&format!("| `{}` | 2 |", g.label)),
+            "no row for {}:\n{section}",
+            g.label
+        );
+    }
+    assert!(section.contains("![sweep distributions](sweep/sweep.png)"), "{section}");
+    assert!(std::fs::metadata(out.join("sweep/sweep.png")).unwrap().len() > 10_000);
+    let sweep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep/sweep.json")).unwrap()).unwrap();
+    assert_eq!(sweep["seed"], 5);
+    assert_eq!(sweep["results"].as_array().unwrap().len(), 2 * sets.len());
+    // A default-gain row is what `sweep` gives for that controller and seed, as the section says.
+    let alone = dir("reproduce-alone");
+    ok(bin()
+        .args([
+            "sweep",
+            "--controllers",
+            "ihrcc",
+            "--runs",
+            "2",
+            "--seed",
+            "5",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&alone));
+    let alone: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(alone.join("sweep.json")).unwrap()).unwrap();
+    let ihrcc: Vec<&serde_json::Value> = sweep["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["controller"] == "ihrcc")
+        .collect();
+    assert_eq!(ihrcc, alone["results"].as_array().unwrap().iter().collect::<Vec<_>>());
 }

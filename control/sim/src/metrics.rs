@@ -3,7 +3,7 @@
 //! Per control cycle: tip tracking error ‖E_X‖ (001 eq. 25 / 002 eq. 16), RCM error d (001 eq. 26,
 //! from the *true* trocar), wall force ‖F_e‖ (001 eq. 27), swivel ψ, commanded and motor torques
 //! and the commanded torque rate; statistics RMSE / max / p95; safety events (counted, the run
-//! goes on). The JSON has a fixed field order and every float rounded to 9 significant digits,
+//! goes on); torque chatter ([`Chatter`]). The JSON has a fixed field order and every float rounded to 9 significant digits,
 //! so the same scenario and seed give the same bytes.
 
 use super::world::Truth;
@@ -72,6 +72,49 @@ pub struct TorqueStats {
     pub peak_motor_nm: [f64; 7],
     /// max |Δτ_cmd / T_c| per joint (Nm/s).
     pub peak_cmd_rate_nm_s: [f64; 7],
+    /// The chatter threshold [`CHATTER_STEP_NM`] (Nm per cycle).
+    pub chatter_step_nm: f64,
+    /// Cycles in which some joint chattered ([`Chatter`]), and per joint.
+    pub chatter_cycles: u64,
+    pub chatter_cycles_per_joint: [u64; 7],
+}
+
+/// The smallest commanded-torque increment (Nm per control cycle) that counts towards chatter:
+/// far above what sensor noise through a controller's gains gives, far below the ±85 Nm per
+/// cycle of a controller banging between limits.
+pub const CHATTER_STEP_NM: f64 = 1.0;
+
+/// Torque chatter (docs/simulator.md §8): joint i chatters in cycle k when its commanded-torque
+/// increment reverses sign, `Δτ_k · Δτ_{k−1} < 0`, with both `|Δτ_k|` and `|Δτ_{k−1}|` at least
+/// [`CHATTER_STEP_NM`]. A smooth command reverses only at its extrema, where its increments are
+/// near zero; a bang-bang one reverses every cycle by its full swing.
+#[derive(Clone, Debug, Default)]
+pub struct Chatter {
+    last: Option<Joints>,
+    last_delta: Option<Joints>,
+    /// Cycles in which any joint chattered.
+    pub cycles: u64,
+    pub per_joint: [u64; 7],
+}
+
+impl Chatter {
+    /// Feed the command of the next cycle; true when some joint chattered in it.
+    pub fn push(&mut self, tau_cmd: &Joints) -> bool {
+        let delta = self.last.map(|last| tau_cmd - last);
+        let mut any = false;
+        if let (Some(d), Some(p)) = (delta, self.last_delta) {
+            for i in 0..7 {
+                if d[i] * p[i] < 0.0 && d[i].abs() >= CHATTER_STEP_NM && p[i].abs() >= CHATTER_STEP_NM {
+                    self.per_joint[i] += 1;
+                    any = true;
+                }
+            }
+        }
+        self.cycles += u64::from(any);
+        self.last = Some(*tau_cmd);
+        self.last_delta = delta;
+        any
+    }
 }
 
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -101,6 +144,19 @@ pub struct Metrics {
 }
 
 impl Metrics {
+    /// Cycles in which the safety event `name` held (0 for an unknown name).
+    pub fn event_cycles(&self, name: &str) -> u64 {
+        self.safety_events
+            .iter()
+            .find(|e| e.name == name)
+            .map_or(0, |e| e.cycles)
+    }
+
+    /// `cycles` as a fraction of the run's control cycles.
+    pub fn fraction(&self, cycles: u64) -> f64 {
+        cycles as f64 / self.cycles.max(1) as f64
+    }
+
     /// The JSON text written to metrics.json (pretty, fixed order, trailing newline).
     pub fn to_json(&self) -> String {
         let mut s = serde_json::to_string_pretty(self).expect("metrics serialise");
@@ -154,6 +210,7 @@ pub struct Recorder {
     peak_motor: Joints,
     peak_rate: Joints,
     last_cmd: Option<Joints>,
+    chatter: Chatter,
     events: [(u64, Option<f64>); 9],
     pub rows: Vec<Row>,
 }
@@ -175,6 +232,7 @@ impl Recorder {
             peak_motor: Joints::zeros(),
             peak_rate: Joints::zeros(),
             last_cmd: None,
+            chatter: Chatter::default(),
             events: [(0, None); 9],
             rows: Vec::with_capacity(rows + 1),
         }
@@ -211,6 +269,7 @@ impl Recorder {
             }
         }
         self.last_cmd = Some(*tau_cmd);
+        self.chatter.push(tau_cmd);
         let over_velocity = (0..7).any(|i| truth.qd[i].abs() > self.limits.velocity[i]);
         let finite =
             truth.q.iter().chain(truth.qd.iter()).all(|x| x.is_finite()) && tau_cmd.iter().all(|x| x.is_finite());
@@ -266,6 +325,9 @@ impl Recorder {
                 peak_cmd_nm: r7(&self.peak_cmd),
                 peak_motor_nm: r7(&self.peak_motor),
                 peak_cmd_rate_nm_s: r7(&self.peak_rate),
+                chatter_step_nm: CHATTER_STEP_NM,
+                chatter_cycles: self.chatter.cycles,
+                chatter_cycles_per_joint: self.chatter.per_joint,
             },
             safety_events: EVENT_NAMES
                 .iter()
@@ -319,4 +381,61 @@ pub fn timeseries_csv(rows: &[Row]) -> String {
         s.push('\n');
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Fraction of cycles a trace of A7 (joint 7) commands chatters.
+    fn chatter_of(trace: impl Iterator<Item = f64>) -> (f64, Chatter) {
+        let mut c = Chatter::default();
+        let mut n = 0;
+        for tau in trace {
+            let mut t = Joints::zeros();
+            t[6] = tau;
+            c.push(&t);
+            n += 1;
+        }
+        (c.cycles as f64 / n as f64, c)
+    }
+
+    #[test]
+    fn bang_bang_torque_chatters_and_a_smooth_one_does_not() {
+        // CCC on 002's tasks (issue 16): ±85 Nm on A7, reversing every cycle.
+        let (bang, c) = chatter_of((0..1000).map(|k| if k % 2 == 0 { 85.0 } else { -85.0 }));
+        assert!(bang > 0.99, "bang-bang scored {bang}");
+        assert_eq!(c.per_joint[6], c.cycles);
+        assert_eq!(c.per_joint[..6], [0; 6]);
+        // Smooth but fast and large: a 5 Hz, 85 Nm sine (increments up to 2.7 Nm per cycle)
+        // with ±0.2 Nm of deterministic noise on top. It reverses only at its extrema.
+        let mut lcg = 12345u64;
+        let (smooth, _) = chatter_of((0..1000).map(|k| {
+            lcg = lcg.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let noise = 0.4 * ((lcg >> 11) as f64 / (1u64 << 53) as f64 - 0.5);
+            85.0 * (std::f64::consts::TAU * 5.0 * k as f64 * 1e-3).sin() + noise
+        }));
+        assert_eq!(smooth, 0.0);
+        // A single large step is not chatter either.
+        let (step, _) = chatter_of((0..1000).map(|k| if k < 500 { 0.0 } else { 85.0 }));
+        assert_eq!(step, 0.0);
+    }
+
+    #[test]
+    fn chatter_counts_only_the_cycles_that_chatter() {
+        // 100 chattering cycles in 1000, the rest constant: ≈ 10 %.
+        let (f, c) = chatter_of((0..1000).map(|k| {
+            if (400..500).contains(&k) && k % 2 == 0 {
+                10.0
+            } else {
+                0.0
+            }
+        }));
+        assert!((0.09..=0.1).contains(&f), "{f}");
+        assert_eq!(c.per_joint[6], c.cycles);
+        // Reversals below the threshold do not count.
+        let small = CHATTER_STEP_NM * 0.9;
+        let (f, _) = chatter_of((0..1000).map(|k| if k % 2 == 0 { small / 2.0 } else { -small / 2.0 }));
+        assert_eq!(f, 0.0);
+    }
 }

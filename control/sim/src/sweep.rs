@@ -23,7 +23,7 @@ pub const DIVERGENCE_SATURATION_FRACTION: f64 = 0.01;
 
 /// Why a run counts as divergent (empty: it did not diverge).
 pub fn divergence(m: &Metrics) -> Vec<&'static str> {
-    let cycles = |name: &str| m.safety_events.iter().find(|e| e.name == name).map_or(0, |e| e.cycles);
+    let cycles = |name: &str| m.event_cycles(name);
     let mut why = Vec::new();
     // NaN maxima (a non-finite run) count too.
     let over = |x: f64, limit: f64| x.is_nan() || x > limit;
@@ -36,7 +36,7 @@ pub fn divergence(m: &Metrics) -> Vec<&'static str> {
     if cycles("joint_end_stop") > 0 {
         why.push("end_stop");
     }
-    if cycles("torque_saturation") as f64 > DIVERGENCE_SATURATION_FRACTION * m.cycles.max(1) as f64 {
+    if m.fraction(cycles("torque_saturation")) > DIVERGENCE_SATURATION_FRACTION {
         why.push("torque_saturation");
     }
     if cycles("non_finite_state") > 0 {
@@ -238,6 +238,8 @@ pub struct RunSummary {
     pub swivel_outside_band_s: f64,
     pub end_stop_cycles: u64,
     pub saturation_cycles: u64,
+    /// Cycles in which some joint's commanded torque chattered (`metrics::Chatter`).
+    pub chatter_cycles: u64,
     pub cycles: u64,
     pub divergence: Vec<String>,
 }
@@ -256,7 +258,7 @@ fn finite(x: f64) -> f64 {
 
 impl RunSummary {
     pub fn of(controller: &str, situation: u64, m: &Metrics) -> Self {
-        let cycles = |name: &str| m.safety_events.iter().find(|e| e.name == name).map_or(0, |e| e.cycles);
+        let cycles = |name: &str| m.event_cycles(name);
         Self {
             controller: controller.to_string(),
             situation,
@@ -268,6 +270,7 @@ impl RunSummary {
             swivel_outside_band_s: finite(m.swivel_rad.time_outside_band_s),
             end_stop_cycles: cycles("joint_end_stop"),
             saturation_cycles: cycles("torque_saturation"),
+            chatter_cycles: m.torque.chatter_cycles,
             cycles: m.cycles,
             divergence: divergence(m).into_iter().map(String::from).collect(),
         }
@@ -341,6 +344,8 @@ pub struct ControllerSummary {
     pub rcm_error_rmse_m: Distribution,
     pub wall_force_max_n: Distribution,
     pub swivel_outside_band_s: Distribution,
+    /// Fraction of a run's cycles that chattered.
+    pub chatter_fraction: Distribution,
 }
 
 /// `sweep.json`: the sweep's parameters, each controller's distributions, every run.
@@ -379,6 +384,7 @@ impl SweepReport {
                     rcm_error_rmse_m: dist(|r| r.rcm_error_rmse_m),
                     wall_force_max_n: dist(|r| r.wall_force_max_n),
                     swivel_outside_band_s: dist(|r| r.swivel_outside_band_s),
+                    chatter_fraction: dist(|r| r.chatter_cycles as f64 / r.cycles.max(1) as f64),
                 }
             })
             .collect();

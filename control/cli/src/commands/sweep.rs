@@ -93,19 +93,13 @@ pub fn run(args: SweepArgs) -> Result<()> {
             .with_context(|| format!("write {}", path.display()))?;
         return Ok(());
     }
-    let base = base_path(args.base.clone());
-    let base_toml = std::fs::read_to_string(&base).with_context(|| format!("base scenario {}", base.display()))?;
-    let plan = Plan {
-        seed: args.seed,
-        runs: args.runs,
-        base_name: base
-            .file_name()
-            .map(|f| f.to_string_lossy().into_owned())
-            .unwrap_or_default(),
-        base_toml,
-        controllers: args.controllers.iter().map(|c| GainSet::defaults(c)).collect(),
-        situations_per_job: args.situations_per_job.max(1),
-    };
+    let plan = Plan::new(
+        &base_path(args.base.clone()),
+        args.seed,
+        args.runs,
+        args.controllers.iter().map(|c| GainSet::defaults(c)).collect(),
+        args.situations_per_job,
+    )?;
     let scenario = plan.base()?;
     for c in &args.controllers {
         trocar_controllers::registry::build(c, None, scenario.nominal.clone())
