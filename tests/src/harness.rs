@@ -32,6 +32,8 @@ pub fn options(tmp: &str, name: &str, transport: TransportChoice, duration_s: f6
 pub struct Finished {
     pub dir: PathBuf,
     pub summary: Summary,
+    /// The daemon's metrics.json by key, as the pipeline tests index it (the report reads it
+    /// typed, `trocar_daemon::metrics::RunMetrics`, first: a malformed file fails there).
     pub metrics: serde_json::Value,
     pub cycles: Vec<CycleRow>,
     pub truth: Vec<TruthRow>,
@@ -66,7 +68,7 @@ impl Finished {
     /// A one-line account for assertion messages.
     pub fn brief(&self) -> String {
         format!(
-            "run folder {}: final mode {}, events {}, RCM true {:.3}/{:.3} mm, path dev {:?}, trocar err {:.3} mm",
+            "run folder {}: final mode {}, events {:?}, RCM true {:.3}/{:.3} mm, path dev {:?}, trocar err {:.3} mm",
             self.dir.display(),
             self.summary.final_mode,
             self.summary.events,

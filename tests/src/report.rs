@@ -8,8 +8,11 @@ use super::setup::RunFolder;
 use anyhow::{anyhow, Context, Result};
 use serde::Serialize;
 use serde_json::Value;
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
+use trocar_daemon::metrics::RunMetrics;
+use trocar_daemon::stats::HistogramSummary;
 use trocar_sim::metrics::Stats;
 
 /// The controllers issue's goals (docs/results.md "goals").
@@ -161,13 +164,16 @@ pub struct Summary {
     pub trocar_estimate_error_mm: Stats,
     /// Breathing motion of the true trocar in the window (peak to peak, mm).
     pub trocar_motion_mm: f64,
+    // JSON, as the pipeline tests index them by key.
     pub latency_capture_to_torque_us: Value,
     pub latency_capture_to_publish_us: Value,
     pub latency_publish_to_tick_us: Value,
     pub goals_met: bool,
-    pub events: Value,
+    /// Safety events by reason.
+    pub events: BTreeMap<String, u64>,
+    /// `vision-stats.json`, whose writer is another program (`trocar-vision`).
     pub vision: Value,
-    pub loop_timing: Value,
+    pub loop_timing: HistogramSummary,
 }
 
 fn mm(s: &Stats) -> Stats {
@@ -179,20 +185,6 @@ fn mm(s: &Stats) -> Stats {
     }
 }
 
-fn stats_mm(v: &Value) -> Result<Stats> {
-    let g = |k: &str| {
-        v.get(k)
-            .and_then(Value::as_f64)
-            .ok_or_else(|| anyhow!("metrics: missing {k}"))
-    };
-    Ok(Stats {
-        rmse: g("rmse")? * 1e3,
-        max: g("max")? * 1e3,
-        p95: g("p95")? * 1e3,
-        mean: g("mean")? * 1e3,
-    })
-}
-
 fn read_json(path: &Path) -> Result<Value> {
     let text = std::fs::read_to_string(path).with_context(|| format!("read {}", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("parse {}", path.display()))
@@ -200,11 +192,9 @@ fn read_json(path: &Path) -> Result<Value> {
 
 /// Computes the summary of a finished run, with sim-robot's ground truth (`truth.csv`).
 pub fn summarize(folder: &RunFolder, truth: &[TruthRow]) -> Result<Summary> {
-    let metrics = read_json(&folder.daemon_dir.join("metrics.json"))?;
-    let teleop = &metrics["teleop"];
-    let window = teleop["mono_ns"]
-        .as_array()
-        .and_then(|w| Some((w.first()?.as_u64()?, w.get(1)?.as_u64()?)));
+    let metrics = RunMetrics::read(&folder.daemon_dir.join("metrics.json"))?;
+    let teleop = &metrics.teleop;
+    let window = teleop.mono_ns.map(|[a, b]| (a, b));
     let in_window: Vec<&TruthRow> = match window {
         Some((a, b)) => truth.iter().filter(|r| r.mono_ns >= a && r.mono_ns <= b).collect(),
         None => Vec::new(),
@@ -213,10 +203,7 @@ pub fn summarize(folder: &RunFolder, truth: &[TruthRow]) -> Result<Summary> {
     let force: Vec<f64> = in_window.iter().map(|r| r.wall_force_n).collect();
     let z = in_window.iter().map(|r| r.trocar[2]);
     let motion = z.clone().fold(f64::NEG_INFINITY, f64::max) - z.fold(f64::INFINITY, f64::min);
-    let path_deviation_mm = match &teleop["path_deviation_m"] {
-        Value::Null => None,
-        v => Some(stats_mm(v)?),
-    };
+    let path_deviation_mm = teleop.path_deviation_m.as_ref().map(mm);
     let rcm_true_mm = mm(&Stats::of(&rcm));
     let wall_force_n = Stats::of(&force);
     let tip_ok = path_deviation_mm.as_ref().is_some_and(|p| p.rmse <= GOAL_TIP_RMSE_MM);
@@ -227,13 +214,13 @@ pub fn summarize(folder: &RunFolder, truth: &[TruthRow]) -> Result<Summary> {
         && wall_force_n.rmse <= GOAL_FORCE_RMS_N;
     let cycles = read_cycles(&folder.daemon_dir.join("cycles.csv"))?;
     let trocar_estimate_error_mm = mm(&Stats::of(&trocar_errors(&cycles, truth)));
-    let latency = &metrics["loop"]["vision_latency"];
+    let latency = &metrics.timing.vision_latency;
     let vision = read_json(&folder.dir.join("vision-stats.json")).unwrap_or(Value::Null);
     Ok(Summary {
-        controller: metrics["controller"].as_str().unwrap_or("?").to_string(),
+        controller: metrics.controller.to_string(),
         transport: format!("{:?}", folder.options.transport).to_lowercase(),
-        final_mode: metrics["final_mode"].as_str().unwrap_or("?").to_string(),
-        teleop_s: teleop["duration_s"].as_f64().unwrap_or(0.0),
+        final_mode: metrics.final_mode.clone(),
+        teleop_s: teleop.duration_s,
         teleop_window_s: match (window, truth.first()) {
             (Some((a, b)), Some(first)) => Some((
                 a.saturating_sub(first.mono_ns) as f64 * 1e-9,
@@ -245,17 +232,17 @@ pub fn summarize(folder: &RunFolder, truth: &[TruthRow]) -> Result<Summary> {
         wall_force_n,
         nurse_force_max_n: in_window.iter().map(|r| r.hand_force_n).fold(0.0, f64::max),
         path_deviation_mm,
-        tip_tracking_mm: stats_mm(&teleop["tip_error_m"])?,
-        rcm_used_mm: stats_mm(&teleop["rcm_error_m"])?,
+        tip_tracking_mm: mm(&teleop.tip_error_m),
+        rcm_used_mm: mm(&teleop.rcm_error_m),
         trocar_estimate_error_mm,
         trocar_motion_mm: if motion.is_finite() { motion * 1e3 } else { 0.0 },
-        latency_capture_to_torque_us: latency["capture_to_torque_us"].clone(),
-        latency_capture_to_publish_us: latency["capture_to_publish_us"].clone(),
-        latency_publish_to_tick_us: latency["publish_to_tick_us"].clone(),
+        latency_capture_to_torque_us: serde_json::to_value(latency.capture_to_torque_us)?,
+        latency_capture_to_publish_us: serde_json::to_value(latency.capture_to_publish_us)?,
+        latency_publish_to_tick_us: serde_json::to_value(latency.publish_to_tick_us)?,
         goals_met,
-        events: metrics["events"].clone(),
         vision,
-        loop_timing: metrics["loop"]["compute_us"].clone(),
+        loop_timing: metrics.timing.compute_us,
+        events: metrics.events,
     })
 }
 
@@ -392,22 +379,19 @@ pub fn write_report(folder: &RunFolder) -> Result<Summary> {
     lat_row(&mut r, "published → read by the loop", &s.latency_publish_to_tick_us);
     let c = &s.loop_timing;
     let num = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
+    let events: Vec<String> = s.events.iter().map(|(k, v)| format!("`{k}` × {v}")).collect();
     let _ = writeln!(
         r,
         "\nControl loop compute p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs (sharing the cores with vision and the \
          simulator; no SCHED_FIFO in the demo). Safety events by reason: {}.\n",
-        num(c, "p50_us"),
-        num(c, "p99_us"),
-        num(c, "max_us"),
-        s.events
-            .as_object()
-            .map(|m| m
-                .iter()
-                .map(|(k, v)| format!("`{k}` × {v}"))
-                .collect::<Vec<_>>()
-                .join(", "))
-            .filter(|t| !t.is_empty())
-            .unwrap_or_else(|| "none".into())
+        c.p50_us,
+        c.p99_us,
+        c.max_us,
+        if events.is_empty() {
+            "none".into()
+        } else {
+            events.join(", ")
+        }
     );
     let v = &s.vision;
     if !v.is_null() {

@@ -100,7 +100,13 @@ fn a_15_mm_trocar_jump_is_refused_then_the_trocar_freezes_and_the_arm_stops() {
     let rows = cycles(&daemon.dir);
     let teleop: Vec<_> = rows.iter().filter(|r| r.1 == "teleop").collect();
     assert!(teleop.len() > 100, "{} teleop cycles logged", teleop.len());
-    let worst = rows.iter().map(|r| dist(r.2, trocar)).fold(0.0, f64::max);
+    // From the first teleop cycle on (before it, in monitor, no estimate may have arrived yet:
+    // the row shows the unused zero).
+    let worst = rows
+        .iter()
+        .skip_while(|r| r.1 != "teleop")
+        .map(|r| dist(r.2, trocar))
+        .fold(0.0, f64::max);
     assert!(worst < 1e-3, "the trocar used moved {worst} m from the genuine one");
     let t = |k: usize| events[k]["time_s"].as_f64().unwrap();
     eprintln!(

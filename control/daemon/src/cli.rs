@@ -54,7 +54,7 @@ pub fn run(args: DaemonArgs) -> Result<()> {
         let _ = out.flush();
     })?;
     println!("run folder: {}", summary.dir.display());
-    println!("final mode: {}", summary.metrics["final_mode"]);
+    println!("final mode: {}", summary.record.final_mode);
     Ok(())
 }
 

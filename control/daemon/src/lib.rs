@@ -19,6 +19,7 @@
 //! | `tick` | the allocation-free loop body: observe → supervise → mode → command → emit |
 //! | `replay` | the replay log (`inputs.bin`) and `replay RUN_DIR`: re-run the tick, compare torques |
 //! | `run` | run folder, loop driver, metrics.json |
+//! | `metrics` | metrics.json as one typed record (`RunMetrics`), shared by its writer and its readers |
 
 pub mod blackbox;
 pub mod cli;
@@ -26,6 +27,7 @@ pub mod config;
 pub mod ctl;
 pub mod inputs;
 pub mod log;
+pub mod metrics;
 pub mod path_follower;
 pub mod replay;
 pub mod robot;

@@ -41,7 +41,7 @@ impl WriteHealth {
 }
 
 /// Loop statistics snapshot, logged every `run.stats_every_s` and at exit.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StatsRecord {
     pub time_s: f64,
     pub ticks: u64,
@@ -57,20 +57,27 @@ pub struct StatsRecord {
     pub datagrams_rejected: u64,
     pub recv_timeouts: u64,
     pub log_dropped: u64,
+    // The KRC's own numbers, NaN if it sent NaN (JSON `null`).
+    #[serde(deserialize_with = "crate::metrics::nan_if_null")]
     pub krc_latency_ms: f64,
+    #[serde(deserialize_with = "crate::metrics::nan_if_null")]
     pub krc_jitter_ms: f64,
+    #[serde(deserialize_with = "crate::metrics::nan_if_null")]
     pub krc_miss_rate: f64,
 }
 
 /// Outcome of a trocar registration.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RegistrationRecord {
     pub time_s: f64,
     pub accepted: bool,
     pub lines: usize,
     pub trocar_m: [f64; 3],
+    /// NaN (JSON `null`) when too few lines were recorded to solve.
+    #[serde(deserialize_with = "crate::metrics::nan_if_null")]
     pub residual_rms_mm: f64,
     pub inliers: usize,
+    #[serde(deserialize_with = "crate::metrics::nan_if_null")]
     pub spread_deg: f64,
 }
 

@@ -5,7 +5,7 @@
 use super::config::RtConfig;
 
 /// What was applied (for the run's metrics.json) and the warnings printed.
-#[derive(Clone, Debug, Default, serde::Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RtReport {
     pub fifo_priority: Option<i32>,
     pub memory_locked: bool,

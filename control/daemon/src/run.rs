@@ -5,19 +5,18 @@
 use super::config::{Backend, DaemonConfig};
 use super::inputs::TransportIo;
 use super::log::{log_ring, LogRecord};
+use super::metrics::{ReplayMetrics, RunMetrics, TorqueMetrics, TransportDrops};
 use super::replay::{start_recorder, ReplayProducer};
 use super::robot::{FriRobot, LinkStatus, Robot, SimRobot, Wait};
 use super::tick::Tick;
 use super::tick_io::{Arrivals, ReplayRecord, TickInput};
-use super::writer::{mode_name, Writer, WriterOutput};
+use super::writer::{mode_name, Writer};
 use anyhow::{anyhow, Context, Result};
-use serde_json::json;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use trocar_shared::clock::monotonic_ns;
-use trocar_shared::Mode;
 use trocar_sim::{Scenario, World};
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -121,6 +120,9 @@ pub fn cycle(
 #[derive(Debug)]
 pub struct RunSummary {
     pub dir: PathBuf,
+    /// metrics.json.
+    pub record: RunMetrics,
+    /// The same as written to the file (JSON), for callers that read it by key.
     pub metrics: serde_json::Value,
 }
 
@@ -213,56 +215,67 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
     flush_blackbox(&mut tick);
     let final_stats = tick.stats_record(&link);
     tick.log.push(LogRecord::Stats(final_stats));
-    let loop_json = json!({
-        "compute_us": tick.stats.compute.summary(),
-        "wakeup_jitter_us": tick.stats.wakeup.summary(),
-        "missed_deadlines": tick.stats.missed_deadlines,
-        "ticks": tick.stats.ticks,
-        "vision_latency": tick.stats.vision.json(),
-    });
-    let torque_json = json!({
-        "peak_abs_nm": tick.shaper().peak_abs,
-        "peak_step_nm": tick.shaper().peak_step,
-        "rate_limit_step_nm": tick.shaper().limits.step,
-    });
+    let timing = tick.stats.summary();
+    let shaper = tick.shaper();
+    let torque = TorqueMetrics {
+        peak_abs_nm: shaper.peak_abs,
+        peak_step_nm: shaper.peak_step,
+        rate_limit_step_nm: shaper.limits.step,
+    };
     let counters = tick.counters;
-    let transport_drops = io.as_ref().map(|io| io.drops_json());
-    let replay_json = match recorder.take() {
+    // `drops_json` is the transport's own account; read here into its typed section.
+    let transport_drops = io
+        .as_ref()
+        .map(|io| serde_json::from_value::<TransportDrops>(io.drops_json()))
+        .transpose()
+        .context("transport drop counts")?;
+    let replay = match recorder.take() {
         Some((replay, handle)) => {
             let (dropped, health) = (replay.dropped, replay.health.clone());
             drop(replay);
-            let written = handle.join().map_err(|_| anyhow!("replay recorder panicked"))??;
-            json!({
-                "file": super::replay::REPLAY_FILE,
-                "records": written,
-                "dropped": dropped,
-                "write_errors": health.errors(),
+            let records = handle.join().map_err(|_| anyhow!("replay recorder panicked"))??;
+            Some(ReplayMetrics {
+                file: super::replay::REPLAY_FILE.to_string(),
+                records,
+                dropped,
+                write_errors: health.errors(),
             })
         }
-        None => json!(null),
+        None => None,
     };
     let log_dropped = tick.log.dropped;
     drop(tick); // closes the ring: the writer drains and finishes
     let out = writer.join().map_err(|_| anyhow!("log writer panicked"))?;
 
-    let mut metrics = metrics_json(
-        config,
-        &out,
-        wall_s,
-        loop_json,
-        torque_json,
-        &counters,
-        final_mode,
+    let record = RunMetrics {
+        controller: config.controller.name,
+        backend: config.robot.backend,
+        wall_time_s: wall_s,
+        final_mode: mode_name(final_mode.code()).to_string(),
+        teleop: out.teleop.summary(),
+        timing,
+        torque,
+        link: counters,
+        events: out.events_by_reason,
+        reactions: out.events_by_reaction,
+        first_events: out.first_events,
+        registrations: out.registrations,
+        blackbox_dumps: out.blackbox_dumps,
         log_dropped,
-        &rt,
-    );
-    metrics["transport_drops"] = transport_drops.unwrap_or_default();
-    metrics["replay"] = replay_json;
-    metrics["run_dir"] = json!(dir.display().to_string());
+        log_write: out.io,
+        logged_cycles: out.cycles,
+        stats: out.stats,
+        rt,
+        transport_drops,
+        replay,
+        run_dir: dir.display().to_string(),
+    };
+    // Through a `Value`, whose keys are sorted: the file keeps the key order it always had.
+    let metrics = serde_json::to_value(&record)?;
     let path = dir.join("metrics.json");
     std::fs::write(&path, serde_json::to_string_pretty(&metrics)?)
         .with_context(|| format!("write {}", path.display()))?;
-    Ok(RunSummary { dir, metrics })
+    Ok(RunSummary { dir, record, metrics })
 }
 
 /// Most numbered run folders tried beside `run.dir`.
@@ -319,44 +332,6 @@ fn flush_blackbox(tick: &mut Tick) {
             free => tick.blackbox.drain_into(&mut tick.log, free),
         }
     }
-}
-
-#[allow(clippy::too_many_arguments)]
-fn metrics_json(
-    config: &DaemonConfig,
-    out: &WriterOutput,
-    wall_s: f64,
-    loop_json: serde_json::Value,
-    torque_json: serde_json::Value,
-    counters: &super::tick::TickCounters,
-    final_mode: Mode,
-    log_dropped: u64,
-    rt: &super::rt::RtReport,
-) -> serde_json::Value {
-    json!({
-        "controller": config.controller.name,
-        "backend": config.robot.backend,
-        "wall_time_s": wall_s,
-        "final_mode": mode_name(final_mode.code()),
-        "teleop": out.teleop.json(),
-        "loop": loop_json,
-        "torque": torque_json,
-        "link": counters,
-        "events": out.events_by_reason,
-        "reactions": out.events_by_reaction,
-        "first_events": out.first_events.iter().map(|(e, m)| {
-            let mut v = serde_json::to_value(e).unwrap_or_default();
-            v["mode"] = json!(mode_name(*m));
-            v
-        }).collect::<Vec<_>>(),
-        "registrations": out.registrations,
-        "blackbox_dumps": out.blackbox_dumps,
-        "log_dropped": log_dropped,
-        "log_write": out.io,
-        "logged_cycles": out.cycles,
-        "stats": out.stats,
-        "rt": rt,
-    })
 }
 
 #[cfg(test)]

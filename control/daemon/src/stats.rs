@@ -3,6 +3,7 @@
 //! statistics of `metrics.json`, accumulated cycle by cycle in constant memory.
 
 use crate::blackbox::CycleRecord;
+use crate::metrics::{LoopMetrics, TeleopMetrics, VisionLatencyMetrics};
 use trocar_shared::{Mode, SafetyState};
 use trocar_sim::metrics::{round9, Stats};
 
@@ -104,7 +105,7 @@ impl Histogram {
 }
 
 /// Percentiles in µs, for reports and metrics.json.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct HistogramSummary {
     pub count: u64,
     pub mean_us: f64,
@@ -155,13 +156,14 @@ impl VisionLatency {
         self.publish_to_tick.record(tick_ns - stamp_ns);
     }
 
-    pub fn json(&self) -> serde_json::Value {
-        serde_json::json!({
-            "capture_to_torque_us": self.capture_to_torque.summary(),
-            "capture_to_publish_us": self.capture_to_publish.summary(),
-            "publish_to_tick_us": self.publish_to_tick.summary(),
-            "future_stamps": self.future_stamps,
-        })
+    /// metrics.json's `loop.vision_latency`.
+    pub fn summary(&self) -> VisionLatencyMetrics {
+        VisionLatencyMetrics {
+            capture_to_torque_us: self.capture_to_torque.summary(),
+            capture_to_publish_us: self.capture_to_publish.summary(),
+            publish_to_tick_us: self.publish_to_tick.summary(),
+            future_stamps: self.future_stamps,
+        }
     }
 }
 
@@ -172,6 +174,17 @@ impl LoopStats {
         self.missed_deadlines += u64::from(deadline_missed);
         self.ticks += 1;
         self.last_compute_ns = compute_ns;
+    }
+
+    /// metrics.json's `loop`.
+    pub fn summary(&self) -> LoopMetrics {
+        LoopMetrics {
+            compute_us: self.compute.summary(),
+            wakeup_jitter_us: self.wakeup.summary(),
+            missed_deadlines: self.missed_deadlines,
+            ticks: self.ticks,
+            vision_latency: self.vision.summary(),
+        }
     }
 
     /// The telemetry view.
@@ -339,21 +352,25 @@ impl TeleopStats {
         }
     }
 
-    /// `{duration_s, mono_ns: [first, last] | null, tip_error_m, rcm_error_m, path_deviation_m | null}`.
-    pub fn json(&self) -> serde_json::Value {
-        use serde_json::json;
-        let (duration_s, window) = match (self.first, self.last) {
-            (Some(a), Some(b)) => (b.0 - a.0, json!([a.1, b.1])),
-            _ => (0.0, json!(null)),
+    /// metrics.json's `teleop`.
+    pub fn summary(&self) -> TeleopMetrics {
+        let (duration_s, mono_ns) = match (self.first, self.last) {
+            (Some(a), Some(b)) => (b.0 - a.0, Some([a.1, b.1])),
+            _ => (0.0, None),
         };
         let path = &self.path_deviation_m;
-        json!({
-            "duration_s": duration_s,
-            "mono_ns": window,
-            "tip_error_m": self.tip_error_m.stats(),
-            "rcm_error_m": self.rcm_error_m.stats(),
-            "path_deviation_m": if path.count() == 0 { json!(null) } else { json!(path.stats()) },
-        })
+        TeleopMetrics {
+            duration_s,
+            mono_ns,
+            tip_error_m: self.tip_error_m.stats(),
+            rcm_error_m: self.rcm_error_m.stats(),
+            path_deviation_m: (path.count() > 0).then(|| path.stats()),
+        }
+    }
+
+    /// [`TeleopStats::summary`] as JSON, for readers that index it by key.
+    pub fn json(&self) -> serde_json::Value {
+        serde_json::to_value(self.summary()).unwrap_or_default()
     }
 }
 

@@ -54,7 +54,7 @@ pub enum StopStyle {
 }
 
 /// Counters for metrics.json.
-#[derive(Clone, Copy, Debug, Default, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TickCounters {
     pub packets_lost: u64,
     pub packets_duplicate: u64,

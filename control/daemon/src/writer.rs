@@ -18,8 +18,8 @@
 
 use super::blackbox::CycleRecord;
 use super::log::{LogRecord, RegistrationRecord, StatsRecord, WriteHealth};
+use super::metrics::LoggedEvent;
 use super::stats::TeleopStats;
-use super::supervisor::SafetyEvent;
 use anyhow::{Context, Result};
 use serde_json::json;
 use std::collections::BTreeMap;
@@ -56,7 +56,7 @@ pub struct WriterOutput {
     pub events_by_reason: BTreeMap<String, u64>,
     pub events_by_reaction: BTreeMap<String, u64>,
     /// The first 20 events with the mode they happened in.
-    pub first_events: Vec<(SafetyEvent, u32)>,
+    pub first_events: Vec<LoggedEvent>,
     pub stats: Option<StatsRecord>,
     pub registrations: Vec<RegistrationRecord>,
     pub mode_changes: Vec<(f64, u32, u32)>,
@@ -65,7 +65,7 @@ pub struct WriterOutput {
 }
 
 /// How the writing went (`metrics.json` `log_write`).
-#[derive(Clone, Debug, Default, serde::Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct WriteReport {
     /// Failed writes, flushes and fsyncs.
     pub errors: u64,
@@ -508,8 +508,11 @@ impl Writer {
                 self.out.cycles += 1;
             }
             LogRecord::Event { event, mode } => {
-                let mut v = json!(event);
-                v["mode"] = json!(mode_name(mode));
+                let logged = LoggedEvent {
+                    event,
+                    mode: mode_name(mode).to_string(),
+                };
+                let v = json!(logged);
                 self.events.line(&format!("{v}\n"), &mut self.errors);
                 note!(
                     "safety: t={:.3}s {:?} → {:?} (value {:.4}, limit {:.4}, joint {})",
@@ -529,7 +532,7 @@ impl Writer {
                     .entry(name(json!(event.reaction)))
                     .or_default() += 1;
                 if self.out.first_events.len() < FIRST_EVENTS {
-                    self.out.first_events.push((event, mode));
+                    self.out.first_events.push(logged);
                 }
             }
             LogRecord::BlackBox { dump, record, last } => {
