@@ -40,7 +40,7 @@ fn sim_subcommand_writes_metrics_series_plots_and_snapshot() {
     assert_eq!(m["cycles"], 2000);
     assert!(m["tip_error_m"]["rmse"].as_f64().unwrap().is_finite());
     assert!(m["rcm_error_m"]["max"].as_f64().unwrap() >= 0.0);
-    assert_eq!(m["safety_events"].as_array().unwrap().len(), 9);
+    assert_eq!(m["safety_events"].as_array().unwrap().len(), 10);
     let csv = std::fs::read_to_string(a.join("timeseries.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + 400, "2 s at 200 Hz plus the header");
     let png = std::fs::read(a.join("errors.png")).unwrap();

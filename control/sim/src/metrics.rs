@@ -174,7 +174,7 @@ pub struct EventLimits {
     pub velocity: Joints,
 }
 
-const EVENT_NAMES: [&str; 9] = [
+const EVENT_NAMES: [&str; 10] = [
     "torque_saturation",
     "joint_end_stop",
     "joint_velocity_limit",
@@ -184,7 +184,21 @@ const EVENT_NAMES: [&str; 9] = [
     "swivel_outside_band",
     "tool_out_of_trocar",
     "non_finite_state",
+    // The KRC's own torque-step supervision (axismaxdeltatrq, `krc.max_delta_torque_nm`):
+    // on hardware it would refuse the command.
+    "krc_torque_step",
 ];
+
+/// What the plant and the KRC flagged during one control cycle.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CycleFlags {
+    /// A commanded torque was clipped at the effort limit.
+    pub saturated: bool,
+    /// A joint was beyond its end stop.
+    pub end_stop: bool,
+    /// The command stepped by more than the KRC's `axismaxdeltatrq` on some joint.
+    pub krc_torque_step: bool,
+}
 
 /// One logged row (at the log rate).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -211,7 +225,7 @@ pub struct Recorder {
     peak_rate: Joints,
     last_cmd: Option<Joints>,
     chatter: Chatter,
-    events: [(u64, Option<f64>); 9],
+    events: [(u64, Option<f64>); EVENT_NAMES.len()],
     pub rows: Vec<Row>,
 }
 
@@ -233,7 +247,7 @@ impl Recorder {
             peak_rate: Joints::zeros(),
             last_cmd: None,
             chatter: Chatter::default(),
-            events: [(0, None); 9],
+            events: [(0, None); EVENT_NAMES.len()],
             rows: Vec::with_capacity(rows + 1),
         }
     }
@@ -247,8 +261,13 @@ impl Recorder {
     }
 
     /// Record one control cycle: the truth at its start, the torques applied during it and the
-    /// plant flags raised during it.
-    pub fn record(&mut self, truth: &Truth, tau_cmd: &Joints, tau_motor: &Joints, saturated: bool, end_stop: bool) {
+    /// plant's and the KRC's flags raised during it.
+    pub fn record(&mut self, truth: &Truth, tau_cmd: &Joints, tau_motor: &Joints, flags: CycleFlags) {
+        let CycleFlags {
+            saturated,
+            end_stop,
+            krc_torque_step,
+        } = flags;
         let t = truth.time;
         let wall = truth.wall_force.norm();
         self.tip.push(truth.tip_error);
@@ -283,6 +302,7 @@ impl Recorder {
         self.event(6, outside, t);
         self.event(7, truth.out_of_trocar, t);
         self.event(8, !finite, t);
+        self.event(9, krc_torque_step, t);
     }
 
     pub fn log_row(&mut self, truth: &Truth, tau_cmd: &Joints, tau_motor: &Joints) {

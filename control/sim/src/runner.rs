@@ -9,7 +9,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
-use super::metrics::{timeseries_csv, EventLimits, Metrics, Recorder, Row};
+use super::metrics::{timeseries_csv, CycleFlags, EventLimits, Metrics, Recorder, Row};
 use super::scenario::{Scenario, ScenarioError};
 use super::world::World;
 use nalgebra::SVector;
@@ -236,7 +236,12 @@ pub fn run_with_controller(
         world.advance(&tau_cmd);
         let truth = world.truth;
         let tau_motor = world.tau_motor();
-        recorder.record(&truth, &tau_cmd, &tau_motor, world.torque_saturated, world.end_stop);
+        let flags = CycleFlags {
+            saturated: world.torque_saturated,
+            end_stop: world.end_stop,
+            krc_torque_step: world.krc_torque_step,
+        };
+        recorder.record(&truth, &tau_cmd, &tau_motor, flags);
         if k % log_every == 0 {
             recorder.log_row(&truth, &tau_cmd, &tau_motor);
         }
@@ -250,7 +255,7 @@ pub fn run_with_controller(
         if !finite {
             // Record the cycle that diverged, then stop: nothing after it means anything.
             let (_, _) = world.observe();
-            recorder.record(&world.truth, &tau_cmd, &tau_motor, false, false);
+            recorder.record(&world.truth, &tau_cmd, &tau_motor, CycleFlags::default());
             break;
         }
     }

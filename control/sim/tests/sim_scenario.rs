@@ -230,3 +230,39 @@ fn unknown_keys_and_wrong_types_are_refused_by_the_parser_with_the_key() {
     };
     assert!(e.to_string().contains("seed"), "{e}");
 }
+
+/// The KRC's own torque-step supervision (axismaxdeltatrq) is a safety event of the run: none
+/// for the demo's controller at the KRC's limits, and every step above a limit set below the
+/// controller's own steps is counted.
+#[test]
+fn the_krcs_torque_step_supervision_is_reported_as_a_safety_event() {
+    use trocar_sim::{run_scenario, RunOptions};
+    let options = RunOptions {
+        duration_s: Some(1.0),
+        ..RunOptions::default()
+    };
+    let demo = std::fs::read_to_string(scenarios_dir().join("demo.toml")).unwrap();
+    let run = |text: &str| {
+        let s = Scenario::from_toml_str(text, &scenarios_dir()).unwrap();
+        run_scenario(&s, &options).unwrap().metrics
+    };
+    let quiet = run(&demo);
+    assert_eq!(quiet.event_cycles("krc_torque_step"), 0, "{:?}", quiet.safety_events);
+    // 1 µNm per cycle: the controller's smallest corrections step more than that.
+    let strict = if demo.contains("[krc]") {
+        demo.replacen(
+            "[krc]",
+            "[krc]\nmax_delta_torque_nm = [1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6]",
+            1,
+        )
+    } else {
+        format!("{demo}\n[krc]\nmax_delta_torque_nm = [1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6]\n")
+    };
+    let tight = run(&strict);
+    assert!(
+        tight.event_cycles("krc_torque_step") > tight.cycles / 2,
+        "{} of {} cycles flagged",
+        tight.event_cycles("krc_torque_step"),
+        tight.cycles
+    );
+}
