@@ -132,17 +132,6 @@ fn ctl_reaches_a_daemon_over_authenticated_udp_and_a_wrong_key_does_not() {
     );
 }
 
-/// The attacker binary of `trocar-shared`, built beside ours by `cargo test --workspace`.
-fn attacker() -> std::path::PathBuf {
-    let path = std::path::Path::new(BIN).with_file_name("trocar-udp-attacker");
-    assert!(
-        path.is_file(),
-        "{} is missing: build it with `cargo build -p trocar-shared --bins`",
-        path.display()
-    );
-    path
-}
-
 #[test]
 fn a_captured_hands_on_command_replayed_after_a_daemon_restart_is_rejected() {
     use std::io::{BufRead, BufReader, Write};
@@ -154,7 +143,7 @@ fn a_captured_hands_on_command_replayed_after_a_daemon_restart_is_rejected() {
 
     // The man in the middle, its own process: forwards ctl's datagrams to the daemon's
     // command port and keeps a copy.
-    let mut relay = Command::new(attacker())
+    let mut relay = Command::new(udp_attacker())
         .args(["relay", "--to", &command_port.to_string()])
         .stdin(std::process::Stdio::piped())
         .stdout(std::process::Stdio::piped())

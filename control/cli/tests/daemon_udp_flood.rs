@@ -9,17 +9,6 @@ use daemon_common::*;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-/// The attacker binary of `trocar-shared`, built beside ours by `cargo test --workspace`.
-fn attacker() -> std::path::PathBuf {
-    let path = std::path::Path::new(BIN).with_file_name("trocar-udp-attacker");
-    assert!(
-        path.is_file(),
-        "{} is missing: build it with `cargo build -p trocar-shared --bins`",
-        path.display()
-    );
-    path
-}
-
 struct Run {
     metrics: serde_json::Value,
     sent: u64,
@@ -42,7 +31,7 @@ fn run(name: &str, flood: bool) -> Run {
     let mut daemon = start_sim_daemon(&dir);
     let mut sent = 0;
     if flood {
-        let mut a = Command::new(attacker());
+        let mut a = Command::new(udp_attacker());
         a.args(["flood", "--rate-pps", "100000", "--seconds", "3"]);
         for m in ["trocar_estimate", "task_path", "master_state", "command"] {
             a.args(["--target", &format!("{m}={}", port(m))]);

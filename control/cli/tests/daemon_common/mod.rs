@@ -242,3 +242,15 @@ pub fn nested_transport(transport: &str) -> String {
 mod keys;
 #[allow(unused_imports)] // each test binary uses a part
 pub use keys::{keyed_udp_transport, udp_transport, write_key};
+
+/// The UDP attacker binary of `trocar-shared`, built beside ours by `cargo test --workspace`.
+#[allow(dead_code)] // each test binary uses a part
+pub fn udp_attacker() -> PathBuf {
+    let path = Path::new(BIN).with_file_name("trocar-udp-attacker");
+    assert!(
+        path.is_file(),
+        "{} is missing: build it with `cargo build -p trocar-shared --bins`",
+        path.display()
+    );
+    path
+}
