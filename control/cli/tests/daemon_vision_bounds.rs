@@ -36,8 +36,15 @@ fn events(dir: &std::path::Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
-/// `cycles.csv` rows: (time_s, mode, trocar).
-fn cycles(dir: &std::path::Path) -> Vec<(f64, String, [f64; 3])> {
+/// The `cycles.csv` columns these tests read.
+struct Cycle {
+    time_s: f64,
+    mode: String,
+    tip_desired: [f64; 3],
+    trocar: [f64; 3],
+}
+
+fn cycles(dir: &std::path::Path) -> Vec<Cycle> {
     std::fs::read_to_string(dir.join("cycles.csv"))
         .unwrap()
         .lines()
@@ -45,7 +52,12 @@ fn cycles(dir: &std::path::Path) -> Vec<(f64, String, [f64; 3])> {
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
             let x = |i: usize| f[i].parse::<f64>().unwrap();
-            (x(0), f[2].to_string(), [x(10), x(11), x(12)])
+            Cycle {
+                time_s: x(0),
+                mode: f[2].to_string(),
+                tip_desired: [x(7), x(8), x(9)],
+                trocar: [x(10), x(11), x(12)],
+            }
         })
         .collect()
 }
@@ -98,14 +110,14 @@ fn a_15_mm_trocar_jump_is_refused_then_the_trocar_freezes_and_the_arm_stops() {
 
     // The daemon's trocar never moved toward the jumped position; the arm did not follow.
     let rows = cycles(&daemon.dir);
-    let teleop: Vec<_> = rows.iter().filter(|r| r.1 == "teleop").collect();
+    let teleop: Vec<_> = rows.iter().filter(|r| r.mode == "teleop").collect();
     assert!(teleop.len() > 100, "{} teleop cycles logged", teleop.len());
     // From the first teleop cycle on (before it, in monitor, no estimate may have arrived yet:
     // the row shows the unused zero).
     let worst = rows
         .iter()
-        .skip_while(|r| r.1 != "teleop")
-        .map(|r| dist(r.2, trocar))
+        .skip_while(|r| r.mode != "teleop")
+        .map(|r| dist(r.trocar, trocar))
         .fold(0.0, f64::max);
     assert!(worst < 1e-3, "the trocar used moved {worst} m from the genuine one");
     let t = |k: usize| events[k]["time_s"].as_f64().unwrap();
@@ -162,10 +174,10 @@ fn a_100_ms_clock_skew_between_vision_and_control_hosts_does_not_change_the_pred
             metrics["events"]
         );
         let rows = cycles(&daemon.dir);
-        let teleop: Vec<_> = rows.iter().filter(|r| r.1 == "teleop").collect();
+        let teleop: Vec<_> = rows.iter().filter(|r| r.mode == "teleop").collect();
         assert!(teleop.len() > 200, "skew {skew_ms} ms: {} teleop cycles", teleop.len());
         // How far each cycle's trocar was predicted, in seconds of the reported velocity.
-        let horizons: Vec<f64> = teleop.iter().map(|r| (r.2[2] - trocar[2]) / v).collect();
+        let horizons: Vec<f64> = teleop.iter().map(|r| (r.trocar[2] - trocar[2]) / v).collect();
         let lo = horizons.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = horizons.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         // Vision's latency, plus up to one publication period and the loopback hop and a
@@ -184,9 +196,9 @@ fn a_100_ms_clock_skew_between_vision_and_control_hosts_does_not_change_the_pred
         );
         for r in &teleop {
             assert!(
-                dist([r.2[0], r.2[1], trocar[2]], trocar) < 1e-6,
+                dist([r.trocar[0], r.trocar[1], trocar[2]], trocar) < 1e-6,
                 "moved sideways: {:?}",
-                r.2
+                r.trocar
             );
         }
     }
@@ -218,21 +230,12 @@ fn a_10_cm_task_path_jump_moves_the_desired_tip_at_the_speed_limit_only() {
     let metrics = read_json(&run.join("metrics.json"));
     let limit = 0.1; // operator.max_tip_speed_mps, the default
                      // X_d per logged cycle (every tick here), teleop only.
-    let text = std::fs::read_to_string(run.join("cycles.csv")).unwrap();
-    let rows: Vec<(f64, String, [f64; 3])> = text
-        .lines()
-        .skip(1)
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            let x = |i: usize| f[i].parse::<f64>().unwrap();
-            (x(0), f[2].to_string(), [x(7), x(8), x(9)])
-        })
-        .collect();
-    let teleop: Vec<_> = rows.iter().filter(|r| r.1 == "teleop").collect();
+    let rows = cycles(&run);
+    let teleop: Vec<_> = rows.iter().filter(|r| r.mode == "teleop").collect();
     assert!(teleop.len() > 2000, "{} teleop cycles", teleop.len());
     let speeds: Vec<f64> = teleop
         .windows(2)
-        .map(|w| dist(w[1].2, w[0].2) / (w[1].0 - w[0].0).max(1e-4))
+        .map(|w| dist(w[1].tip_desired, w[0].tip_desired) / (w[1].time_s - w[0].time_s).max(1e-4))
         .collect();
     let worst = speeds.iter().copied().fold(0.0, f64::max);
     let at_limit = speeds.iter().filter(|v| **v > 0.9 * limit).count();

@@ -2,6 +2,7 @@
 //! transport ports (the trocar they carry is judged in `trocar.rs`). Everything here is read without blocking: `receive()` drains what
 //! arrived and keeps the newest valid sample.
 
+use super::metrics::TransportDrops;
 use super::path_follower::PathFollower;
 use super::tick_io::{Arrivals, Stamped, TickOutput};
 use anyhow::{Context, Result};
@@ -63,21 +64,20 @@ impl TransportIo {
     }
 
     /// Messages each subscriber dropped (malformed, unauthenticated, replayed …), by reason.
-    pub fn drops_json(&self) -> serde_json::Value {
-        let counts = |d: &trocar_shared::drops::DropCounters| -> serde_json::Value {
+    pub fn drops(&self) -> TransportDrops {
+        let counts = |d: &trocar_shared::drops::DropCounters| {
             trocar_shared::drops::DropReason::ALL
                 .iter()
                 .filter(|r| d.count(**r) > 0)
-                .map(|r| (r.name().to_string(), serde_json::json!(d.count(*r))))
-                .collect::<serde_json::Map<_, _>>()
-                .into()
+                .map(|r| (r.name().to_string(), d.count(*r)))
+                .collect()
         };
-        serde_json::json!({
-            "trocar_estimate": counts(self.trocar.drops()),
-            "task_path": counts(self.paths.drops()),
-            "master_state": counts(self.master.drops()),
-            "command": counts(self.command.drops()),
-        })
+        TransportDrops {
+            trocar_estimate: counts(self.trocar.drops()),
+            task_path: counts(self.paths.drops()),
+            master_state: counts(self.master.drops()),
+            command: counts(self.command.drops()),
+        }
     }
 
     /// What arrived on each port since the last call, stamped with its arrival. Never blocks,

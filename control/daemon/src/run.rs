@@ -5,7 +5,7 @@
 use super::config::{Backend, DaemonConfig};
 use super::inputs::TransportIo;
 use super::log::{log_ring, LogRecord};
-use super::metrics::{ReplayMetrics, RunMetrics, TorqueMetrics, TransportDrops};
+use super::metrics::{ReplayMetrics, RunMetrics, TorqueMetrics};
 use super::replay::{start_recorder, ReplayProducer};
 use super::robot::{FriRobot, LinkStatus, Robot, SimRobot, Wait};
 use super::tick::Tick;
@@ -223,12 +223,7 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
         rate_limit_step_nm: shaper.limits.step,
     };
     let counters = tick.counters;
-    // `drops_json` is the transport's own account; read here into its typed section.
-    let transport_drops = io
-        .as_ref()
-        .map(|io| serde_json::from_value::<TransportDrops>(io.drops_json()))
-        .transpose()
-        .context("transport drop counts")?;
+    let transport_drops = io.as_ref().map(|io| io.drops());
     let replay = match recorder.take() {
         Some((replay, handle)) => {
             let (dropped, health) = (replay.dropped, replay.health.clone());

@@ -162,6 +162,8 @@ impl TrocarTracker {
 
     /// Seed with a known-good value (fixed or registered trocar, or the start of a run).
     pub fn seed(&mut self, position: Vector3<f64>, now_ns: u64) {
+        // A candidate from before the seed is older than it: never taken.
+        self.judged_ns = Some(now_ns);
         self.good = Some(Good {
             position,
             velocity: Vector3::zeros(),
@@ -240,8 +242,7 @@ impl TrocarTracker {
         if let Some(c) = candidate {
             let finite = c.position.iter().chain(c.velocity.iter()).all(|x| x.is_finite());
             non_finite = !finite;
-            let new =
-                self.judged_ns.is_none_or(|s| c.stamp_ns > s) && self.good.is_none_or(|g| c.stamp_ns > g.stamp_ns);
+            let new = self.judged_ns.is_none_or(|s| c.stamp_ns > s);
             if finite && new {
                 self.judged_ns = Some(c.stamp_ns);
                 rejected = c

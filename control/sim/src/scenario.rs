@@ -798,10 +798,8 @@ fn nominal_has_no(e: &trocar_model::ModelError, name: &str) -> bool {
     matches!(e, trocar_model::ModelError::UnknownFrame { frame } if frame == name)
 }
 
+/// The [robot] values `build_models` does not already check (it resolves the frame names).
 fn validate_robot(r: &RobotSpec, model: &Model<7>) -> Result<(), ScenarioError> {
-    if model.frame_id(&r.flange).is_err() {
-        return err("robot.flange", format!("no frame named '{}' in the chain", r.flange));
-    }
     for i in 0..7 {
         let f = format!("robot.q0[{i}]");
         finite(&f, r.q0[i])?;
