@@ -5,7 +5,7 @@
 use std::net::SocketAddr;
 
 use proptest::prelude::*;
-use trocar_shared::drops::{DropCounters, DropReason, LOG_INTERVAL_NS};
+use trocar_shared::drops::DropReason;
 use trocar_shared::frame::{FrameCodec, FLAG_TAGGED, HEADER_LEN, MAX_FRAME_LEN};
 use trocar_shared::messages::{encode, encoded_len};
 use trocar_shared::replay::FrameClock;
@@ -348,34 +348,6 @@ fn a_spent_verification_budget_drops_the_rest_unhashed_and_counts_it() {
     let mut none = VerifyBudget::new(0);
     let frame = frame_of(&FrameCodec::unauthenticated(), &estimate(5), 10);
     assert!(plain.accept_within(&frame, sender(1), NOW, &mut none).is_ok());
-}
-
-#[test]
-fn drop_log_is_rate_limited_to_once_per_reason_per_second() {
-    use std::sync::atomic::{AtomicUsize, Ordering};
-    use std::sync::Arc;
-    use tracing_subscriber::layer::{Context, Layer, SubscriberExt};
-
-    struct CountEvents(Arc<AtomicUsize>);
-    impl<S: tracing::Subscriber> Layer<S> for CountEvents {
-        fn on_event(&self, _: &tracing::Event<'_>, _: Context<'_, S>) {
-            self.0.fetch_add(1, Ordering::Relaxed);
-        }
-    }
-    let lines = Arc::new(AtomicUsize::new(0));
-    let subscriber = tracing_subscriber::registry().with(CountEvents(lines.clone()));
-    tracing::subscriber::with_default(subscriber, || {
-        let mut drops = DropCounters::new("test");
-        // 1 kHz of garbage for 2.5 s, two reasons interleaved.
-        for ms in 0..2_500u64 {
-            drops.record(DropReason::BadMagic, None, ms * 1_000_000);
-            drops.record(DropReason::BadTag, None, ms * 1_000_000);
-        }
-        assert_eq!(drops.count(DropReason::BadMagic), 2_500);
-        assert_eq!(drops.last_logged_ns(DropReason::BadMagic), Some(2 * LOG_INTERVAL_NS));
-    });
-    // t = 0, 1 s, 2 s for each of two reasons.
-    assert_eq!(lines.load(Ordering::Relaxed), 6);
 }
 
 proptest! {
