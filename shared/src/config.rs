@@ -39,29 +39,11 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::field_error::FieldError;
 use crate::frame::MIN_KEY_LEN;
 use crate::keys::Family;
 use crate::messages::MessageKind;
 use crate::staleness::AgeLimit;
-
-/// A config that failed to load: the dotted field and the rule it broke.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("{field}: {rule}")]
-pub struct ConfigError {
-    /// Dotted path, e.g. `udp.ports.trocar_estimate`.
-    pub field: String,
-    /// What is wrong, e.g. `must be 1..=65535`.
-    pub rule: String,
-}
-
-impl ConfigError {
-    fn new(field: impl Into<String>, rule: impl Into<String>) -> Self {
-        ConfigError {
-            field: field.into(),
-            rule: rule.into(),
-        }
-    }
-}
 
 /// Which transport `Transport::publisher`/`subscriber` use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -276,23 +258,16 @@ const MAX_AGE_LIMIT_MS: u64 = 60_000;
 
 impl Config {
     /// Parse and validate TOML text.
-    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
-        let config: Config = toml::from_str(text).map_err(|e| {
-            let field = e
-                .span()
-                .map(|s| field_at(text, s.start))
-                .unwrap_or_else(|| "<config>".into());
-            ConfigError::new(field, e.message().trim().to_string())
-        })?;
+    pub fn from_toml(text: &str) -> Result<Self, FieldError> {
+        let config: Config = toml::from_str(text).map_err(|e| FieldError::from_toml(text, &e))?;
         config.validate()?;
         Ok(config)
     }
 
-    /// Read, parse and validate a TOML file.
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text =
-            std::fs::read_to_string(path).map_err(|e| ConfigError::new(path.display().to_string(), e.to_string()))?;
-        Self::from_toml(&text)
+    /// Read, parse and validate a TOML file; every error names `path`.
+    pub fn load(path: &Path) -> Result<Self, FieldError> {
+        let text = std::fs::read_to_string(path).map_err(|e| FieldError::read(path, &e))?;
+        Self::from_toml(&text).map_err(|e| e.in_file(path))
     }
 
     /// The config as TOML (e.g. for a run folder's config snapshot).
@@ -301,14 +276,14 @@ impl Config {
     }
 
     /// Check every rule; the first broken one is returned.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), FieldError> {
         let prefix = &self.iceoryx2.service_prefix;
         let prefix_ok = (1..=64).contains(&prefix.len())
             && prefix.bytes().all(|b| b.is_ascii_alphanumeric() || b"_-/".contains(&b))
             && !prefix.starts_with('/')
             && !prefix.ends_with('/');
         if !prefix_ok {
-            return Err(ConfigError::new(
+            return Err(FieldError::new(
                 "iceoryx2.service_prefix",
                 "must be 1..=64 characters of A-Z a-z 0-9 _ - /, not starting or ending with /",
             ));
@@ -317,14 +292,14 @@ impl Config {
         parse_ip(&self.udp.peer_address, "udp.peer_address")?;
         for kind in MessageKind::ALL {
             if self.udp.ports.get(*kind) == 0 {
-                return Err(ConfigError::new(
+                return Err(FieldError::new(
                     format!("udp.ports.{}", kind.name()),
                     "must be 1..=65535",
                 ));
             }
             let limit = self.age_limits_ms.get(*kind);
             if !(1..=MAX_AGE_LIMIT_MS).contains(&limit) {
-                return Err(ConfigError::new(
+                return Err(FieldError::new(
                     format!("age_limits_ms.{}", kind.name()),
                     "must be 1..=60000",
                 ));
@@ -333,7 +308,7 @@ impl Config {
         for (i, a) in MessageKind::ALL.iter().enumerate() {
             for b in &MessageKind::ALL[i + 1..] {
                 if self.udp.ports.get(*a) == self.udp.ports.get(*b) {
-                    return Err(ConfigError::new(
+                    return Err(FieldError::new(
                         format!("udp.ports.{}", b.name()),
                         format!("must differ from udp.ports.{}", a.name()),
                     ));
@@ -346,7 +321,7 @@ impl Config {
         ] {
             for name in list {
                 if MessageKind::from_name(name).is_none() {
-                    return Err(ConfigError::new(
+                    return Err(FieldError::new(
                         field,
                         format!("unknown message {name:?}; expected one of trocar_estimate, task_path, control_telemetry, master_state, command, reply"),
                     ));
@@ -354,20 +329,20 @@ impl Config {
             }
         }
         if let Some(name) = self.bridge.to_udp.iter().find(|n| self.bridge.from_udp.contains(n)) {
-            return Err(ConfigError::new(
+            return Err(FieldError::new(
                 "bridge.from_udp",
                 format!("{name:?} is also in bridge.to_udp; a message may cross in one direction only (it would loop)"),
             ));
         }
         if !(1..=MAX_AGE_LIMIT_MS).contains(&self.udp.max_clock_offset_ms) {
-            return Err(ConfigError::new("udp.max_clock_offset_ms", "must be 1..=60000"));
+            return Err(FieldError::new("udp.max_clock_offset_ms", "must be 1..=60000"));
         }
         self.validate_keys()
     }
 
     /// Every configured key file loads (exists, owner-only, ≥ 32 bytes) and no two families
     /// share a key; no keyless UDP off loopback.
-    fn validate_keys(&self) -> Result<(), ConfigError> {
+    fn validate_keys(&self) -> Result<(), FieldError> {
         let mut loaded: Vec<(&'static str, Vec<u8>)> = Vec::new();
         if let Some(path) = &self.udp.key_file {
             loaded.push(("udp.key_file", load_key_file(path, "udp.key_file")?));
@@ -376,7 +351,7 @@ impl Config {
             if let Some(path) = self.udp.keys.get(family) {
                 let key = load_key_file(path, family.field())?;
                 if let Some((other, _)) = loaded.iter().find(|(_, k)| *k == key) {
-                    return Err(ConfigError::new(
+                    return Err(FieldError::new(
                         family.field(),
                         format!(
                             "{}: same key as {other}; every family needs its own key (a holder of one \
@@ -391,7 +366,7 @@ impl Config {
         let uses_udp = self.transport == TransportKind::Udp || !self.bridge.from_udp.is_empty();
         let bind = parse_ip(&self.udp.bind_address, "udp.bind_address")?;
         if uses_udp && loaded.is_empty() && !bind.is_loopback() {
-            return Err(ConfigError::new(
+            return Err(FieldError::new(
                 "udp.bind_address",
                 format!(
                     "{bind} is not loopback and no key is configured (udp.keys, udp.key_file): \
@@ -439,14 +414,14 @@ impl Config {
     /// the families it may stand in for, else none (unauthenticated, loopback only). An error if
     /// the family is `command` or `master` and only `udp.key_file` is set: the shortcut never
     /// silently leaves commands unauthenticated, nor signs them with the vision PC's key.
-    pub fn udp_key(&self, kind: MessageKind) -> Result<Option<Vec<u8>>, ConfigError> {
+    pub fn udp_key(&self, kind: MessageKind) -> Result<Option<Vec<u8>>, FieldError> {
         let family = Family::of(kind);
         if let Some(path) = self.udp.keys.get(family) {
             return load_key_file(path, family.field()).map(Some);
         }
         match &self.udp.key_file {
             Some(path) if family.shortcut_allowed() => load_key_file(path, "udp.key_file").map(Some),
-            Some(_) => Err(ConfigError::new(
+            Some(_) => Err(FieldError::new(
                 family.field(),
                 format!(
                     "required for {} frames: udp.key_file is set but is never used for the {} family \
@@ -472,35 +447,14 @@ impl Config {
     }
 }
 
-/// The dotted key path of the TOML line containing byte `offset`: the nearest `[section]`
-/// header above it joined with the key before `=`.
-fn field_at(text: &str, offset: usize) -> String {
-    let offset = offset.min(text.len());
-    let line_start = text[..offset].rfind('\n').map_or(0, |i| i + 1);
-    let line = text[line_start..].lines().next().unwrap_or("");
-    let key = line.split('=').next().unwrap_or("").trim();
-    let section = text[..line_start]
-        .lines()
-        .rev()
-        .map(str::trim)
-        .find(|l| l.starts_with('['))
-        .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim());
-    match (section, key.starts_with('[')) {
-        (_, true) => key.trim_matches(|c| c == '[' || c == ']').trim().to_string(),
-        (Some(section), false) if !key.is_empty() => format!("{section}.{key}"),
-        (None, false) if !key.is_empty() => key.to_string(),
-        _ => "<config>".into(),
-    }
-}
-
-fn parse_ip(text: &str, field: &str) -> Result<IpAddr, ConfigError> {
+fn parse_ip(text: &str, field: &str) -> Result<IpAddr, FieldError> {
     text.parse()
-        .map_err(|_| ConfigError::new(field, format!("{text:?} is not an IPv4 or IPv6 address")))
+        .map_err(|_| FieldError::new(field, format!("{text:?} is not an IPv4 or IPv6 address")))
 }
 
-fn keyless_off_loopback(kind: MessageKind, field: &str, ip: IpAddr) -> ConfigError {
+fn keyless_off_loopback(kind: MessageKind, field: &str, ip: IpAddr) -> FieldError {
     let family = Family::of(kind);
-    ConfigError::new(
+    FieldError::new(
         family.field(),
         format!(
             "required for {}: {field} {ip} is not loopback, and keyless UDP is refused off loopback",
@@ -510,25 +464,25 @@ fn keyless_off_loopback(kind: MessageKind, field: &str, ip: IpAddr) -> ConfigErr
 }
 
 /// [`load_key_file`] for `udp.key_file`.
-pub fn load_key(path: &Path) -> Result<Vec<u8>, ConfigError> {
+pub fn load_key(path: &Path) -> Result<Vec<u8>, FieldError> {
     load_key_file(path, "udp.key_file")
 }
 
 /// Read the pre-shared key file named by config field `field`: hex if it contains only hex
 /// digits (surrounding whitespace ignored), raw bytes otherwise; at least [`MIN_KEY_LEN`]
 /// bytes after decoding; refused if its group or others have any permission (mode & 0o077).
-pub fn load_key_file(path: &Path, field: &str) -> Result<Vec<u8>, ConfigError> {
-    let file = std::fs::File::open(path).map_err(|e| ConfigError::new(field, format!("{}: {e}", path.display())))?;
+pub fn load_key_file(path: &Path, field: &str) -> Result<Vec<u8>, FieldError> {
+    let file = std::fs::File::open(path).map_err(|e| FieldError::new(field, format!("{}: {e}", path.display())))?;
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
         let mode = file
             .metadata()
-            .map_err(|e| ConfigError::new(field, format!("{}: {e}", path.display())))?
+            .map_err(|e| FieldError::new(field, format!("{}: {e}", path.display())))?
             .permissions()
             .mode();
         if mode & 0o077 != 0 {
-            return Err(ConfigError::new(
+            return Err(FieldError::new(
                 field,
                 format!(
                     "{}: mode {:04o} gives group/others access to the key; a key file must be \
@@ -542,12 +496,12 @@ pub fn load_key_file(path: &Path, field: &str) -> Result<Vec<u8>, ConfigError> {
     }
     let mut bytes = Vec::new();
     std::io::Read::read_to_end(&mut &file, &mut bytes)
-        .map_err(|e| ConfigError::new(field, format!("{}: {e}", path.display())))?;
+        .map_err(|e| FieldError::new(field, format!("{}: {e}", path.display())))?;
     let text = std::str::from_utf8(&bytes).map(str::trim).unwrap_or("");
     let is_hex = !text.is_empty() && text.bytes().all(|b| b.is_ascii_hexdigit());
     let key = if is_hex {
         if text.len() % 2 != 0 {
-            return Err(ConfigError::new(
+            return Err(FieldError::new(
                 field,
                 format!("{}: hex key has an odd number of digits", path.display()),
             ));
@@ -560,7 +514,7 @@ pub fn load_key_file(path: &Path, field: &str) -> Result<Vec<u8>, ConfigError> {
         bytes
     };
     if key.len() < MIN_KEY_LEN {
-        return Err(ConfigError::new(
+        return Err(FieldError::new(
             field,
             format!(
                 "{}: key is {} bytes ({}), must be at least {MIN_KEY_LEN}",

@@ -7,6 +7,8 @@
 //!   [`iox`] (iceoryx2 shared memory, one machine) or [`udp`] (authenticated datagrams, two
 //!   machines; frames by [`frame`], keys per message family by [`keys`], replay protection
 //!   by [`replay`], drop accounting by [`drops`]).
+//! * [`field_error`] — [`FieldError`], the error of every config loader in the workspace: the
+//!   file, the dotted field and the rule it broke.
 //! * [`staleness`] — the age of the newest sample against a configured limit.
 //!
 //! The control daemon receives inside its 1 ms tick, so every receive path here is
@@ -16,18 +18,21 @@
 pub mod clock;
 pub mod config;
 pub mod drops;
+pub mod field_error;
 pub mod frame;
 pub mod iox;
 pub mod keys;
 pub mod messages;
 pub mod replay;
 pub mod sample;
+pub mod serde_nan;
 pub mod staleness;
 pub mod timing;
 pub mod transport;
 pub mod udp;
 
-pub use config::{Config, ConfigError, TransportKind};
+pub use config::{Config, TransportKind};
+pub use field_error::FieldError;
 pub use messages::{
     Command, CommandKind, ControlTelemetry, ControllerKind, EstimateStatus, Header, MasterState, Message, MessageKind,
     Mode, PathKind, Reply, ReplyResult, SafetyState, TaskPath, TimingStats, TrocarEstimate, ValidationError,

@@ -26,8 +26,9 @@ use std::io::ErrorKind;
 use iceoryx2::port::{LoanError, ReceiveError, SendError};
 
 use crate::clock::monotonic_ns;
-use crate::config::{Config, ConfigError, TransportKind};
+use crate::config::{Config, TransportKind};
 use crate::drops::DropCounters;
+use crate::field_error::FieldError;
 use crate::frame::FrameCodec;
 use crate::iox::{IoxNode, IoxPublisher, IoxSubscriber};
 use crate::messages::{Message, MessageKind};
@@ -48,7 +49,7 @@ pub enum TransportError {
     },
     /// The configuration is invalid.
     #[error(transparent)]
-    Config(#[from] ConfigError),
+    Config(#[from] FieldError),
     /// iceoryx2 could not loan a sample.
     #[error("iceoryx2 loan: {0:?}")]
     Loan(LoanError),
@@ -86,7 +87,7 @@ pub struct Transport {
     config: Config,
     /// Per message type (index `code − 1`): its codec, or why it has none (e.g. no command key
     /// on the vision PC) — an error only when a UDP port of that type is created.
-    codecs: [Result<FrameCodec, ConfigError>; 6],
+    codecs: [Result<FrameCodec, FieldError>; 6],
     iox: OnceCell<IoxNode>,
 }
 
@@ -103,12 +104,10 @@ impl Transport {
     /// Validate `config` and load its keys.
     pub fn new(config: &Config) -> Result<Self, TransportError> {
         config.validate()?;
-        let codec = |kind: MessageKind| -> Result<FrameCodec, ConfigError> {
+        let codec = |kind: MessageKind| -> Result<FrameCodec, FieldError> {
             match config.udp_key(kind)? {
-                Some(key) => FrameCodec::for_message(&key, kind).map_err(|e| ConfigError {
-                    field: crate::keys::Family::of(kind).field().into(),
-                    rule: e.to_string(),
-                }),
+                Some(key) => FrameCodec::for_message(&key, kind)
+                    .map_err(|e| FieldError::new(crate::keys::Family::of(kind).field(), e.to_string())),
                 None => Ok(FrameCodec::unauthenticated()),
             }
         };
@@ -133,7 +132,7 @@ impl Transport {
 
     /// The UDP frame codec of `kind` (keyed with its family's key, if one is configured), or
     /// the config error that leaves it without one.
-    pub fn codec(&self, kind: MessageKind) -> Result<&FrameCodec, ConfigError> {
+    pub fn codec(&self, kind: MessageKind) -> Result<&FrameCodec, FieldError> {
         self.codecs[kind.code() as usize - 1].as_ref().map_err(Clone::clone)
     }
 

@@ -39,8 +39,8 @@ use std::marker::PhantomData;
 use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket};
 
 use crate::clock::{monotonic_ns, realtime_us};
-use crate::config::ConfigError;
 use crate::drops::{DropCounters, DropReason};
+use crate::field_error::FieldError;
 use crate::frame::{FrameCodec, FrameHeader, HEADER_LEN, MAX_FRAME_LEN};
 use crate::messages::{decode, encode, encoded_len, Message, ValidationError};
 use crate::replay::{FrameClock, SenderWindows};
@@ -270,14 +270,14 @@ impl<T: Message> FrameFilter<T> {
 /// process that can reach the address.
 fn require_key_off_loopback(codec: &FrameCodec, addr: SocketAddr, field: &str) -> Result<(), TransportError> {
     if !codec.is_authenticated() && !addr.ip().is_loopback() {
-        return Err(TransportError::Config(ConfigError {
-            field: field.into(),
-            rule: format!(
+        return Err(TransportError::Config(FieldError::new(
+            field,
+            format!(
                 "{} is not loopback and this port has no key: keyless UDP is refused off loopback \
                  (configure udp.keys.<family>)",
                 addr.ip()
             ),
-        }));
+        )));
     }
     Ok(())
 }

@@ -162,8 +162,7 @@ pub fn main_with(cli: Cli) -> anyhow::Result<i32> {
                 None => trocar_shared::Config::default(),
             };
             if let crate::config::SourceConfig::Synthetic { world: Some(w), .. } = &cfg.source {
-                w.check_distinct_from(&tcfg)
-                    .map_err(|e| anyhow::anyhow!("config {}: {e}", config.display()))?;
+                w.check_distinct_from(&tcfg).map_err(|e| e.in_file(&config))?;
             }
             let mut outputs = crate::service::TransportOutputs::new(&tcfg)?;
             let stop = crate::service::shutdown_flag()?;

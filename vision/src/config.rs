@@ -39,6 +39,8 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
+use trocar_shared::field_error::fail;
+use trocar_shared::FieldError;
 
 use crate::board::BoardSpec;
 use crate::dataset::View;
@@ -49,13 +51,6 @@ use crate::phantom::Breathing;
 use crate::pose::PoseConfig;
 use crate::render::Effects;
 use crate::world::WorldConfig;
-
-#[derive(Debug, thiserror::Error)]
-#[error("config {path}: {reason}")]
-pub struct ConfigError {
-    pub path: String,
-    pub reason: String,
-}
 
 // Parsed once at start-up: the variants' size difference costs nothing.
 #[allow(clippy::large_enum_variant)]
@@ -151,32 +146,35 @@ impl Default for CameraPoseConfig {
 }
 
 impl CameraPoseConfig {
-    pub fn isometry(&self) -> Result<Isometry3<f64>, String> {
+    pub fn isometry(&self) -> Result<Isometry3<f64>, FieldError> {
         if let Some(m) = &self.matrix {
             let r = nalgebra::Matrix3::from_fn(|i, j| m[i][j]);
             if (r.transpose() * r - nalgebra::Matrix3::identity()).norm() > 1e-6 || (r.determinant() - 1.0).abs() > 1e-6
             {
-                return Err("camera_pose.matrix: the 3 × 3 block must be a rotation (orthonormal, det 1)".into());
+                return fail(
+                    "camera_pose.matrix",
+                    "the 3 × 3 block must be a rotation (orthonormal, det 1)",
+                );
             }
             if m[3] != [0.0, 0.0, 0.0, 1.0] {
-                return Err("camera_pose.matrix: last row must be [0, 0, 0, 1]".into());
+                return fail("camera_pose.matrix", "last row must be [0, 0, 0, 1]");
             }
             return Ok(crate::dataset::isometry_from_rows(m));
         }
         let rotation = unit_quaternion(self.rotation_xyzw, "camera_pose.rotation_xyzw")?;
         if !self.translation_m.iter().all(|v| v.is_finite()) {
-            return Err("camera_pose.translation_m: must be finite".into());
+            return fail("camera_pose.translation_m", "must be finite");
         }
         Ok(Isometry3::from_parts(Translation3::from(self.translation_m), rotation))
     }
 }
 
 /// A rotation given as (x, y, z, w); `field` names it in the error.
-pub fn unit_quaternion(xyzw: [f64; 4], field: &str) -> Result<UnitQuaternion<f64>, String> {
+pub fn unit_quaternion(xyzw: [f64; 4], field: &str) -> Result<UnitQuaternion<f64>, FieldError> {
     let [x, y, z, w] = xyzw;
     let q = Quaternion::new(w, x, y, z);
     if q.norm().is_nan() || (q.norm() - 1.0).abs() >= 1e-6 {
-        return Err(format!("{field}: must be a unit quaternion (norm {})", q.norm()));
+        return fail(field, format!("must be a unit quaternion (norm {})", q.norm()));
     }
     Ok(UnitQuaternion::from_quaternion(q))
 }
@@ -241,24 +239,19 @@ pub struct VisionConfig {
 }
 
 impl VisionConfig {
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-            path: p.clone(),
-            reason: e.to_string(),
-        })?;
-        let mut cfg = Self::from_toml(&text).map_err(|reason| ConfigError {
-            path: p.clone(),
-            reason,
-        })?;
+    /// Reads, parses and validates `path`; relative paths are resolved against its folder. Every
+    /// error names `path`.
+    pub fn load(path: &Path) -> Result<Self, FieldError> {
+        let text = std::fs::read_to_string(path).map_err(|e| FieldError::read(path, &e))?;
+        let mut cfg = Self::from_toml(&text).map_err(|e| e.in_file(path))?;
         let base = path.parent().unwrap_or(Path::new("."));
         cfg.resolve_paths(base);
         Ok(cfg)
     }
 
     /// Parses and validates; the error names the field.
-    pub fn from_toml(text: &str) -> Result<Self, String> {
-        let cfg: VisionConfig = toml::from_str(text).map_err(|e| e.to_string())?;
+    pub fn from_toml(text: &str) -> Result<Self, FieldError> {
+        let cfg: VisionConfig = toml::from_str(text).map_err(|e| FieldError::from_toml(text, &e))?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -294,61 +287,65 @@ impl VisionConfig {
         }
     }
 
-    pub fn validate(&self) -> Result<(), String> {
-        self.board.validate().map_err(|e| e.to_string())?;
+    /// Every rule of every section; the error names the dotted field.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        self.board.validate().map_err(|e| match e {
+            crate::board::BoardError::Field { field, reason } => FieldError::new(field, reason).under("board"),
+            e => FieldError::new("board", e.to_string()),
+        })?;
         self.detector.validate()?;
         self.pose.validate()?;
         self.filter.validate()?;
         self.camera_pose.isometry()?;
         if let Some(o) = self.trocar.offset_board_m {
             if !o.iter().all(|v| v.is_finite() && v.abs() < 2.0) {
-                return Err("trocar.offset_board_m: must be finite and within ±2 m".into());
+                return fail("trocar.offset_board_m", "must be finite and within ±2 m");
             }
         }
         match &self.source {
             SourceConfig::Folder { fps, .. } | SourceConfig::Synthetic { fps, .. }
                 if !(*fps > 0.0 && *fps <= 1000.0) =>
             {
-                return Err(format!("source.fps: must be in (0, 1000] (got {fps})"));
+                return fail("source.fps", format!("must be in (0, 1000] (got {fps})"));
             }
             SourceConfig::Synthetic { supersample, .. } if !(1..=16).contains(supersample) => {
-                return Err("source.supersample: must be in 1..=16".into());
+                return fail("source.supersample", "must be in 1..=16");
             }
-            SourceConfig::Camera { device, .. } if *device < 0 => return Err("source.device: must be >= 0".into()),
+            SourceConfig::Camera { device, .. } if *device < 0 => return fail("source.device", "must be >= 0"),
             SourceConfig::Synthetic { world: Some(w), .. } => w.validate()?,
             _ => {}
         }
         if !(self.path_republish_mm > 0.0 && self.path_republish_mm.is_finite()) {
-            return Err(format!(
-                "path_republish_mm: must be > 0 (got {})",
-                self.path_republish_mm
-            ));
+            return fail(
+                "path_republish_mm",
+                format!("must be > 0 (got {})", self.path_republish_mm),
+            );
         }
         if !(1..=24).contains(&self.overlay.strip_frames) {
-            return Err(format!(
-                "overlay.strip_frames: must be in 1..=24 (got {})",
-                self.overlay.strip_frames
-            ));
+            return fail(
+                "overlay.strip_frames",
+                format!("must be in 1..=24 (got {})", self.overlay.strip_frames),
+            );
         }
         if !(self.overlay.strip_every_s > 0.0 && self.overlay.strip_every_s.is_finite()) {
-            return Err(format!(
-                "overlay.strip_every_s: must be > 0 (got {})",
-                self.overlay.strip_every_s
-            ));
+            return fail(
+                "overlay.strip_every_s",
+                format!("must be > 0 (got {})", self.overlay.strip_every_s),
+            );
         }
         if !matches!(self.overlay.window.as_str(), "auto" | "on" | "off") {
-            return Err(format!(
-                "overlay.window: must be auto, on or off (got `{}`)",
-                self.overlay.window
-            ));
+            return fail(
+                "overlay.window",
+                format!("must be auto, on or off (got `{}`)", self.overlay.window),
+            );
         }
         let mut names = std::collections::HashSet::new();
         for p in &self.paths {
             if !names.insert(&p.name) {
-                return Err(format!("paths: duplicate name `{}`", p.name));
+                return fail("paths", format!("duplicate name `{}`", p.name));
             }
             if !matches!(p.shape, PathShape::Polyline { .. }) {
-                p.points_board().map_err(|e| format!("paths: {e}"))?;
+                p.points_board().map_err(|e| FieldError::new("paths", e.to_string()))?;
             }
         }
         Ok(())
@@ -388,28 +385,44 @@ separation_m = 0.006
 
     #[test]
     fn errors_name_the_field() {
-        let e = VisionConfig::from_toml(&format!("{BASE}[filter]\nprocess_noise = -1.0\n")).unwrap_err();
+        let e = VisionConfig::from_toml(&format!("{BASE}[filter]\nprocess_noise = -1.0\n"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("filter.process_noise"), "{e}");
         let e = VisionConfig::from_toml(&format!("{BASE}[camera_pose]\nrotation_xyzw = [1.0, 1.0, 0.0, 0.0]\n"))
-            .unwrap_err();
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("camera_pose.rotation_xyzw"), "{e}");
-        let e = VisionConfig::from_toml(&BASE.replace("DICT_5X5_100", "DICT_FOO")).unwrap_err();
+        let e = VisionConfig::from_toml(&BASE.replace("DICT_5X5_100", "DICT_FOO"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("dictionary"), "{e}");
-        let e = VisionConfig::from_toml(&format!("{BASE}[detector]\nbogus = 1\n")).unwrap_err();
+        let e = VisionConfig::from_toml(&format!("{BASE}[detector]\nbogus = 1\n"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("bogus"), "{e}");
-        let e = VisionConfig::from_toml(&BASE.replace("intrinsics = \"cam.yaml\"\n", "")).unwrap_err();
+        let e = VisionConfig::from_toml(&BASE.replace("intrinsics = \"cam.yaml\"\n", ""))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("intrinsics"), "{e}");
-        let e = VisionConfig::from_toml(&format!("path_republish_mm = 0.0\n{BASE}")).unwrap_err();
+        let e = VisionConfig::from_toml(&format!("path_republish_mm = 0.0\n{BASE}"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("path_republish_mm: must be > 0"), "{e}");
-        let e = VisionConfig::from_toml(&format!("{BASE}[overlay]\nstrip_frames = 25\n")).unwrap_err();
+        let e = VisionConfig::from_toml(&format!("{BASE}[overlay]\nstrip_frames = 25\n"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("overlay.strip_frames: must be in 1..=24"), "{e}");
-        let e = VisionConfig::from_toml(&format!("{BASE}[overlay]\nstrip_every_s = 0.0\n")).unwrap_err();
+        let e = VisionConfig::from_toml(&format!("{BASE}[overlay]\nstrip_every_s = 0.0\n"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("overlay.strip_every_s: must be > 0"), "{e}");
         let e = VisionConfig::from_toml(&BASE.replace(
             "kind = \"synthetic\"",
             "kind = \"synthetic\"\n[source.world]\nwait_s = -1.0",
         ))
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("source.world.wait_s: must be > 0"), "{e}");
     }
 

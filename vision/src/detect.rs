@@ -19,6 +19,8 @@ use opencv::aruco::{self, DetectorParametersTrait};
 use opencv::core::{Mat, Point2f, Ptr, Size, TermCriteria, TermCriteria_Type, Vector};
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
+use trocar_shared::field_error::fail;
+use trocar_shared::FieldError;
 
 use crate::board::Board;
 use crate::intrinsics::Intrinsics;
@@ -75,29 +77,31 @@ impl Default for DetectorConfig {
 }
 
 impl DetectorConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks ranges; the error names the field (`detector.<key>`).
+    pub fn validate(&self) -> Result<(), FieldError> {
         if !(1..=30).contains(&self.corner_win_size_px) {
-            return Err("detector.corner_win_size_px: must be in 1..=30".into());
+            return fail("detector.corner_win_size_px", "must be in 1..=30");
         }
         if !(self.relative_win_size > 0.0 && self.relative_win_size <= 1.0) {
-            return Err("detector.relative_win_size: must be in (0, 1]".into());
+            return fail("detector.relative_win_size", "must be in (0, 1]");
         }
         if self.min_side_length_canonical_img < 4 {
-            return Err("detector.min_side_length_canonical_img: must be >= 4".into());
+            return fail("detector.min_side_length_canonical_img", "must be >= 4");
         }
         if !(self.min_marker_length_ratio_original_img >= 0.0 && self.min_marker_length_ratio_original_img < 1.0) {
-            return Err("detector.min_marker_length_ratio_original_img: must be in [0, 1)".into());
+            return fail("detector.min_marker_length_ratio_original_img", "must be in [0, 1)");
         }
-        if self.adaptive_thresh_win_size_min < 3
-            || self.adaptive_thresh_win_size_max < self.adaptive_thresh_win_size_min
-        {
-            return Err("detector.adaptive_thresh_win_size_min/max: need 3 <= min <= max".into());
+        if self.adaptive_thresh_win_size_min < 3 {
+            return fail("detector.adaptive_thresh_win_size_min", "need 3 <= min <= max");
+        }
+        if self.adaptive_thresh_win_size_max < self.adaptive_thresh_win_size_min {
+            return fail("detector.adaptive_thresh_win_size_max", "need 3 <= min <= max");
         }
         if self.adaptive_thresh_win_size_step < 1 {
-            return Err("detector.adaptive_thresh_win_size_step: must be >= 1".into());
+            return fail("detector.adaptive_thresh_win_size_step", "must be >= 1");
         }
         if !(self.min_marker_perimeter_rate > 0.0 && self.min_marker_perimeter_rate < 4.0) {
-            return Err("detector.min_marker_perimeter_rate: must be in (0, 4)".into());
+            return fail("detector.min_marker_perimeter_rate", "must be in (0, 4)");
         }
         Ok(())
     }

@@ -18,6 +18,8 @@
 
 use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
+use trocar_shared::field_error::fail;
+use trocar_shared::FieldError;
 
 /// Tuning of [`TrocarFilter`]; defaults are the ones the breathing test is run with.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -52,13 +54,13 @@ impl Default for FilterConfig {
 }
 
 impl FilterConfig {
-    /// Checks ranges; the error names the field.
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks ranges; the error names the field (`filter.<key>`).
+    pub fn validate(&self) -> Result<(), FieldError> {
         let pos = |v: f64, name: &str| {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(format!("filter.{name}: must be finite and > 0 (got {v})"))
+                fail(format!("filter.{name}"), format!("must be finite and > 0 (got {v})"))
             }
         };
         pos(self.process_noise, "process_noise")?;
@@ -67,7 +69,7 @@ impl FilterConfig {
         pos(self.max_coast_s, "max_coast_s")?;
         pos(self.initial_velocity_std_mps, "initial_velocity_std_mps")?;
         if self.max_consecutive_rejects == 0 {
-            return Err("filter.max_consecutive_rejects: must be >= 1".into());
+            return fail("filter.max_consecutive_rejects", "must be >= 1");
         }
         Ok(())
     }

@@ -18,6 +18,8 @@ use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, Rotation3, SMatrix, Translat
 use opencv::core::{Mat, Point2d, Point3d, TermCriteria, TermCriteria_Type, Vector};
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
+use trocar_shared::field_error::fail;
+use trocar_shared::FieldError;
 
 use crate::board::Board;
 use crate::detect::Detection;
@@ -44,18 +46,19 @@ impl Default for PoseConfig {
 }
 
 impl PoseConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks ranges; the error names the field (`pose.<key>`).
+    pub fn validate(&self) -> Result<(), FieldError> {
         if self.min_markers == 0 {
-            return Err("pose.min_markers: must be >= 1".into());
+            return fail("pose.min_markers", "must be >= 1");
         }
         if !(self.max_reprojection_error_px.is_finite() && self.max_reprojection_error_px > 0.0) {
-            return Err("pose.max_reprojection_error_px: must be > 0".into());
+            return fail("pose.max_reprojection_error_px", "must be > 0");
         }
         if !(self.min_pixel_std_px.is_finite() && self.min_pixel_std_px >= 0.0) {
-            return Err("pose.min_pixel_std_px: must be >= 0".into());
+            return fail("pose.min_pixel_std_px", "must be >= 0");
         }
         if self.min_charuco_corners < 4 {
-            return Err("pose.min_charuco_corners: must be >= 4".into());
+            return fail("pose.min_charuco_corners", "must be >= 4");
         }
         Ok(())
     }

@@ -162,10 +162,7 @@ impl FrameProcessor {
 pub fn build(cfg: &VisionConfig) -> anyhow::Result<(FrameProcessor, Board, Vec<DrawPath>)> {
     let intr = Intrinsics::load(&cfg.intrinsics)?;
     let board = Board::new(&cfg.board)?;
-    let chain = FrameChain::new(
-        cfg.camera_pose.isometry().map_err(anyhow::Error::msg)?,
-        cfg.trocar_in_board(&board),
-    );
+    let chain = FrameChain::new(cfg.camera_pose.isometry()?, cfg.trocar_in_board(&board));
     let detector = Detector::new(board.clone(), cfg.detector)?;
     let paths = cfg
         .paths

@@ -14,7 +14,8 @@ use std::time::{Duration, Instant};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 use trocar_shared::config::Iceoryx2Config;
-use trocar_shared::{Subscriber, Transport, TransportKind, TrocarEstimate};
+use trocar_shared::field_error::fail;
+use trocar_shared::{FieldError, Subscriber, Transport, TransportKind, TrocarEstimate};
 
 use crate::source::SourceError;
 use crate::trocar::FrameChain;
@@ -42,18 +43,19 @@ impl Default for WorldConfig {
 }
 
 impl WorldConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks ranges; the error names the field (`source.world.<key>`).
+    pub fn validate(&self) -> Result<(), FieldError> {
         if self.iox_prefix.is_empty() {
-            return Err("source.world.iox_prefix: must not be empty".into());
+            return fail("source.world.iox_prefix", "must not be empty");
         }
         self.board_rotation()?;
         if !(self.wait_s > 0.0 && self.wait_s.is_finite()) {
-            return Err(format!("source.world.wait_s: must be > 0 (got {})", self.wait_s));
+            return fail("source.world.wait_s", format!("must be > 0 (got {})", self.wait_s));
         }
         Ok(())
     }
 
-    pub fn board_rotation(&self) -> Result<UnitQuaternion<f64>, String> {
+    pub fn board_rotation(&self) -> Result<UnitQuaternion<f64>, FieldError> {
         crate::config::unit_quaternion(self.board_rotation_xyzw, "source.world.board_rotation_xyzw")
     }
 
@@ -67,13 +69,16 @@ impl WorldConfig {
     }
 
     /// The world must not be the vision service's own output, or it would chase itself.
-    pub fn check_distinct_from(&self, transport: &trocar_shared::Config) -> Result<(), String> {
+    pub fn check_distinct_from(&self, transport: &trocar_shared::Config) -> Result<(), FieldError> {
         if transport.transport == TransportKind::Iceoryx2 && transport.iceoryx2.service_prefix == self.iox_prefix {
-            return Err(format!(
-                "source.world.iox_prefix: must differ from the transport's iceoryx2.service_prefix (`{}`), \
+            return fail(
+                "source.world.iox_prefix",
+                format!(
+                    "must differ from the transport's iceoryx2.service_prefix (`{}`), \
                  or vision would read its own estimates as the world",
-                self.iox_prefix
-            ));
+                    self.iox_prefix
+                ),
+            );
         }
         Ok(())
     }
@@ -115,7 +120,7 @@ impl World {
     /// Subscribes and waits up to `wait_s` for the first sample.
     pub fn connect(cfg: &WorldConfig, chain: FrameChain) -> Result<Self, SourceError> {
         let service = cfg.service_name();
-        let r_base_board = cfg.board_rotation().map_err(SourceError::World)?;
+        let r_base_board = cfg.board_rotation().map_err(|e| SourceError::World(e.to_string()))?;
         let tcfg = trocar_shared::Config {
             transport: TransportKind::Iceoryx2,
             iceoryx2: Iceoryx2Config {
@@ -192,7 +197,7 @@ mod tests {
 
     #[test]
     fn validation_names_the_field() {
-        let bad = |w: WorldConfig| w.validate().unwrap_err();
+        let bad = |w: WorldConfig| w.validate().unwrap_err().to_string();
         let e = bad(WorldConfig {
             wait_s: 0.0,
             ..WorldConfig::default()
@@ -212,6 +217,11 @@ mod tests {
         }
         .check_distinct_from(&trocar_shared::Config::default())
         .unwrap_err();
-        assert!(e.contains("source.world.iox_prefix"), "{e}");
+        assert_eq!(e.field, "source.world.iox_prefix");
+        assert!(
+            e.rule
+                .contains("must differ from the transport's iceoryx2.service_prefix"),
+            "{e}"
+        );
     }
 }

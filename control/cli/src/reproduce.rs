@@ -237,7 +237,7 @@ pub struct RunResult {
 /// Run one experiment's controllers; each run's folder goes under `out/<id>/<controller>/`.
 pub fn run_experiment(exp: &Experiment, scenarios: &Path, out: &Path, options: &RunOptions) -> Result<Vec<RunResult>> {
     let path = scenarios.join(exp.scenario);
-    let scenario = Scenario::from_file(&path).with_context(|| format!("scenario {}", path.display()))?;
+    let scenario = Scenario::from_file(&path).context("scenario")?;
     exp.controllers
         .iter()
         .map(|v| {

@@ -64,7 +64,7 @@ impl Plan {
             .par_iter()
             .map(|&(c, i)| {
                 let r = run_situation(&base, &self.controllers[c], &Situation::draw(self.seed, i))
-                    .map_err(|e| anyhow::anyhow!(e));
+                    .map_err(anyhow::Error::from);
                 tick();
                 r
             })

@@ -1,11 +1,14 @@
 //! Control-step compute time of every controller (one `step` at a typical teleoperation state
-//! of the LWR4+, moving through 1000 states). Goal: `ihrcc` p50 ≤ 10 µs (1 % of the 1 ms cycle).
+//! of the LWR4+, moving through 1000 states), including the cycle's shared kinematics and
+//! dynamics (`ArmModel::compute`, timed alone as `arm_model_compute`). Goal: `ihrcc` p50 ≤ 10 µs
+//! (1 % of the 1 ms cycle).
 //!
 //! `cargo bench -p trocar-control --bench controllers -- --noplot`
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{SVector, Vector3};
 use std::hint::black_box;
+use trocar_controllers::arm::ArmModel;
 use trocar_controllers::interface::{ControlInputs, RobotState, SwivelBand, TrocarMotion};
 use trocar_controllers::ControllerName;
 use trocar_model::lwr4plus;
@@ -32,13 +35,24 @@ fn bench_controllers(c: &mut Criterion) {
         swivel_band: SwivelBand { min: -0.3, max: 0.3 },
         dt: 1e-3,
     };
+    let mut arm_model = ArmModel::new(model.clone()).unwrap();
+    let mut k = 0usize;
+    c.bench_function("arm_model_compute", |b| {
+        b.iter(|| {
+            k = (k + 1) % states.len();
+            let s = black_box(&states[k]);
+            black_box(arm_model.compute(&s.q, &s.qd))
+        })
+    });
     for name in ControllerName::all() {
         let mut controller = name.build(None, model.clone()).unwrap();
         let mut k = 0usize;
         c.bench_function(&format!("step_{name}"), |b| {
             b.iter(|| {
                 k = (k + 1) % states.len();
-                black_box(controller.step(black_box(&states[k]), black_box(&inputs)))
+                let s = black_box(&states[k]);
+                let arm = arm_model.compute(&s.q, &s.qd);
+                black_box(controller.step(s, &arm, black_box(&inputs)))
             })
         });
     }

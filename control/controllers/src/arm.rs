@@ -1,12 +1,14 @@
 //! The arm quantities every controller needs at one cycle, computed once from the measured
-//! (q, q̇) with the controller's own model: tip pose and twist, wrist (the shaft's holder point),
-//! elbow and shoulder, their Jacobians, the tool axis and the swivel angle.
+//! (q, q̇) with the controller's own model (Pinocchio's Model + Data): tip pose and twist, wrist
+//! (the shaft's holder point), elbow and shoulder, their Jacobians, the tool axis, the swivel
+//! angle and the dynamics M, M⁻¹, Ĉq̇, ĝ. The caller (the daemon's tick, the simulator's runner)
+//! computes one [`ArmState`] per cycle with [`ArmModel::compute`] and shares it with the
+//! supervisor, the telemetry and the controller: one kinematics pass per tick.
 
-use nalgebra::{Cholesky, Matrix3, SMatrix, SVector, Vector3, Vector6};
+use nalgebra::{Cholesky, Matrix3, SMatrix, Vector3, Vector6};
 use trocar_model::{Data, FrameId, Model, Swivel, SwivelFrames};
 
-/// Joint-space vector of the 7-DoF LWR4+ (rad, rad/s or Nm by context), base to tip.
-pub type Joints = SVector<f64, 7>;
+pub use crate::interface::Joints;
 
 /// Frames of the arm the controllers use (named once, in the model). On the LWR4+ the wrist centre (origin of
 /// `lwr_link_6`, joint θₙ₋₁ of 000 Fig. 1) lies on the tool axis, so it is the shaft's holder
@@ -21,6 +23,8 @@ pub struct ArmFrames {
     pub elbow: FrameId,
     /// The shoulder S (`lwr_link_2`).
     pub shoulder: FrameId,
+    /// The flange (`lwr_link_7`), where the tool is mounted.
+    pub flange: FrameId,
     /// Shoulder, elbow and wrist again, as [`Model::swivel`] takes them.
     pub swivel: SwivelFrames,
 }
@@ -35,6 +39,7 @@ impl ArmFrames {
             wrist: arm.swivel.wrist,
             elbow: arm.swivel.elbow,
             shoulder: arm.swivel.shoulder,
+            flange: arm.flange,
             swivel: arm.swivel,
         })
     }
@@ -63,12 +68,22 @@ pub struct ArmState {
     pub j_elbow: SMatrix<f64, 3, 7>,
     /// Shoulder position S, base frame (m).
     pub shoulder: Vector3<f64>,
+    /// Flange position, base frame (m).
+    pub flange: Vector3<f64>,
     /// Unit tool axis, wrist → tip.
     pub tool_axis: Vector3<f64>,
     /// Swivel angle ψ, its gradient ∂ψ/∂q and conditioning (002 Fig. 2).
     pub swivel: Swivel<7>,
     /// ψ̇ = (∂ψ/∂q) · q̇ (rad/s).
     pub swivel_rate: f64,
+    /// Joint-space mass matrix M(q) of the controller's model (CRBA).
+    pub mass: SMatrix<f64, 7, 7>,
+    /// M⁻¹ (Cholesky; identity if M were not positive definite, which the loader prevents).
+    pub mass_inverse: SMatrix<f64, 7, 7>,
+    /// Ĉ(q, q̇) q̇ of the controller's model (000 eq. 27's feed-forward).
+    pub coriolis: Joints,
+    /// ĝ(q) of the controller's model (the KRC adds its own on hardware).
+    pub gravity: Joints,
 }
 
 impl ArmState {
@@ -82,9 +97,10 @@ impl ArmState {
         self.j_tip.fixed_rows::<3>(0).into_owned()
     }
 
-    /// Compute from the measured state (runs FK once).
+    /// Compute from the measured state: one kinematics pass (FK, inertias) for every frame,
+    /// Jacobian and dynamics term.
     pub fn compute(model: &Model<7>, data: &mut Data<7>, frames: &ArmFrames, q: &Joints, qd: &Joints) -> ArmState {
-        model.forward_kinematics(data, q);
+        let dynamics = model.all_terms(data, q, qd);
         let tip_x = model.frame_placement(data, frames.tip);
         let j_tip = model.frame_jacobian(data, frames.tip);
         let wrist = model.frame_position(data, frames.wrist);
@@ -93,6 +109,9 @@ impl ArmState {
         let j_elbow: SMatrix<f64, 3, 7> = model.frame_jacobian(data, frames.elbow).fixed_rows::<3>(0).into_owned();
         let shoulder = model.frame_position(data, frames.shoulder);
         let swivel = model.swivel(data, &frames.swivel);
+        let mass_inverse = Cholesky::new(dynamics.mass)
+            .map(|c| c.inverse())
+            .unwrap_or_else(SMatrix::identity);
         ArmState {
             tip: tip_x.trans,
             tip_rotation: tip_x.rot,
@@ -104,18 +123,43 @@ impl ArmState {
             elbow,
             j_elbow,
             shoulder,
+            flange: model.frame_position(data, frames.flange),
             tool_axis: (tip_x.trans - wrist).normalize(),
             swivel,
             swivel_rate: swivel.gradient.dot(qd),
+            mass: dynamics.mass,
+            mass_inverse,
+            coriolis: dynamics.coriolis,
+            gravity: dynamics.gravity,
         }
     }
 }
 
-/// M(q) and M⁻¹ from the controller's model (CRBA + Cholesky).
-pub fn mass_and_inverse(model: &Model<7>, data: &mut Data<7>, q: &Joints) -> (SMatrix<f64, 7, 7>, SMatrix<f64, 7, 7>) {
-    let m = model.crba(data, q);
-    let inv = Cholesky::new(m).map(|c| c.inverse()).unwrap_or_else(SMatrix::identity);
-    (m, inv)
+/// The controllers' model of the arm with its scratch data and named frames: what turns a
+/// measured (q, q̇) into the cycle's [`ArmState`]. Set up once (may allocate); `compute` does not.
+#[derive(Clone, Debug)]
+pub struct ArmModel {
+    /// The model (the controller's own: it may differ from the plant's).
+    pub model: Model<7>,
+    data: Data<7>,
+    /// Its arm frames.
+    pub frames: ArmFrames,
+}
+
+impl ArmModel {
+    /// Fails with `UnknownFrame` if `model` has no arm frames ([`Model::with_arm_frames`]).
+    pub fn new(model: Model<7>) -> Result<Self, trocar_model::ModelError> {
+        Ok(Self {
+            frames: ArmFrames::of(&model)?,
+            model,
+            data: Data::new(),
+        })
+    }
+
+    /// The cycle's [`ArmState`] at (q, q̇).
+    pub fn compute(&mut self, q: &Joints, qd: &Joints) -> ArmState {
+        ArmState::compute(&self.model, &mut self.data, &self.frames, q, qd)
+    }
 }
 
 /// A first-order low-passed finite difference, for rates of geometric errors (wrist target,

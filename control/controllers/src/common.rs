@@ -1,11 +1,10 @@
 //! Small pieces every composed controller uses.
 
-use super::arm::Joints;
+use super::arm::{ArmState, Joints};
 use super::swivel_force::SwivelSpring;
 use crate::interface::SwivelBand;
 use nalgebra::SMatrix;
 use trocar_model::projector::task_projection;
-use trocar_model::{Data, Model};
 
 /// Joint damping −D q̇ passed through `projector` (the lowest-priority null space), so it damps
 /// the redundant motions (tool roll, leftover swivel) without touching the tasks.
@@ -14,9 +13,9 @@ pub fn null_space_damping(projector: &SMatrix<f64, 7, 7>, damping: &[f64; 7], qd
 }
 
 /// Ĉ(q, q̇) q̇ from the controller's model when enabled (000 eq. 27; the KRC adds ĝ).
-pub fn coriolis_feedforward(enabled: bool, model: &Model<7>, data: &mut Data<7>, q: &Joints, qd: &Joints) -> Joints {
+pub fn coriolis_feedforward(enabled: bool, arm: &ArmState) -> Joints {
     if enabled {
-        model.coriolis_torque(data, q, qd)
+        arm.coriolis
     } else {
         Joints::zeros()
     }

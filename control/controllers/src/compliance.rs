@@ -10,7 +10,7 @@
 //! nurse's hand that the strategy exists to let through; we leave it out. 002 eq. 8 prints
 //! N = I − Jᵀ(J⁺_M)⁻¹; the projector is N₆ᵀ = I − Jᵀ J̄ᵀ. τ_F's sign: see fuzzy.rs.
 
-use super::arm::{mass_and_inverse, ArmFrames, ArmState, Joints};
+use super::arm::{ArmState, Joints};
 use super::common::{coriolis_feedforward, null_space_damping, nullspace_or_identity, swivel_spring, MM};
 use super::fuzzy::{fuzzy_basis, AdaptiveFuzzy};
 use super::gains::PoseGains;
@@ -19,7 +19,7 @@ use super::rcm::rcm_orientation;
 use super::swivel_force::swivel_force;
 use crate::interface::{ControlInputs, Controller, RobotState};
 use nalgebra::{Rotation3, SVector, Vector3, Vector6};
-use trocar_model::{Data, Model};
+use trocar_model::Model;
 
 /// The `ccc` / `secs` controller: 6-D tip compliance toward the RCM-respecting pose, plus (for
 /// `secs`) the swivel safety force in the null space and the MIMO fuzzy compensator.
@@ -27,9 +27,6 @@ pub struct PoseCompliance {
     safety: bool,
     /// Gains (002 Table I by default).
     pub gains: PoseGains,
-    model: Model<7>,
-    data: Data<7>,
-    frames: ArmFrames,
     /// The MIMO fuzzy compensator's weights Θ (6 × 7; adapted by `secs` only).
     pub fuzzy: AdaptiveFuzzy<6>,
     /// The swivel force F_ψ on the elbow of the last step (N, base frame; zero for `ccc`).
@@ -37,15 +34,14 @@ pub struct PoseCompliance {
 }
 
 impl PoseCompliance {
-    /// `secs` when `safety`, else `ccc`, on the controller's own `model` (its arm
-    /// frames named, see [`ArmFrames::of`]).
-    pub fn new(model: Model<7>, gains: PoseGains, safety: bool) -> Result<Self, trocar_model::ModelError> {
+    /// `secs` when `safety`, else `ccc`, for the controller's own `model` (its arm frames
+    /// named, see [`ArmFrames::of`](super::arm::ArmFrames::of); the caller's
+    /// [`ArmModel`](super::arm::ArmModel) computes the [`ArmState`] it steps on).
+    pub fn new(model: &Model<7>, gains: PoseGains, safety: bool) -> Result<Self, trocar_model::ModelError> {
+        model.arm_frames()?;
         Ok(Self {
             safety,
             gains,
-            frames: ArmFrames::of(&model)?,
-            model,
-            data: Data::new(),
             fuzzy: AdaptiveFuzzy::default(),
             swivel_force: Vector3::zeros(),
         })
@@ -66,11 +62,10 @@ impl Controller for PoseCompliance {
         self.swivel_force = Vector3::zeros();
     }
 
-    fn step(&mut self, state: &RobotState, inputs: &ControlInputs) -> Joints {
+    fn step(&mut self, state: &RobotState, arm: &ArmState, inputs: &ControlInputs) -> Joints {
         let g = self.gains;
-        let (q, qd, dt) = (&state.q, &state.qd, inputs.dt);
-        let (_, m_inv) = mass_and_inverse(&self.model, &mut self.data, q);
-        let arm = ArmState::compute(&self.model, &mut self.data, &self.frames, q, qd);
+        let (qd, dt) = (&state.qd, inputs.dt);
+        let m_inv = arm.mass_inverse;
         let r_des = rcm_orientation(
             &arm.tip_rotation,
             &arm.tool_axis,
@@ -149,7 +144,7 @@ impl Controller for PoseCompliance {
 
         arm.j_tip.transpose() * wrench
             + tau_null
-            + coriolis_feedforward(g.coriolis_compensation, &self.model, &mut self.data, q, qd)
+            + coriolis_feedforward(g.coriolis_compensation, arm)
             + null_space_damping(&n6, &g.null_damping, qd)
     }
 }

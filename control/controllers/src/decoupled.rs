@@ -13,7 +13,7 @@
 //! back positively; the damping must oppose the tip's velocity relative to the reference.
 
 use super::admittance::{AdmittanceGains, AdmittanceModel};
-use super::arm::{mass_and_inverse, ArmFrames, ArmState, Differentiator, Joints};
+use super::arm::{ArmState, Differentiator, Joints};
 use super::common::{lateral_rows, null_space_damping, nullspace_or_identity, stack_lateral};
 use super::gains::DecoupledGains;
 use super::observer::MomentumObserver;
@@ -29,9 +29,10 @@ pub struct DecoupledAdmittance {
     name: &'static str,
     /// Gains (000 Sec. 3 by default).
     pub gains: DecoupledGains,
+    /// The controller's own model, for the one term [`ArmState`] does not carry: the Coriolis
+    /// matrix C(q, q̇) the momentum observer needs (000 eq. 12).
     model: Model<7>,
     data: Data<7>,
-    frames: ArmFrames,
     observer: MomentumObserver<7>,
     admittance: AdmittanceModel,
     /// `Some` for `neural-admittance`: the settings, the tip network and the wrist network.
@@ -43,9 +44,9 @@ pub struct DecoupledAdmittance {
 
 impl DecoupledAdmittance {
     /// `neural-admittance` when `neural`, else `decoupled`, on the controller's own `model` (its arm
-    /// frames named, see [`ArmFrames::of`]).
+    /// frames named, see [`ArmFrames::of`](super::arm::ArmFrames::of)).
     pub fn new(model: Model<7>, gains: DecoupledGains, neural: bool) -> Result<Self, trocar_model::ModelError> {
-        let frames = ArmFrames::of(&model)?;
+        model.arm_frames()?;
         let rbf = neural.then(|| {
             let mut s = RbfSettings::paper();
             s.rate = gains.rbf_rate;
@@ -58,7 +59,6 @@ impl DecoupledAdmittance {
             gains,
             model,
             data: Data::new(),
-            frames,
             admittance: AdmittanceModel::default(),
             rbf,
             wrist_target_rate: Differentiator::new(50.0),
@@ -111,13 +111,11 @@ impl Controller for DecoupledAdmittance {
         self.tip_force_estimate = Vector3::zeros();
     }
 
-    fn step(&mut self, state: &RobotState, inputs: &ControlInputs) -> Joints {
+    fn step(&mut self, state: &RobotState, arm: &ArmState, inputs: &ControlInputs) -> Joints {
         let g = &self.gains;
         let (q, qd, dt) = (&state.q, &state.qd, inputs.dt);
-        let (mass, m_inv) = mass_and_inverse(&self.model, &mut self.data, q);
+        let (mass, m_inv, gravity) = (arm.mass, arm.mass_inverse, arm.gravity);
         let coriolis = self.model.coriolis_matrix(&mut self.data, q, qd);
-        let gravity = self.model.gravity_torque(&mut self.data, q);
-        let arm = ArmState::compute(&self.model, &mut self.data, &self.frames, q, qd);
         let j1 = arm.j_tip_position();
         let (tip, tip_velocity) = (arm.tip, arm.tip_velocity());
 

@@ -12,7 +12,7 @@
 //!   τ_N2  = N_{T,W}ᵀ J_Eᵀ F_ψ                              (001 eq. 18 with the stacked [J_T; J_W])
 //! plus Ĉ q̇ and joint damping in the deepest null space (docs/controllers.md).
 
-use super::arm::{mass_and_inverse, ArmFrames, ArmState, Differentiator, Joints};
+use super::arm::{ArmState, Differentiator, Joints};
 use super::common::{
     coriolis_feedforward, lateral_rows, null_space_damping, nullspace_or_identity, stack_lateral, swivel_spring, MM,
 };
@@ -22,7 +22,7 @@ use super::rcm::wrist_error_lambda;
 use super::swivel_force::swivel_force;
 use crate::interface::{ControlInputs, Controller, RobotState};
 use nalgebra::{SVector, Vector3};
-use trocar_model::{Data, Model};
+use trocar_model::Model;
 
 /// The `dcac` / `ihrcc` controller: tip impedance, RCM wrist task in the tip's null space and,
 /// for `ihrcc`, the two fuzzy compensators and the swivel safety force in the second null space.
@@ -30,9 +30,6 @@ pub struct HierarchicalRcm {
     compensated: bool,
     /// Gains (001 Table I by default).
     pub gains: HierarchicalGains,
-    model: Model<7>,
-    data: Data<7>,
-    frames: ArmFrames,
     rcm_error_rate: Differentiator,
     /// θ_X: fuzzy compensator of the tip task (001 eq. 22; adapted by `ihrcc` only).
     pub fuzzy_tip: AdaptiveFuzzy<3>,
@@ -58,15 +55,18 @@ fn fuzzy_input(
 }
 
 impl HierarchicalRcm {
-    /// `ihrcc` when `compensated`, else `dcac`, on the controller's own `model` (its arm
-    /// frames named, see [`ArmFrames::of`]).
-    pub fn new(model: Model<7>, gains: HierarchicalGains, compensated: bool) -> Result<Self, trocar_model::ModelError> {
+    /// `ihrcc` when `compensated`, else `dcac`, for the controller's own `model` (its arm
+    /// frames named, see [`ArmFrames::of`](super::arm::ArmFrames::of); the caller's
+    /// [`ArmModel`](super::arm::ArmModel) computes the [`ArmState`] it steps on).
+    pub fn new(
+        model: &Model<7>,
+        gains: HierarchicalGains,
+        compensated: bool,
+    ) -> Result<Self, trocar_model::ModelError> {
+        model.arm_frames()?;
         Ok(Self {
             compensated,
             gains,
-            frames: ArmFrames::of(&model)?,
-            model,
-            data: Data::new(),
             rcm_error_rate: Differentiator::new(50.0),
             fuzzy_tip: AdaptiveFuzzy::default(),
             fuzzy_rcm: AdaptiveFuzzy::default(),
@@ -91,11 +91,10 @@ impl Controller for HierarchicalRcm {
         self.swivel_force = Vector3::zeros();
     }
 
-    fn step(&mut self, state: &RobotState, inputs: &ControlInputs) -> Joints {
+    fn step(&mut self, state: &RobotState, arm: &ArmState, inputs: &ControlInputs) -> Joints {
         let g = self.gains;
-        let (q, qd, dt) = (&state.q, &state.qd, inputs.dt);
-        let (_, m_inv) = mass_and_inverse(&self.model, &mut self.data, q);
-        let arm = ArmState::compute(&self.model, &mut self.data, &self.frames, q, qd);
+        let (qd, dt) = (&state.qd, inputs.dt);
+        let m_inv = arm.mass_inverse;
         let jt = arm.j_tip_position();
         let (x, xd) = (arm.tip, arm.tip_velocity());
         let (x_des, xd_des) = (inputs.tip_desired, inputs.tip_desired_velocity);
@@ -147,7 +146,7 @@ impl Controller for HierarchicalRcm {
         tau_t
             + tau_n
             + tau_swivel
-            + coriolis_feedforward(g.coriolis_compensation, &self.model, &mut self.data, q, qd)
+            + coriolis_feedforward(g.coriolis_compensation, arm)
             + null_space_damping(&n_tw, &g.null_damping, qd)
     }
 }

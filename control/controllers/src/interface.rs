@@ -11,8 +11,8 @@
 //! finite-difference velocity, the noisy joint-torque sensor, the KRC's external-torque estimate)
 //! and the task inputs ([`ControlInputs`]); never the plant's true state.
 
+use crate::arm::ArmState;
 use nalgebra::{SVector, Vector3};
-use trocar_model::{Data, Model};
 
 /// Joint-space vector of the 7-DoF arm.
 pub type Joints = SVector<f64, 7>;
@@ -117,8 +117,10 @@ pub trait Controller {
     /// Forget all internal (adaptive, filter) state; called before a run.
     fn reset(&mut self);
     /// One control cycle: the torque `τ_cmd` (Nm) to send as `addJntTrq`; the KRC adds its own
-    /// ĝ(q) on top (see the module docs).
-    fn step(&mut self, state: &RobotState, inputs: &ControlInputs) -> Joints;
+    /// ĝ(q) on top (see the module docs). `arm` is this cycle's kinematics and dynamics of
+    /// `state` on the controller's own model ([`ArmModel::compute`](crate::arm::ArmModel::compute)),
+    /// computed once by the caller and shared with the supervisor.
+    fn step(&mut self, state: &RobotState, arm: &ArmState, inputs: &ControlInputs) -> Joints;
 }
 
 /// The simulator's and the safe stop's joint hold: hold the initial joint
@@ -138,8 +140,6 @@ pub struct JointPdGravity {
     /// Configured reference (`None`: the first measured configuration).
     reference: Option<Joints>,
     hold: Option<Joints>,
-    model: Model<7>,
-    data: Data<7>,
 }
 
 impl JointPdGravity {
@@ -150,16 +150,14 @@ impl JointPdGravity {
     /// Default K_d (Nm·s/rad) to go with [`JointPdGravity::DEFAULT_KP`] (Nm/rad).
     pub const DEFAULT_KD: [f64; 7] = [20.0, 20.0, 6.0, 6.0, 0.8, 0.3, 0.06];
 
-    /// `model` is the controller's own model (used only when `add_gravity`).
-    pub fn new(model: Model<7>, kp: Joints, kd: Joints, add_gravity: bool) -> Self {
+    /// The hold with gains (K_p, K_d); `add_gravity` adds the [`ArmState`]'s ĝ(q).
+    pub fn new(kp: Joints, kd: Joints, add_gravity: bool) -> Self {
         Self {
             kp,
             kd,
             add_gravity,
             reference: None,
             hold: None,
-            model,
-            data: Data::new(),
         }
     }
 
@@ -180,11 +178,11 @@ impl Controller for JointPdGravity {
         self.hold = self.reference;
     }
 
-    fn step(&mut self, state: &RobotState, _inputs: &ControlInputs) -> Joints {
+    fn step(&mut self, state: &RobotState, arm: &ArmState, _inputs: &ControlInputs) -> Joints {
         let q_ref = *self.hold.get_or_insert(state.q);
         let mut tau = self.kp.component_mul(&(q_ref - state.q)) - self.kd.component_mul(&state.qd);
         if self.add_gravity {
-            tau += self.model.gravity_torque(&mut self.data, &state.q);
+            tau += arm.gravity;
         }
         tau
     }

@@ -114,10 +114,10 @@ impl ControllerName {
             Self::NeuralAdmittance => {
                 Box::new(DecoupledAdmittance::new(model, parse_gains(gains)?, true).map_err(model_error)?)
             }
-            Self::Dcac => Box::new(HierarchicalRcm::new(model, parse_gains(gains)?, false).map_err(model_error)?),
-            Self::Ihrcc => Box::new(HierarchicalRcm::new(model, parse_gains(gains)?, true).map_err(model_error)?),
-            Self::Ccc => Box::new(PoseCompliance::new(model, parse_gains(gains)?, false).map_err(model_error)?),
-            Self::Secs => Box::new(PoseCompliance::new(model, parse_gains(gains)?, true).map_err(model_error)?),
+            Self::Dcac => Box::new(HierarchicalRcm::new(&model, parse_gains(gains)?, false).map_err(model_error)?),
+            Self::Ihrcc => Box::new(HierarchicalRcm::new(&model, parse_gains(gains)?, true).map_err(model_error)?),
+            Self::Ccc => Box::new(PoseCompliance::new(&model, parse_gains(gains)?, false).map_err(model_error)?),
+            Self::Secs => Box::new(PoseCompliance::new(&model, parse_gains(gains)?, true).map_err(model_error)?),
         })
     }
 }

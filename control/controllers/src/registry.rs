@@ -1,7 +1,7 @@
 //! Controllers by name (a string from a scenario), with gains from its `[controller.gains]`
 //! table; the names themselves are [`ControllerName`].
 
-use super::arm::Joints;
+use super::arm::{ArmState, Joints};
 use super::gains::GainsError;
 use crate::interface::{ControlInputs, Controller, RobotState};
 use crate::ControllerName;
@@ -16,7 +16,7 @@ impl Controller for GravityComp {
         "gravity-comp"
     }
     fn reset(&mut self) {}
-    fn step(&mut self, _state: &RobotState, _inputs: &ControlInputs) -> Joints {
+    fn step(&mut self, _state: &RobotState, _arm: &ArmState, _inputs: &ControlInputs) -> Joints {
         Joints::zeros()
     }
 }

@@ -5,25 +5,12 @@
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use trocar_controllers::ControllerName;
+use trocar_shared::field_error::fail;
+use trocar_shared::FieldError;
 
 pub use super::trocar::TrocarGateConfig;
 
-/// A config that failed to load: the dotted field and the rule.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{field}: {rule}")]
-pub struct ConfigError {
-    pub field: String,
-    pub rule: String,
-}
-
-fn fail<T>(field: &str, rule: impl Into<String>) -> Result<T, ConfigError> {
-    Err(ConfigError {
-        field: field.into(),
-        rule: rule.into(),
-    })
-}
-
-fn positive(field: &str, x: f64) -> Result<(), ConfigError> {
+fn positive(field: &str, x: f64) -> Result<(), FieldError> {
     if x.is_finite() && x > 0.0 {
         Ok(())
     } else {
@@ -356,7 +343,7 @@ impl DaemonConfig {
     }
 
     /// Parse and validate; relative paths are resolved against `base_dir`.
-    pub fn from_toml_str(text: &str, base_dir: &Path) -> Result<Self, ConfigError> {
+    pub fn from_toml_str(text: &str, base_dir: &Path) -> Result<Self, FieldError> {
         let mut config: DaemonConfig = toml::from_str(text).map_err(|e| {
             // toml names the key ("unknown field `blend`") or the value's line; the table and the
             // key come from the span: a bad value names `table.key`, an unknown key its table.
@@ -376,10 +363,7 @@ impl DaemonConfig {
                 Some(key) if !e.message().starts_with("unknown field") => format!("{table}.{key}"),
                 _ => table.to_string(),
             };
-            ConfigError {
-                field,
-                rule: format!("{} (line {line})", e.message().trim()),
-            }
+            FieldError::new(field, format!("{} (line {line})", e.message().trim()))
         })?;
         if config.robot.scenario.is_relative() {
             config.robot.scenario = base_dir.join(&config.robot.scenario);
@@ -388,16 +372,15 @@ impl DaemonConfig {
         Ok(config)
     }
 
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-            field: path.display().to_string(),
-            rule: format!("cannot read: {e}"),
-        })?;
-        Self::from_toml_str(&text, path.parent().unwrap_or(Path::new(".")))
+    /// Read, parse and validate a file; relative paths are resolved against its folder. Every
+    /// error names `path`.
+    pub fn load(path: &Path) -> Result<Self, FieldError> {
+        let text = std::fs::read_to_string(path).map_err(|e| FieldError::read(path, &e))?;
+        Self::from_toml_str(&text, path.parent().unwrap_or(Path::new("."))).map_err(|e| e.in_file(path))
     }
 
     /// Every rule, each naming its field.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), FieldError> {
         let r = &self.robot;
         if r.backend == Backend::Fri && r.fri_bind.parse::<std::net::SocketAddr>().is_err() {
             return fail("robot.fri_bind", format!("'{}' is not ip:port", r.fri_bind));
@@ -510,10 +493,7 @@ impl DaemonConfig {
         if !(64..=1 << 22).contains(&u.log_ring_capacity) {
             return fail("run.log_ring_capacity", "must be in 64..=4194304");
         }
-        self.transport.validate().map_err(|e| ConfigError {
-            field: format!("transport.{}", e.field),
-            rule: e.rule,
-        })
+        self.transport.validate().map_err(|e| e.under("transport"))
     }
 
     /// The config as TOML (the run folder's snapshot).

@@ -31,9 +31,7 @@ pub struct CtlArgs {
 
 pub fn run(args: CtlArgs) -> Result<()> {
     let config = match &args.transport {
-        Some(path) => {
-            trocar_shared::Config::load(path).map_err(|e| anyhow::anyhow!("--transport {}: {e}", path.display()))?
-        }
+        Some(path) => trocar_shared::Config::load(path).map_err(|e| anyhow::anyhow!("--transport {e}"))?,
         None => {
             let mut c = trocar_shared::Config::default();
             c.iceoryx2.service_prefix = args.iox_prefix.clone();

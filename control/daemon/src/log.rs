@@ -58,11 +58,11 @@ pub struct StatsRecord {
     pub recv_timeouts: u64,
     pub log_dropped: u64,
     // The KRC's own numbers, NaN if it sent NaN (JSON `null`).
-    #[serde(deserialize_with = "crate::metrics::nan_if_null")]
+    #[serde(deserialize_with = "trocar_shared::serde_nan::nan_if_null")]
     pub krc_latency_ms: f64,
-    #[serde(deserialize_with = "crate::metrics::nan_if_null")]
+    #[serde(deserialize_with = "trocar_shared::serde_nan::nan_if_null")]
     pub krc_jitter_ms: f64,
-    #[serde(deserialize_with = "crate::metrics::nan_if_null")]
+    #[serde(deserialize_with = "trocar_shared::serde_nan::nan_if_null")]
     pub krc_miss_rate: f64,
 }
 
@@ -74,10 +74,10 @@ pub struct RegistrationRecord {
     pub lines: usize,
     pub trocar_m: [f64; 3],
     /// NaN (JSON `null`) when too few lines were recorded to solve.
-    #[serde(deserialize_with = "crate::metrics::nan_if_null")]
+    #[serde(deserialize_with = "trocar_shared::serde_nan::nan_if_null")]
     pub residual_rms_mm: f64,
     pub inliers: usize,
-    #[serde(deserialize_with = "crate::metrics::nan_if_null")]
+    #[serde(deserialize_with = "trocar_shared::serde_nan::nan_if_null")]
     pub spread_deg: f64,
 }
 

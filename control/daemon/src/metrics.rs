@@ -8,7 +8,7 @@ use crate::config::Backend;
 use crate::log::{RegistrationRecord, StatsRecord};
 use crate::rt::RtReport;
 use crate::stats::HistogramSummary;
-use crate::supervisor::{Reaction, Reason, SafetyEvent};
+use crate::supervisor::SafetyEvent;
 use crate::tick::TickCounters;
 use crate::writer::WriteReport;
 use anyhow::{Context, Result};
@@ -61,12 +61,9 @@ pub struct TeleopMetrics {
     /// CLOCK_MONOTONIC of the first and the last teleop cycle (`None` without teleop): the
     /// window other processes' records are cut to.
     pub mono_ns: Option<[u64; 2]>,
-    #[serde(with = "StatsDef")]
     pub tip_error_m: Stats,
-    #[serde(with = "StatsDef")]
     pub rcm_error_m: Stats,
     /// `None` when no cycle followed a vision path.
-    #[serde(with = "option_stats")]
     pub path_deviation_m: Option<Stats>,
 }
 
@@ -102,7 +99,7 @@ pub struct TorqueMetrics {
 /// `first_events`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LoggedEvent {
-    #[serde(flatten, with = "SafetyEventDef")]
+    #[serde(flatten)]
     pub event: SafetyEvent,
     /// `writer::mode_name`.
     pub mode: String,
@@ -205,63 +202,10 @@ fn json_path_at(text: &str, at: usize) -> String {
     path
 }
 
-/// A float as serde_json writes it: NaN and ±∞ become `null`, read back as NaN (a reader
-/// must not refuse the record of a run that met a non-finite value).
-pub(crate) fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
-}
-
-/// The serde shape of [`Stats`] (only `Serialize` in `trocar-sim`), both directions; a NaN
-/// error (a non-finite cycle) is `null`. Building a `Stats` field by field makes the compiler
-/// check this list against it.
-#[derive(Serialize, Deserialize)]
-#[serde(remote = "Stats")]
-struct StatsDef {
-    #[serde(deserialize_with = "nan_if_null")]
-    rmse: f64,
-    #[serde(deserialize_with = "nan_if_null")]
-    max: f64,
-    #[serde(deserialize_with = "nan_if_null")]
-    p95: f64,
-    #[serde(deserialize_with = "nan_if_null")]
-    mean: f64,
-}
-
-/// [`SafetyEvent`]'s serde shape with its `value` and `limit` read by [`nan_if_null`]: the event
-/// of a non-finite state carries the NaN it saw (its own `Deserialize` refuses the `null`).
-#[derive(Serialize, Deserialize)]
-#[serde(remote = "SafetyEvent")]
-struct SafetyEventDef {
-    time_s: f64,
-    reason: Reason,
-    reaction: Reaction,
-    #[serde(deserialize_with = "nan_if_null")]
-    value: f64,
-    #[serde(deserialize_with = "nan_if_null")]
-    limit: f64,
-    joint: i32,
-}
-
-/// `Option<Stats>` through [`StatsDef`] (`null` for `None`).
-mod option_stats {
-    use super::{Stats, StatsDef};
-    use serde::{Deserialize, Deserializer, Serialize, Serializer};
-
-    #[derive(Serialize, Deserialize)]
-    struct Wrap(#[serde(with = "StatsDef")] Stats);
-
-    pub fn serialize<S: Serializer>(value: &Option<Stats>, s: S) -> Result<S::Ok, S::Error> {
-        value.clone().map(Wrap).serialize(s)
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Stats>, D::Error> {
-        Ok(Option::<Wrap>::deserialize(d)?.map(|w| w.0))
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::supervisor::{Reaction, Reason};
     use crate::DaemonConfig;
     use serde_json::Value;
 

@@ -273,8 +273,11 @@ pub struct SafetyEvent {
     pub time_s: f64,
     pub reason: Reason,
     pub reaction: Reaction,
-    /// The offending value and its limit (units of the check; 0 when not applicable).
+    /// The offending value and its limit (units of the check; 0 when not applicable). The event
+    /// of a non-finite state carries the NaN it saw: `null` in JSON, read back as NaN.
+    #[serde(deserialize_with = "trocar_shared::serde_nan::nan_if_null")]
     pub value: f64,
+    #[serde(deserialize_with = "trocar_shared::serde_nan::nan_if_null")]
     pub limit: f64,
     /// Joint index, or −1.
     pub joint: i32,

@@ -21,7 +21,7 @@ use super::config::{DaemonConfig, OperatorSource, StartMode, TrocarSource};
 use super::inputs::{Operator, ScriptedPath};
 use super::log::{LogProducer, LogRecord, RegistrationRecord, StatsRecord};
 use super::path_follower::PathFollower;
-use super::robot::{LinkStatus, Sample, Wait};
+use super::robot::{LinkQuality, LinkStatus, Sample, Wait};
 use super::slew::SlewLimiter;
 use super::state_machine::{decide, Recorder};
 use super::stats::LoopStats;
@@ -31,12 +31,12 @@ use super::torque::{TorqueLimits, TorqueShaper};
 use super::trocar::{Rejection, TrocarCandidate, TrocarStatus, TrocarTracker, TrocarUpdate, VisionQuality};
 use anyhow::{Context, Result};
 use nalgebra::Vector3;
+use trocar_controllers::arm::{ArmModel, ArmState};
 use trocar_controllers::interface::{
     ControlInputs, Controller, JointPdGravity, Joints, RobotState, SwivelBand, TrocarMotion,
 };
 use trocar_controllers::ControllerName;
 use trocar_model::registration::RegistrationConfig;
-use trocar_model::{Data, FrameId, Model, SwivelFrames};
 use trocar_shared::{
     staleness::Latest, Command, CommandKind, ControlTelemetry, ControllerKind, MasterState, MessageKind, Mode, Reply,
     ReplyResult, SafetyState,
@@ -151,10 +151,11 @@ impl Observation {
 
 pub struct Tick {
     dt: f64,
-    model: Model<7>,
-    data: Data<7>,
-    flange: FrameId,
-    swivel_frames: SwivelFrames,
+    /// The controllers' arm model (the daemon's own URDF model).
+    arm_model: ArmModel,
+    /// This tick's kinematics and dynamics (one pass in stage 1), shared by the supervisor,
+    /// the mode machine, the controller and the telemetry.
+    arm: ArmState,
     controller: Box<dyn Controller + Send>,
     controller_name: ControllerName,
     hold: JointPdGravity,
@@ -217,8 +218,8 @@ impl Tick {
             .build(config.controller.gains.as_ref(), model.clone())
             .with_context(|| format!("controller.{controller_name}"))?;
         // The robot as the scenario describes it (`[robot]` frame names, resolved in the model).
-        let arm = model.arm_frames().context("robot frames")?;
-        let (flange, swivel_frames) = (arm.flange, arm.swivel);
+        let mut arm_model = ArmModel::new(model.clone()).context("robot frames")?;
+        let arm = arm_model.compute(&Joints::zeros(), &Joints::zeros());
         let s = &config.safety;
         let effort = Joints::from_fn(|i, _| model.limits[i].effort * s.torque_fraction);
         let rf = &scenario.spec.reference;
@@ -281,15 +282,12 @@ impl Tick {
                 master_max_age_ns: (config.operator.master_max_age_ms * 1e6) as u64,
             },
             hold: JointPdGravity::new(
-                model.clone(),
                 Joints::from(JointPdGravity::DEFAULT_KP),
                 Joints::from(JointPdGravity::DEFAULT_KD),
                 false,
             ),
-            model,
-            data: Data::new(),
-            flange,
-            swivel_frames,
+            arm_model,
+            arm,
             controller,
             controller_name,
             shaper: TorqueShaper::new(TorqueLimits {
@@ -415,14 +413,14 @@ impl Tick {
         } else {
             Joints::from(self.last_record.q)
         };
-        self.model.forward_kinematics(&mut self.data, &q_fk);
-        let tip = self.model.frame_position(&self.data, self.model.tip_frame());
-        let flange = self.model.frame_position(&self.data, self.flange);
+        let qd_fk = if finite { state.qd } else { Joints::zeros() };
+        self.arm = self.arm_model.compute(&q_fk, &qd_fk);
+        let (tip, flange) = (self.arm.tip, self.arm.flange);
         let kin = Kinematics {
             tip,
             flange,
             axis: (tip - flange).normalize(),
-            swivel: self.model.swivel(&self.data, &self.swivel_frames).angle,
+            swivel: self.arm.swivel.angle,
         };
 
         // Trocar.
@@ -563,7 +561,7 @@ impl Tick {
         );
         let late_ms = obs.wakeup_late_ns as f64 * 1e-6;
         f.set_if(
-            late_ms > 0.5 * period_ns * 1e-6 && link.quality != trocar_fri::FriQuality::Perfect,
+            late_ms > 0.5 * period_ns * 1e-6 && link.quality != LinkQuality::Perfect,
             Reason::PacketLate,
             Finding::new(late_ms, 0.0, -1),
         );
@@ -577,13 +575,9 @@ impl Tick {
         }
         // Quality: also when it fell so far that the KRC took command mode away this cycle.
         f.set_if(
-            (link.commanding || self.commanding_prev) && link.quality < trocar_fri::FriQuality::Ok,
+            (link.commanding || self.commanding_prev) && link.quality < LinkQuality::Ok,
             Reason::FriQualityLow,
-            Finding::new(
-                f64::from(link.quality_wire),
-                f64::from(trocar_fri::FriQuality::Ok.to_wire()),
-                -1,
-            ),
+            Finding::new(f64::from(link.quality_code), f64::from(LinkQuality::Ok.level()), -1),
         );
         // Command authority: the KRC left command mode while the drives stay on (an operator
         // on the KRC, a KRL program, the KRC's own supervision). Latched: when command mode
@@ -848,9 +842,8 @@ impl Tick {
         match mode {
             Mode::Teleop => {
                 self.controller.reset();
-                let tip = self.model.frame_position(&self.data, self.model.tip_frame());
-                self.operator.start(&tip, self.time_s);
-                let psi = self.model.swivel(&self.data, &self.swivel_frames).angle;
+                self.operator.start(&self.arm.tip, self.time_s);
+                let psi = self.arm.swivel.angle;
                 self.swivel_band = Some(self.fixed_band.unwrap_or(SwivelBand::around(psi)));
             }
             Mode::SafeStop => self.hold.reset(),
@@ -874,9 +867,9 @@ impl Tick {
             dt: self.dt,
         };
         let tau_cmd = match self.mode {
-            Mode::Teleop if obs.finite => self.controller.step(&obs.state, &inputs),
+            Mode::Teleop if obs.finite => self.controller.step(&obs.state, &self.arm, &inputs),
             Mode::SafeStop if obs.finite && self.stop_style == StopStyle::HoldPose => {
-                self.hold.step(&obs.state, &inputs)
+                self.hold.step(&obs.state, &self.arm, &inputs)
             }
             _ => Joints::zeros(),
         };
@@ -961,7 +954,8 @@ impl Tick {
         if self.cycle % u64::from(self.log_every) == 0 {
             self.log.push(LogRecord::Cycle(record));
             if obs.finite {
-                let g = self.model.gravity_torque(&mut self.data, &state.q);
+                // ĝ(q) of this tick's pass (q is the measured one: `finite`).
+                let g = self.arm.gravity;
                 let mismatch = (g - state.gravity_krc).amax();
                 self.counters.gravity_mismatch_max_nm = self.counters.gravity_mismatch_max_nm.max(mismatch);
             }
@@ -1086,9 +1080,9 @@ impl Tick {
             datagrams_rejected: self.counters.datagrams_rejected,
             recv_timeouts: self.counters.silent_cycles,
             log_dropped: self.log.dropped,
-            krc_latency_ms: f64::from(link.krc_latency_s) * 1e3,
-            krc_jitter_ms: f64::from(link.krc_jitter_s) * 1e3,
-            krc_miss_rate: f64::from(link.krc_miss_rate),
+            krc_latency_ms: f64::from(link.robot_latency_s) * 1e3,
+            krc_jitter_ms: f64::from(link.robot_jitter_s) * 1e3,
+            krc_miss_rate: f64::from(link.robot_miss_rate),
         }
     }
 

@@ -455,9 +455,7 @@ fn the_writers_streamed_teleop_stats_equal_the_batch_stats_of_a_run() {
         ("tip_error_m", batch(|c| c.tip_error_m)),
         ("rcm_error_m", batch(|c| c.rcm_error_m)),
     ] {
-        let s: Stats = serde_json::from_value::<StatsJson>(streamed[name].clone())
-            .unwrap()
-            .into();
+        let s: Stats = serde_json::from_value(streamed[name].clone()).unwrap();
         assert_eq!((s.rmse, s.mean, s.max), (exact.rmse, exact.mean, exact.max), "{name}");
         assert!(
             (s.p95 - exact.p95).abs() <= exact.p95 / 256.0 + 1e-9,
@@ -476,26 +474,6 @@ fn the_writers_streamed_teleop_stats_equal_the_batch_stats_of_a_run() {
     assert_eq!(csv.lines().count(), cycles.len() + 1);
     assert!(csv.starts_with("time_s,mono_ns,mode,safety,"));
     std::fs::remove_dir_all(&dir).ok();
-}
-
-/// `Stats` as metrics.json has it.
-#[derive(serde::Deserialize)]
-struct StatsJson {
-    rmse: f64,
-    max: f64,
-    p95: f64,
-    mean: f64,
-}
-
-impl From<StatsJson> for Stats {
-    fn from(s: StatsJson) -> Self {
-        Stats {
-            rmse: s.rmse,
-            max: s.max,
-            p95: s.p95,
-            mean: s.mean,
-        }
-    }
 }
 
 #[test]

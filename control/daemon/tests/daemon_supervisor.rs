@@ -1,7 +1,7 @@
 //! The supervisor's in-process reactions, with the in-process simulator backend (the same
 //! `Tick` the daemon runs): NaN in the trocar estimate, a joint-limit approach, the start-up
 //! joint-limit check, a trocar registration through the state machine, and config errors that
-//! name their field.
+//! name their field (and, from a file, the file).
 
 use std::path::Path;
 use trocar_daemon::log::{log_ring, LogRecord};
@@ -369,4 +369,92 @@ fn config_errors_name_the_field() {
     let err = DaemonConfig::from_toml_str("[robot]\nkrc_addr = \"192.168.0.20\"\n", base).unwrap_err();
     assert_eq!(err.field, "robot.krc_addr");
     assert!(err.rule.contains("ip:port"), "{err}");
+}
+
+/// A daemon config file and a scenario file that break a rule: the error (one type,
+/// `trocar_shared::FieldError`) names the file, the dotted field and the rule, for a value that
+/// fails validation, for one that fails to parse, and for a file that cannot be read.
+#[test]
+fn config_and_scenario_files_name_the_file_field_and_rule() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("field-errors-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let write = |name: &str, text: &str| {
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    };
+    let check = |err: trocar_shared::FieldError, path: &Path, field: &str, rule: &str| {
+        assert_eq!(err.file.as_deref(), Some(path), "{err}");
+        assert_eq!(err.field, field, "{err}");
+        assert!(err.rule.starts_with(rule), "{err}");
+        let shown = err.to_string();
+        let want = format!(
+            "{}: {field}{}{rule}",
+            path.display(),
+            if field.is_empty() { "" } else { ": " }
+        );
+        assert!(shown.starts_with(&want), "got {shown:?}, want {want:?}…");
+    };
+
+    // Daemon config: a value out of range, a value of the wrong type, an unknown key, a rule of
+    // the nested transport config, a missing file.
+    let bad = write("blend.toml", "[safety]\nblend_s = 0.0\n");
+    check(
+        DaemonConfig::load(&bad).unwrap_err(),
+        &bad,
+        "safety.blend_s",
+        "must be a finite number > 0 (got 0)",
+    );
+    let bad = write("type.toml", "[run]\nlog_every = \"often\"\n");
+    check(
+        DaemonConfig::load(&bad).unwrap_err(),
+        &bad,
+        "run.log_every",
+        "invalid type",
+    );
+    let bad = write("unknown.toml", "[safety]\nblend = 1.0\n");
+    check(
+        DaemonConfig::load(&bad).unwrap_err(),
+        &bad,
+        "safety",
+        "unknown field `blend`",
+    );
+    let bad = write("transport.toml", "[transport.udp.ports]\ntask_path = 0\n");
+    check(
+        DaemonConfig::load(&bad).unwrap_err(),
+        &bad,
+        "transport.udp.ports.task_path",
+        "must be 1..=65535",
+    );
+    let missing = dir.join("missing.toml");
+    let err = DaemonConfig::load(&missing).unwrap_err();
+    let os = std::fs::read_to_string(&missing).unwrap_err().to_string();
+    check(err.clone(), &missing, "", &os);
+    assert_eq!(err.rule, os, "the OS error once, nothing added");
+
+    // Scenario: a value out of range and a value of the wrong type.
+    let teleop =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/001_teleop.toml")).unwrap();
+    assert!(teleop.contains("trocar_mass_kg = 0.2") && teleop.contains("insertion_depth_m = 0.10"));
+    let bad = write(
+        "massless.toml",
+        &teleop.replace("trocar_mass_kg = 0.2", "trocar_mass_kg = 0.0"),
+    );
+    check(
+        Scenario::from_file(&bad).unwrap_err(),
+        &bad,
+        "wall.trocar_mass_kg",
+        "must be > 0 (got 0)",
+    );
+    let bad = write(
+        "deep.toml",
+        &teleop.replace("insertion_depth_m = 0.10", "insertion_depth_m = \"deep\""),
+    );
+    check(
+        Scenario::from_file(&bad).unwrap_err(),
+        &bad,
+        "trocar.insertion_depth_m",
+        "invalid type",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

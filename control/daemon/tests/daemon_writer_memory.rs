@@ -5,6 +5,7 @@
 //! counts the live bytes of the whole process.
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 use trocar_daemon::blackbox::CycleRecord;
@@ -17,12 +18,20 @@ struct Tracking;
 
 static LIVE: AtomicUsize = AtomicUsize::new(0);
 static PEAK: AtomicUsize = AtomicUsize::new(0);
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    /// Allocations made by this thread: the test harness's own threads (its progress timer on
+    /// a loaded machine) must not count against the accumulator.
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
 
 fn grew(bytes: usize) {
     let live = LIVE.fetch_add(bytes, Ordering::Relaxed) + bytes;
     PEAK.fetch_max(live, Ordering::Relaxed);
-    ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+}
+
+fn allocations_of_this_thread() -> usize {
+    ALLOCATIONS.with(Cell::get)
 }
 
 unsafe impl GlobalAlloc for Tracking {
@@ -63,11 +72,15 @@ fn cycle(k: u64) -> CycleRecord {
 fn the_writers_memory_does_not_grow_with_the_number_of_cycles() {
     // The accumulator: 10^6 cycles, no allocation at all after construction.
     let mut stats = TeleopStats::default();
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = allocations_of_this_thread();
+    // The counter sees this thread's allocations (else the assert below proves nothing).
+    drop(std::hint::black_box(vec![0u8; 16]));
+    assert_eq!(allocations_of_this_thread(), before + 1);
+    let before = allocations_of_this_thread();
     for k in 0..1_000_000 {
         stats.push(&cycle(k));
     }
-    assert_eq!(ALLOCATIONS.load(Ordering::Relaxed), before, "the accumulator allocated");
+    assert_eq!(allocations_of_this_thread(), before, "the accumulator allocated");
     assert_eq!(stats.tip_error_m.count(), 1_000_000);
     drop(stats);
 

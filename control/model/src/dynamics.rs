@@ -38,6 +38,17 @@ impl ExternalWrench {
     }
 }
 
+/// M(q), C(q, q̇) q̇ and g(q) from one kinematics pass ([`Model::all_terms`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AllTerms<const N: usize> {
+    /// Joint-space mass matrix M(q).
+    pub mass: SMatrix<f64, N, N>,
+    /// Coriolis and centrifugal torques C(q, q̇) q̇.
+    pub coriolis: SVector<f64, N>,
+    /// Gravity torques g(q).
+    pub gravity: SVector<f64, N>,
+}
+
 impl<const N: usize> Model<N> {
     /// Recursive Newton–Euler inverse dynamics on a valid kinematics pass (placements,
     /// subspaces, inertias): τ = M q̈ + C q̇ + g − Σ Jᵀw. `with_gravity = false` drops g.
@@ -108,6 +119,11 @@ impl<const N: usize> Model<N> {
     /// Gravity torques g(q) (= RNEA with q̇ = q̈ = 0).
     pub fn gravity_torque(&self, data: &mut Data<N>, q: &SVector<f64, N>) -> SVector<f64, N> {
         self.kinematics_and_inertias(data, q);
+        self.gravity_pass(data)
+    }
+
+    /// g(q) on a valid kinematics pass.
+    fn gravity_pass(&self, data: &Data<N>) -> SVector<f64, N> {
         // Every body has the same spatial acceleration −g, so τ_i = S_i · Σ_{k≥i} I_k (−g).
         let a = Motion::new(Vector3::zeros(), -self.gravity);
         let mut tau = SVector::<f64, N>::zeros();
@@ -166,6 +182,22 @@ impl<const N: usize> Model<N> {
         let m = self.crba_pass(data);
         let h = self.rnea_pass(data, qd, None, true, &[]);
         (m, h)
+    }
+
+    /// Everything a controller needs from one kinematics pass (Pinocchio's `computeAllTerms`):
+    /// placements and subspaces in `data` (frame placements and Jacobians can be read after it),
+    /// and M(q), C(q, q̇) q̇ and g(q). Each equals what [`Model::crba`],
+    /// [`Model::coriolis_torque`] and [`Model::gravity_torque`] return, bit for bit.
+    pub fn all_terms(&self, data: &mut Data<N>, q: &SVector<f64, N>, qd: &SVector<f64, N>) -> AllTerms<N> {
+        self.kinematics_and_inertias(data, q);
+        let mass = self.crba_pass(data);
+        let coriolis = self.rnea_pass(data, qd, None, false, &[]);
+        let gravity = self.gravity_pass(data);
+        AllTerms {
+            mass,
+            coriolis,
+            gravity,
+        }
     }
 
     /// Forward dynamics q̈ = M⁻¹ (τ + Σ Jₖᵀ wₖ − C q̇ − g), by CRBA + RNEA + Cholesky.

@@ -41,7 +41,7 @@ mod urdf;
 
 pub use arm_frames::{ArmFrameIds, ArmFrameNames};
 pub use chain::{Chain, ChainFrame, ChainJoint, JointKind, JointLimits};
-pub use dynamics::ExternalWrench;
+pub use dynamics::{AllTerms, ExternalWrench};
 pub use error::ModelError;
 pub use multibody::{Data, FrameId, Model, STANDARD_GRAVITY};
 pub use swivel::{Swivel, SwivelFrames};

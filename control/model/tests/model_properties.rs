@@ -231,3 +231,27 @@ fn inertial_error_scales_masses_and_adds_payload() {
     let q = V7::from_row_slice(&[0.2, 0.7, 0.0, -1.0, 0.3, 0.5, 0.0]);
     assert!(scaled.gravity_torque(&mut d, &q).norm() > model.gravity_torque(&mut d, &q).norm());
 }
+
+/// `all_terms` is the one kinematics pass the controllers share: it must give exactly what the
+/// separate calls give (the simulator's published results are byte-identical across the change),
+/// and leave `data` valid for frame placements and Jacobians.
+#[test]
+fn all_terms_equal_the_separate_calls_bit_for_bit() {
+    let model = lwr4plus();
+    let (mut shared, mut separate) = (Data::new(), Data::new());
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    for _ in 0..50 {
+        let (q, qd) = random_state(&mut rng, &model);
+        let all = model.all_terms(&mut shared, &q, &qd);
+        assert_eq!(all.mass, model.crba(&mut separate, &q));
+        assert_eq!(all.coriolis, model.coriolis_torque(&mut separate, &q, &qd));
+        assert_eq!(all.gravity, model.gravity_torque(&mut separate, &q));
+        model.forward_kinematics(&mut separate, &q);
+        let tip = model.tip_frame();
+        assert_eq!(
+            model.frame_placement(&shared, tip).trans,
+            model.frame_placement(&separate, tip).trans
+        );
+        assert_eq!(model.frame_jacobian(&shared, tip), model.frame_jacobian(&separate, tip));
+    }
+}

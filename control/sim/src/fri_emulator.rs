@@ -22,6 +22,7 @@ use rand_chacha::ChaCha8Rng;
 use std::io::{self, ErrorKind};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
+use trocar_controllers::arm::ArmModel;
 use trocar_controllers::interface::{ControlInputs, Controller, JointPdGravity, Joints, SwivelBand, TrocarMotion};
 use trocar_fri::codec::{
     control_mode, flags, CmdPacket, FriQuality, FriState, Header, MsrPacket, CMD_SIZE, MSR_ID, MSR_SIZE,
@@ -138,8 +139,10 @@ pub fn run_emulator(
     let model = world.krc.model.clone();
     let mut data = Data::<7>::new();
     let effort = Joints::from_fn(|i, _| model.limits[i].effort);
+    // The hold steps on the controllers' arm model, as the simulator's runner does.
+    let mut hold_arm = ArmModel::new(scenario.nominal.clone())
+        .map_err(|e| io::Error::new(ErrorKind::InvalidInput, format!("the hold's model: {e}")))?;
     let mut hold = JointPdGravity::new(
-        model.clone(),
         Joints::from(JointPdGravity::DEFAULT_KP),
         Joints::from(JointPdGravity::DEFAULT_KD),
         false,
@@ -396,7 +399,7 @@ pub fn run_emulator(
                 report.rcm_error_max_m = report.rcm_error_max_m.max(truth.rcm_error);
                 tau
             }
-            _ => hold.step(&robot, &inputs),
+            _ => hold.step(&robot, &hold_arm.compute(&robot.q, &robot.qd), &inputs),
         };
         world.advance(&tau);
         on_cycle(&CycleTruth {

@@ -34,7 +34,7 @@ pub mod world;
 
 pub use metrics::Metrics;
 pub use runner::{build_controller, run_scenario, run_with_controller, write_run, RunOptions, RunOutput, SimError};
-pub use scenario::{Scenario, ScenarioError};
+pub use scenario::Scenario;
 pub use trocar_controllers::interface::{
     ControlInputs, Controller, JointPdGravity, Joints, RobotState, SwivelBand, TrocarMotion,
 };

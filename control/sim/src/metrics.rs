@@ -7,9 +7,10 @@
 //! so the same scenario and seed give the same bytes.
 
 use super::world::Truth;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use trocar_controllers::interface::{Joints, SwivelBand};
+use trocar_shared::serde_nan::nan_if_null;
 
 /// Round to 9 significant digits (stable text across platforms); non-finite → NaN (JSON null).
 pub fn round9(x: f64) -> f64 {
@@ -19,11 +20,17 @@ pub fn round9(x: f64) -> f64 {
     format!("{x:.8e}").parse().unwrap_or(f64::NAN)
 }
 
-#[derive(Clone, Debug, Serialize, PartialEq)]
+/// RMSE, max, 95th percentile and mean of a magnitude over a run. In JSON a non-finite value
+/// (a run that met a NaN) is `null` and reads back as NaN.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Stats {
+    #[serde(deserialize_with = "nan_if_null")]
     pub rmse: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub max: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub p95: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub mean: f64,
 }
 

@@ -223,14 +223,10 @@ pub struct Plant {
 }
 
 impl Plant {
-    /// `flange` names the frame where the straight tool shaft starts (`lwr_flange`).
-    pub fn new(
-        model: Model<7>,
-        flange: &str,
-        config: PlantConfig,
-        q0: Joints,
-    ) -> Result<Self, trocar_model::ModelError> {
-        let flange = model.frame_id(flange)?;
+    /// The straight tool shaft starts at the model's flange (its arm frames,
+    /// [`Model::with_arm_frames`]: the scenario's `[robot] flange`); `UnknownFrame` without them.
+    pub fn new(model: Model<7>, config: PlantConfig, q0: Joints) -> Result<Self, trocar_model::ModelError> {
+        let flange = model.arm_frames()?.flange;
         let tip = model.tip_frame();
         let tool_body = model.frame_body(tip).unwrap_or(6);
         let s = config.friction_scale;

@@ -10,12 +10,14 @@
 //! ```
 
 use super::metrics::{timeseries_csv, CycleFlags, EventLimits, Metrics, Recorder, Row};
-use super::scenario::{Scenario, ScenarioError};
+use super::scenario::Scenario;
 use super::world::World;
 use nalgebra::SVector;
 use std::path::Path;
 use std::time::Instant;
+use trocar_controllers::arm::ArmModel;
 use trocar_controllers::interface::{Controller, JointPdGravity, Joints, SwivelBand};
+use trocar_shared::FieldError;
 
 /// Told how far a run has come (every 1000 cycles). The simulator draws nothing itself: the
 /// lab's CLI shows a progress bar through this, the daemon never links one.
@@ -69,20 +71,17 @@ impl RunOutput {
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
     #[error("{0}")]
-    Scenario(#[from] ScenarioError),
+    Scenario(#[from] FieldError),
     #[error("cannot write {path}: {source}")]
     Io { path: String, source: std::io::Error },
 }
 
-fn gains_vector(scenario: &Scenario, key: &str, default: [f64; 7]) -> Result<Joints, ScenarioError> {
+fn gains_vector(scenario: &Scenario, key: &str, default: [f64; 7]) -> Result<Joints, FieldError> {
     let field = format!("controller.gains.{key}");
     let Some(value) = scenario.spec.controller.gains.get(key) else {
         return Ok(SVector::from(default));
     };
-    let bad = || ScenarioError {
-        field: field.clone(),
-        message: "must be an array of 7 non-negative numbers".into(),
-    };
+    let bad = || FieldError::new(field.clone(), "must be an array of 7 non-negative numbers");
     let array = value.as_array().ok_or_else(bad)?;
     if array.len() != 7 {
         return Err(bad());
@@ -105,58 +104,48 @@ fn gains_vector(scenario: &Scenario, key: &str, default: [f64; 7]) -> Result<Joi
 /// `add_gravity`: bool) is built here; every other name is handed to
 /// `trocar_controllers::registry::build` with the `[controller.gains]` table. Any other
 /// [`Controller`] plugs in through [`run_with_controller`] without touching the simulator.
-pub fn build_controller(scenario: &Scenario) -> Result<Box<dyn Controller>, ScenarioError> {
+pub fn build_controller(scenario: &Scenario) -> Result<Box<dyn Controller>, FieldError> {
     let spec = &scenario.spec.controller;
     match spec.name.as_str() {
         "joint-pd-gravity" => {
             for key in spec.gains.keys() {
                 if !["kp", "kd", "add_gravity"].contains(&key.as_str()) {
-                    return Err(ScenarioError {
-                        field: format!("controller.gains.{key}"),
-                        message: "unknown gain for joint-pd-gravity (kp, kd, add_gravity)".into(),
-                    });
+                    return Err(FieldError::new(
+                        format!("controller.gains.{key}"),
+                        "unknown gain for joint-pd-gravity (kp, kd, add_gravity)",
+                    ));
                 }
             }
             let kp = gains_vector(scenario, "kp", JointPdGravity::DEFAULT_KP)?;
             let kd = gains_vector(scenario, "kd", JointPdGravity::DEFAULT_KD)?;
             let add_gravity = match spec.gains.get("add_gravity") {
                 None => false,
-                Some(v) => v.as_bool().ok_or_else(|| ScenarioError {
-                    field: "controller.gains.add_gravity".into(),
-                    message: "must be true or false".into(),
-                })?,
+                Some(v) => v
+                    .as_bool()
+                    .ok_or_else(|| FieldError::new("controller.gains.add_gravity", "must be true or false"))?,
             };
             if add_gravity && scenario.spec.krc.gravity {
-                return Err(ScenarioError {
-                    field: "controller.gains.add_gravity".into(),
-                    message: "the KRC already adds gravity (krc.gravity = true): gravity would be compensated twice"
-                        .into(),
-                });
+                return Err(FieldError::new(
+                    "controller.gains.add_gravity",
+                    "the KRC already adds gravity (krc.gravity = true): gravity would be compensated twice",
+                ));
             }
             check_joint_damping(scenario, &kd)?;
-            Ok(Box::new(JointPdGravity::new(
-                scenario.nominal.clone(),
-                kp,
-                kd,
-                add_gravity,
-            )))
+            Ok(Box::new(JointPdGravity::new(kp, kd, add_gravity)))
         }
         // Every other name goes to the controller layer's registry (`trocar_controllers`).
         other => {
             let gains = (!spec.gains.is_empty()).then_some(&spec.gains);
             trocar_controllers::registry::build(other, gains, scenario.nominal.clone())
                 .map(|c| -> Box<dyn Controller> { c })
-                .map_err(|e| ScenarioError {
-                    field: format!("controller.{}", e.field()),
-                    message: e.rule(),
-                })
+                .map_err(|e| FieldError::new(e.field(), e.rule()).under("controller"))
         }
     }
 }
 
 /// A joint damping applied by zero-order hold at the control rate is stable only while
 /// `k_d (M⁻¹)_ii T_c < 2`; refuse gains beyond half of that at q0.
-fn check_joint_damping(scenario: &Scenario, kd: &Joints) -> Result<(), ScenarioError> {
+fn check_joint_damping(scenario: &Scenario, kd: &Joints) -> Result<(), FieldError> {
     let mut data = trocar_model::Data::<7>::new();
     let q0 = SVector::<f64, 7>::from(scenario.spec.robot.q0);
     let m = scenario.plant_model.crba(&mut data, &q0)
@@ -166,20 +155,17 @@ fn check_joint_damping(scenario: &Scenario, kd: &Joints) -> Result<(), ScenarioE
     for i in 0..7 {
         let x = kd[i] * m_inv[(i, i)] * dt;
         if x > 1.0 {
-            return Err(ScenarioError {
-                field: format!("controller.gains.kd[{i}]"),
-                message: format!(
+            return Err(FieldError::new(format!("controller.gains.kd[{i}]"), format!(
                     "{} N·m·s/rad is unstable at {} Hz for this joint's inertia (k_d·(M⁻¹)_ii·T_c = {x:.2}, must be ≤ 1)",
                     kd[i], scenario.spec.rates.control_hz
-                ),
-            });
+                )));
         }
     }
     Ok(())
 }
 
 /// Run the scenario with the controller it names.
-pub fn run_scenario(scenario: &Scenario, options: &RunOptions) -> Result<RunOutput, ScenarioError> {
+pub fn run_scenario(scenario: &Scenario, options: &RunOptions) -> Result<RunOutput, FieldError> {
     let mut controller = build_controller(scenario)?;
     run_with_controller(scenario, controller.as_mut(), options)
 }
@@ -189,7 +175,7 @@ pub fn run_with_controller(
     scenario: &Scenario,
     controller: &mut dyn Controller,
     options: &RunOptions,
-) -> Result<RunOutput, ScenarioError> {
+) -> Result<RunOutput, FieldError> {
     let mut scenario_seeded;
     let scenario = match options.seed {
         Some(seed) => {
@@ -202,12 +188,13 @@ pub fn run_with_controller(
     let spec = &scenario.spec;
     let duration = options.duration_s.unwrap_or(spec.duration_s);
     if !(duration.is_finite() && duration > 0.0) {
-        return Err(ScenarioError {
-            field: "duration_s".into(),
-            message: format!("must be > 0 (got {duration})"),
-        });
+        return Err(FieldError::new("duration_s", format!("must be > 0 (got {duration})")));
     }
     let mut world = World::new(scenario)?;
+    // The controller's own model of the arm (the scenario's nominal model, which may differ
+    // from the plant's): one kinematics and dynamics pass per cycle, shared with the controller.
+    let mut arm_model = ArmModel::new(scenario.nominal.clone())
+        .map_err(|e| FieldError::new("robot", format!("the controller's model: {e}")))?;
     let cycles = (duration * spec.rates.control_hz).round() as u64;
     let log_every = u64::from(scenario.log_every);
     let limits = EventLimits {
@@ -232,7 +219,8 @@ pub fn run_with_controller(
     let mut done = 0u64;
     for k in 0..cycles {
         let (state, inputs) = world.observe();
-        let tau_cmd = controller.step(&state, &inputs);
+        let arm = arm_model.compute(&state.q, &state.qd);
+        let tau_cmd = controller.step(&state, &arm, &inputs);
         world.advance(&tau_cmd);
         let truth = world.truth;
         let tau_motor = world.tau_motor();

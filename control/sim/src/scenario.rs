@@ -2,7 +2,8 @@
 //! disturbances (nurse), reference (teleoperator), controller and gains, rates, duration, seed.
 //!
 //! Loading parses with unknown fields refused, then validates every field; each error names the
-//! field and the rule (`breathing.amplitude_m: must be ≥ 0`). The schema, with defaults, is in
+//! field and the rule as a [`FieldError`] (`breathing.amplitude_m: must be ≥ 0`; from a file, the
+//! file too). The schema, with defaults, is in
 //! docs/simulator.md §Scenario files; `scenarios/*.toml` are examples.
 
 use super::breathing::{Breathing, BreathingProfile, MAX_HARMONICS};
@@ -17,71 +18,47 @@ use trocar_model::{
     lwr4plus, ArmFrameNames, Chain, Data, LoadOptions, Model, LWR4PLUS_BASE, LWR4PLUS_ELBOW, LWR4PLUS_FLANGE,
     LWR4PLUS_SHOULDER, LWR4PLUS_TIP, LWR4PLUS_WRIST,
 };
+use trocar_shared::field_error::fail;
+use trocar_shared::FieldError;
 
-/// A validation error: the dotted field path and the rule it breaks.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct ScenarioError {
-    pub field: String,
-    pub message: String,
-}
-
-impl std::fmt::Display for ScenarioError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        if self.field.is_empty() {
-            write!(f, "{}", self.message)
-        } else {
-            write!(f, "{}: {}", self.field, self.message)
-        }
-    }
-}
-
-impl std::error::Error for ScenarioError {}
-
-fn err<T>(field: impl Into<String>, message: impl Into<String>) -> Result<T, ScenarioError> {
-    Err(ScenarioError {
-        field: field.into(),
-        message: message.into(),
-    })
-}
-
-fn finite(field: &str, x: f64) -> Result<(), ScenarioError> {
+fn finite(field: &str, x: f64) -> Result<(), FieldError> {
     if x.is_finite() {
         Ok(())
     } else {
-        err(field, "must be a finite number")
+        fail(field, "must be a finite number")
     }
 }
 
-fn non_negative(field: &str, x: f64) -> Result<(), ScenarioError> {
+fn non_negative(field: &str, x: f64) -> Result<(), FieldError> {
     finite(field, x)?;
     if x >= 0.0 {
         Ok(())
     } else {
-        err(field, format!("must be ≥ 0 (got {x})"))
+        fail(field, format!("must be ≥ 0 (got {x})"))
     }
 }
 
-fn positive(field: &str, x: f64) -> Result<(), ScenarioError> {
+fn positive(field: &str, x: f64) -> Result<(), FieldError> {
     finite(field, x)?;
     if x > 0.0 {
         Ok(())
     } else {
-        err(field, format!("must be > 0 (got {x})"))
+        fail(field, format!("must be > 0 (got {x})"))
     }
 }
 
-fn finite_all(field: &str, xs: &[f64]) -> Result<(), ScenarioError> {
+fn finite_all(field: &str, xs: &[f64]) -> Result<(), FieldError> {
     for (i, x) in xs.iter().enumerate() {
         finite(&format!("{field}[{i}]"), *x)?;
     }
     Ok(())
 }
 
-fn unit_vector(field: &str, v: [f64; 3]) -> Result<Vector3<f64>, ScenarioError> {
+fn unit_vector(field: &str, v: [f64; 3]) -> Result<Vector3<f64>, FieldError> {
     finite_all(field, &v)?;
     let v = Vector3::from(v);
     if v.norm() < 1e-9 {
-        return err(field, "must be a non-zero vector");
+        return fail(field, "must be a non-zero vector");
     }
     Ok(v.normalize())
 }
@@ -538,27 +515,21 @@ impl Scenario {
         self.nominal.frame_position(&data, self.nominal.tip_frame())
     }
 
-    pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
-            field: String::new(),
-            message: format!("cannot read scenario {}: {e}", path.display()),
-        })?;
+    pub fn from_file(path: &Path) -> Result<Self, FieldError> {
+        let text = std::fs::read_to_string(path).map_err(|e| FieldError::read(path, &e))?;
         let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-        Self::from_toml_str(&text, &dir)
+        Self::from_toml_str(&text, &dir).map_err(|e| e.in_file(path))
     }
 
     /// Parse and validate; `base_dir` resolves relative URDF paths.
-    pub fn from_toml_str(text: &str, base_dir: &Path) -> Result<Self, ScenarioError> {
-        let spec: ScenarioSpec = toml::from_str(text).map_err(|e| ScenarioError {
-            field: String::new(),
-            message: format!("invalid scenario TOML: {}", e.to_string().trim_end()),
-        })?;
+    pub fn from_toml_str(text: &str, base_dir: &Path) -> Result<Self, FieldError> {
+        let spec: ScenarioSpec = toml::from_str(text).map_err(|e| FieldError::from_toml(text, &e))?;
         Self::from_spec(spec, text.to_string(), base_dir)
     }
 
-    pub fn from_spec(spec: ScenarioSpec, source: String, base_dir: &Path) -> Result<Self, ScenarioError> {
+    pub fn from_spec(spec: ScenarioSpec, source: String, base_dir: &Path) -> Result<Self, FieldError> {
         if spec.name.trim().is_empty() {
-            return err("name", "must not be empty");
+            return fail("name", "must not be empty");
         }
         positive("duration_s", spec.duration_s)?;
         let (substeps, log_every) = validate_rates(&spec.rates)?;
@@ -581,7 +552,7 @@ impl Scenario {
         let path = build_path(&spec.reference)?;
         validate_band_and_limits(&spec)?;
         if spec.controller.name.trim().is_empty() {
-            return err("controller.name", "must not be empty");
+            return fail("controller.name", "must not be empty");
         }
         let mut s = Scenario {
             spec,
@@ -617,14 +588,14 @@ impl Scenario {
 
     /// ω_max h ≤ 2·[`STABILITY_MARGIN`] for the stiffest spring the plant integrates explicitly,
     /// estimated at q0 (docs/simulator.md §Integrator).
-    fn check_stability(&self) -> Result<(f64, String), ScenarioError> {
+    fn check_stability(&self) -> Result<(f64, String), FieldError> {
         let m = &self.plant_model;
         let mut data = Data::<7>::new();
         let q0 = SVector::<f64, 7>::from(self.spec.robot.q0);
         let mass =
             m.crba(&mut data, &q0) + SMatrix::<f64, 7, 7>::from_diagonal(&SVector::from(self.spec.robot.armature));
         let Some(m_inv) = mass.try_inverse() else {
-            return err("robot.q0", "mass matrix is singular at q0");
+            return fail("robot.q0", "mass matrix is singular at q0");
         };
         let flange = m.frame_id(&self.spec.robot.flange).expect("validated");
         let tool_body = m.frame_body(m.tip_frame()).unwrap_or(6);
@@ -655,7 +626,7 @@ impl Scenario {
             .fold((0.0, String::new()), |best, m| if m.0 > best.0 { m } else { best });
         let h = 1.0 / self.spec.rates.physics_hz;
         if omega * h > 2.0 * STABILITY_MARGIN {
-            return err(
+            return fail(
                 "rates.physics_hz",
                 format!(
                     "{} Hz is too slow for the stiffest spring ({source}: ω ≈ {omega:.0} rad/s at q0); the \
@@ -670,13 +641,13 @@ impl Scenario {
     }
 }
 
-fn validate_rates(r: &Rates) -> Result<(u32, u32), ScenarioError> {
+fn validate_rates(r: &Rates) -> Result<(u32, u32), FieldError> {
     positive("rates.control_hz", r.control_hz)?;
     positive("rates.physics_hz", r.physics_hz)?;
     positive("rates.log_hz", r.log_hz)?;
     let ratio = r.physics_hz / r.control_hz;
     if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-9 {
-        return err(
+        return fail(
             "rates.physics_hz",
             format!(
                 "must be a whole multiple of rates.control_hz ({} / {})",
@@ -685,11 +656,11 @@ fn validate_rates(r: &Rates) -> Result<(u32, u32), ScenarioError> {
         );
     }
     if r.log_hz > r.control_hz {
-        return err("rates.log_hz", "must be ≤ rates.control_hz");
+        return fail("rates.log_hz", "must be ≤ rates.control_hz");
     }
     let every = r.control_hz / r.log_hz;
     if (every - every.round()).abs() > 1e-9 {
-        return err("rates.log_hz", "must divide rates.control_hz");
+        return fail("rates.log_hz", "must divide rates.control_hz");
     }
     Ok((ratio.round() as u32, every.round() as u32))
 }
@@ -736,7 +707,7 @@ fn effective_configs(spec: &ScenarioSpec, envelope: Option<&EnvelopeSettings>) -
     (plant, krc)
 }
 
-fn validate_drive(d: &DriveSpec) -> Result<(), ScenarioError> {
+fn validate_drive(d: &DriveSpec) -> Result<(), FieldError> {
     for i in 0..7 {
         positive(&format!("drive.stiffness_nm_rad[{i}]"), d.stiffness_nm_rad[i])?;
         non_negative(&format!("drive.rotor_inertia_kg_m2[{i}]"), d.rotor_inertia_kg_m2[i])?;
@@ -745,7 +716,7 @@ fn validate_drive(d: &DriveSpec) -> Result<(), ScenarioError> {
     non_negative("drive.torque_gain", d.torque_gain)
 }
 
-fn build_models(r: &RobotSpec, payload_error: f64, base_dir: &Path) -> Result<(Model<7>, Model<7>), ScenarioError> {
+fn build_models(r: &RobotSpec, payload_error: f64, base_dir: &Path) -> Result<(Model<7>, Model<7>), FieldError> {
     let nominal = if r.urdf == "builtin:lwr4plus" && r.base == LWR4PLUS_BASE && r.tip == LWR4PLUS_TIP {
         lwr4plus()
     } else {
@@ -755,9 +726,11 @@ fn build_models(r: &RobotSpec, payload_error: f64, base_dir: &Path) -> Result<(M
             let p = base_dir.join(&r.urdf);
             Chain::from_urdf_file(&p, &r.base, &r.tip, &LoadOptions::default())
         };
-        chain.and_then(|c| c.to_model::<7>()).map_err(|e| ScenarioError {
-            field: "robot.urdf".into(),
-            message: format!("cannot load a 7-DoF chain {} → {}: {e}", r.base, r.tip),
+        chain.and_then(|c| c.to_model::<7>()).map_err(|e| {
+            FieldError::new(
+                "robot.urdf",
+                format!("cannot load a 7-DoF chain {} → {}: {e}", r.base, r.tip),
+            )
         })?
     };
     let names = ArmFrameNames {
@@ -777,10 +750,7 @@ fn build_models(r: &RobotSpec, payload_error: f64, base_dir: &Path) -> Result<(M
         .into_iter()
         .find(|(_, name)| nominal_has_no(&e, name))
         .map_or("robot", |(f, _)| f);
-        ScenarioError {
-            field: field.into(),
-            message: format!("{e} (a link of {} → {})", r.base, r.tip),
-        }
+        FieldError::new(field, format!("{e} (a link of {} → {})", r.base, r.tip))
     })?;
     for (i, s) in r.mass_scale.iter().enumerate() {
         positive(&format!("robot.mass_scale[{i}]"), *s)?;
@@ -799,13 +769,13 @@ fn nominal_has_no(e: &trocar_model::ModelError, name: &str) -> bool {
 }
 
 /// The [robot] values `build_models` does not already check (it resolves the frame names).
-fn validate_robot(r: &RobotSpec, model: &Model<7>) -> Result<(), ScenarioError> {
+fn validate_robot(r: &RobotSpec, model: &Model<7>) -> Result<(), FieldError> {
     for i in 0..7 {
         let f = format!("robot.q0[{i}]");
         finite(&f, r.q0[i])?;
         let l = model.limits[i];
         if r.q0[i] < l.lower || r.q0[i] > l.upper {
-            return err(
+            return fail(
                 f,
                 format!("{} rad is outside the joint limits [{}, {}]", r.q0[i], l.lower, l.upper),
             );
@@ -814,7 +784,7 @@ fn validate_robot(r: &RobotSpec, model: &Model<7>) -> Result<(), ScenarioError> 
     }
     non_negative("robot.friction_scale", r.friction_scale)?;
     if r.friction_scale > 1.0 {
-        return err(
+        return fail(
             "robot.friction_scale",
             "must be ≤ 1 (1 = the full Jubien drive-chain friction)",
         );
@@ -825,15 +795,15 @@ fn validate_robot(r: &RobotSpec, model: &Model<7>) -> Result<(), ScenarioError> 
     Ok(())
 }
 
-fn validate_krc(k: &KrcSpec) -> Result<(), ScenarioError> {
+fn validate_krc(k: &KrcSpec) -> Result<(), FieldError> {
     non_negative("krc.encoder_resolution_rad", k.encoder_resolution_rad)?;
     if k.encoder_resolution_rad > 0.01 {
-        return err("krc.encoder_resolution_rad", "must be ≤ 0.01 rad");
+        return fail("krc.encoder_resolution_rad", "must be ≤ 0.01 rad");
     }
     non_negative("krc.torque_noise_nm", k.torque_noise_nm)?;
     non_negative("krc.torque_bias_nm", k.torque_bias_nm)?;
     if k.command_delay_cycles > MAX_COMMAND_DELAY {
-        return err(
+        return fail(
             "krc.command_delay_cycles",
             format!("must be ≤ {MAX_COMMAND_DELAY} (got {})", k.command_delay_cycles),
         );
@@ -844,18 +814,18 @@ fn validate_krc(k: &KrcSpec) -> Result<(), ScenarioError> {
     Ok(())
 }
 
-fn validate_trocar(t: &TrocarSpec) -> Result<(), ScenarioError> {
+fn validate_trocar(t: &TrocarSpec) -> Result<(), FieldError> {
     if let Some(p) = t.position {
         finite_all("trocar.position", &p)?;
     }
     positive("trocar.insertion_depth_m", t.insertion_depth_m)?;
     if t.insertion_depth_m >= 0.22 {
-        return err("trocar.insertion_depth_m", "must be shorter than the 0.22 m tool");
+        return fail("trocar.insertion_depth_m", "must be shorter than the 0.22 m tool");
     }
     non_negative("trocar.estimate_noise_m", t.estimate_noise_m)
 }
 
-fn validate_wall(w: &WallSpec) -> Result<(), ScenarioError> {
+fn validate_wall(w: &WallSpec) -> Result<(), FieldError> {
     non_negative("wall.contact_stiffness_n_m", w.contact_stiffness_n_m)?;
     non_negative("wall.contact_damping_ns_m", w.contact_damping_ns_m)?;
     positive("wall.trocar_mass_kg", w.trocar_mass_kg)?;
@@ -863,7 +833,7 @@ fn validate_wall(w: &WallSpec) -> Result<(), ScenarioError> {
     non_negative("wall.tissue_damping_ns_m", w.tissue_damping_ns_m)
 }
 
-fn build_breathing(b: &BreathingSpec) -> Result<Breathing, ScenarioError> {
+fn build_breathing(b: &BreathingSpec) -> Result<Breathing, FieldError> {
     let axis = unit_vector("breathing.axis", b.axis)?;
     let profile = match b.profile.as_str() {
         "none" => BreathingProfile::None,
@@ -879,7 +849,7 @@ fn build_breathing(b: &BreathingSpec) -> Result<Breathing, ScenarioError> {
             non_negative("breathing.amplitude_m", b.amplitude_m)?;
             positive("breathing.period_s", b.period_s)?;
             if !(1..=6).contains(&b.exponent) {
-                return err("breathing.exponent", format!("must be in 1..=6 (got {})", b.exponent));
+                return fail("breathing.exponent", format!("must be in 1..=6 (got {})", b.exponent));
             }
             BreathingProfile::Lujan {
                 amplitude: b.amplitude_m,
@@ -890,7 +860,7 @@ fn build_breathing(b: &BreathingSpec) -> Result<Breathing, ScenarioError> {
         "harmonics" => {
             positive("breathing.period_s", b.period_s)?;
             if b.harmonics.is_empty() || b.harmonics.len() > MAX_HARMONICS {
-                return err(
+                return fail(
                     "breathing.harmonics",
                     format!("must list 1..={MAX_HARMONICS} [amplitude_m, phase_rad] pairs"),
                 );
@@ -910,7 +880,7 @@ fn build_breathing(b: &BreathingSpec) -> Result<Breathing, ScenarioError> {
             }
         }
         other => {
-            return err(
+            return fail(
                 "breathing.profile",
                 format!("unknown profile '{other}' (none, sine, lujan, harmonics)"),
             )
@@ -919,7 +889,7 @@ fn build_breathing(b: &BreathingSpec) -> Result<Breathing, ScenarioError> {
     Ok(Breathing { profile, axis })
 }
 
-fn validate_tissue(t: &TissueSpec) -> Result<(), ScenarioError> {
+fn validate_tissue(t: &TissueSpec) -> Result<(), FieldError> {
     if let Some(p) = t.point {
         finite_all("tissue.point", &p)?;
     }
@@ -929,9 +899,9 @@ fn validate_tissue(t: &TissueSpec) -> Result<(), ScenarioError> {
     non_negative("tissue.damping_ns_m", t.damping_ns_m)
 }
 
-fn build_pushes(specs: &[PushSpec]) -> Result<Vec<Push>, ScenarioError> {
+fn build_pushes(specs: &[PushSpec]) -> Result<Vec<Push>, FieldError> {
     if specs.len() > MAX_PUSHES {
-        return err("nurse", format!("at most {MAX_PUSHES} pushes"));
+        return fail("nurse", format!("at most {MAX_PUSHES} pushes"));
     }
     specs
         .iter()
@@ -947,7 +917,7 @@ fn build_pushes(specs: &[PushSpec]) -> Result<Vec<Push>, ScenarioError> {
                 DirectionSpec::Named(n) if n == "swivel+" => PushDirection::SwivelPositive,
                 DirectionSpec::Named(n) if n == "swivel-" => PushDirection::SwivelNegative,
                 DirectionSpec::Named(n) => {
-                    return err(
+                    return fail(
                         f("direction"),
                         format!("unknown direction '{n}' (swivel+, swivel- or [x, y, z])"),
                     )
@@ -966,7 +936,7 @@ fn build_pushes(specs: &[PushSpec]) -> Result<Vec<Push>, ScenarioError> {
         .collect()
 }
 
-fn build_path(r: &ReferenceSpec) -> Result<TaskPath, ScenarioError> {
+fn build_path(r: &ReferenceSpec) -> Result<TaskPath, FieldError> {
     positive("reference.scale", r.scale)?;
     finite_all("reference.rotation_rpy", &r.rotation_rpy)?;
     finite_all("reference.anchor_offset_m", &r.anchor_offset_m)?;
@@ -974,7 +944,7 @@ fn build_path(r: &ReferenceSpec) -> Result<TaskPath, ScenarioError> {
     if let Some(h) = r.hold_after_s {
         non_negative("reference.hold_after_s", h)?;
     }
-    let curve = |r: &ReferenceSpec| -> Result<(), ScenarioError> {
+    let curve = |r: &ReferenceSpec| -> Result<(), FieldError> {
         non_negative("reference.width_m", r.width_m)?;
         non_negative("reference.height_m", r.height_m)?;
         positive("reference.period_s", r.period_s)
@@ -1039,7 +1009,7 @@ fn build_path(r: &ReferenceSpec) -> Result<TaskPath, ScenarioError> {
             }
         }
         other => {
-            return err(
+            return fail(
                 "reference.path",
                 format!("unknown path '{other}' (fixed, line, sine_sweep, helix, half_ellipse, sine, triangle)"),
             )
@@ -1047,7 +1017,7 @@ fn build_path(r: &ReferenceSpec) -> Result<TaskPath, ScenarioError> {
     })
 }
 
-fn validate_band_and_limits(s: &ScenarioSpec) -> Result<(), ScenarioError> {
+fn validate_band_and_limits(s: &ScenarioSpec) -> Result<(), FieldError> {
     let pi = std::f64::consts::PI;
     for (name, v) in [
         ("swivel.band_min_rad", s.swivel.band_min_rad),
@@ -1056,13 +1026,13 @@ fn validate_band_and_limits(s: &ScenarioSpec) -> Result<(), ScenarioError> {
         if let Some(v) = v {
             finite(name, v)?;
             if v.abs() > pi {
-                return err(name, "must be in [−π, π]");
+                return fail(name, "must be in [−π, π]");
             }
         }
     }
     if let (Some(lo), Some(hi)) = (s.swivel.band_min_rad, s.swivel.band_max_rad) {
         if lo >= hi {
-            return err("swivel.band_max_rad", "must be > swivel.band_min_rad");
+            return fail("swivel.band_max_rad", "must be > swivel.band_min_rad");
         }
     }
     positive("limits.tip_error_m", s.limits.tip_error_m)?;

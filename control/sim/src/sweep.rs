@@ -9,11 +9,12 @@
 
 use super::metrics::{round9, Metrics};
 use super::runner::run_with_controller;
-use super::scenario::{DirectionSpec, Envelope, PushSpec, Scenario, ScenarioError, DEFAULT_Q0};
+use super::scenario::{DirectionSpec, Envelope, PushSpec, Scenario, DEFAULT_Q0};
 use super::RunOptions;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use trocar_shared::FieldError;
 
 /// A run diverged (issue 16): tip error max > 25 mm, wall force max > 30 N, any joint end stop,
 /// torque saturation in more than 1 % of the cycles, or a non-finite state.
@@ -164,7 +165,7 @@ impl Situation {
     }
 
     /// The base scenario with this situation applied (validated like a file).
-    pub fn scenario(&self, base: &Scenario) -> Result<Scenario, ScenarioError> {
+    pub fn scenario(&self, base: &Scenario) -> Result<Scenario, FieldError> {
         let mut spec = base.spec.clone();
         spec.name = format!("{}#{}", base.spec.name, self.index);
         spec.seed = self.seed;
@@ -277,25 +278,23 @@ impl RunSummary {
     }
 }
 
-/// Run `gains` in situation `situation` of the sweep on `base`.
-pub fn run_situation(base: &Scenario, gains: &GainSet, situation: &Situation) -> Result<RunSummary, String> {
-    let scenario = situation
-        .scenario(base)
-        .map_err(|e| format!("situation {}: {e}", situation.index))?;
+/// Run `gains` in situation `situation` of the sweep on `base`. An error names the situation
+/// (`situation[7].robot.q0: …`) or the gain set (`<label>.gains.kp: …`).
+pub fn run_situation(base: &Scenario, gains: &GainSet, situation: &Situation) -> Result<RunSummary, FieldError> {
+    let in_situation = |e: FieldError| e.under(&format!("situation[{}]", situation.index));
+    let scenario = situation.scenario(base).map_err(in_situation)?;
     let table: Option<toml::Table> = if gains.gains.trim().is_empty() {
         None
     } else {
-        Some(
-            gains
-                .gains
-                .parse()
-                .map_err(|e| format!("{}: gains: {e}", gains.label))?,
-        )
+        Some(gains.gains.parse().map_err(|e: toml::de::Error| {
+            FieldError::from_toml(&gains.gains, &e)
+                .under("gains")
+                .under(&gains.label)
+        })?)
     };
     let mut controller = trocar_controllers::registry::build(&gains.name, table.as_ref(), scenario.nominal.clone())
-        .map_err(|e| format!("{}: {e}", gains.label))?;
-    let run = run_with_controller(&scenario, controller.as_mut(), &RunOptions::default())
-        .map_err(|e| format!("situation {}: {e}", situation.index))?;
+        .map_err(|e| FieldError::new(e.field(), e.rule()).under(&gains.label))?;
+    let run = run_with_controller(&scenario, controller.as_mut(), &RunOptions::default()).map_err(in_situation)?;
     Ok(RunSummary::of(&gains.label, situation.index, &run.metrics))
 }
 

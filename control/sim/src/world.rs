@@ -15,13 +15,14 @@ use super::breathing::Breathing;
 use super::krc::{Krc, NormalSource};
 use super::nurse::{Nurse, NurseFrames};
 use super::plant::{DriveModel, JointLoad, Plant};
-use super::scenario::{Scenario, ScenarioError};
+use super::scenario::Scenario;
 use super::teleoperator::Teleoperator;
 use super::tissue::Tissue;
 use super::wall::{rcm_error, Wall, WallConfig};
 use nalgebra::{SVector, Vector3};
 use trocar_controllers::interface::{ControlInputs, Joints, RobotState, SwivelBand, TrocarMotion};
 use trocar_model::SwivelFrames;
+use trocar_shared::FieldError;
 
 /// True quantities at the observation instant (never shown to the controller).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -75,16 +76,13 @@ pub struct World {
 }
 
 impl World {
-    pub fn new(s: &Scenario) -> Result<Self, ScenarioError> {
+    pub fn new(s: &Scenario) -> Result<Self, FieldError> {
         let spec = &s.spec;
         let r = &spec.robot;
         let q0 = SVector::<f64, 7>::from(r.q0);
         let plant_config = s.plant_config;
-        let bad_frame = |e: trocar_model::ModelError| ScenarioError {
-            field: "robot".into(),
-            message: e.to_string(),
-        };
-        let mut plant = Plant::new(s.plant_model.clone(), &r.flange, plant_config, q0).map_err(bad_frame)?;
+        let bad_frame = |e: trocar_model::ModelError| FieldError::new("robot", e.to_string());
+        let mut plant = Plant::new(s.plant_model.clone(), plant_config, q0).map_err(bad_frame)?;
         let control_dt = 1.0 / spec.rates.control_hz;
         let krc = Krc::new(s.nominal.clone(), s.krc_config, control_dt, spec.seed);
         // The torque loop regulates the *measured* joint torque: a sensor bias b makes it

@@ -1,4 +1,4 @@
-//! Every controller's `step` allocates nothing, over 2000 cycles of a simulated run
+//! Every controller's `step` (with the cycle's `ArmModel::compute`) allocates nothing, over 2000 cycles of a simulated run
 //! (counting global allocator; its own test binary).
 
 #[path = "../../test-support/counting_alloc.rs"]
@@ -6,6 +6,7 @@ mod counting_alloc;
 
 use counting_alloc::allocations;
 use std::path::Path;
+use trocar_controllers::arm::ArmModel;
 use trocar_controllers::ControllerName;
 use trocar_sim::{Scenario, World};
 
@@ -16,11 +17,13 @@ fn every_controller_step_allocates_nothing() {
     let scenario = Scenario::from_file(&path).unwrap();
     for name in ControllerName::all() {
         let mut controller = name.build(None, scenario.nominal.clone()).unwrap();
+        let mut arm_model = ArmModel::new(scenario.nominal.clone()).unwrap();
         let mut world = World::new(&scenario).unwrap();
         controller.reset();
         let mut cycle = |world: &mut World| {
             let (state, inputs) = world.observe();
-            let tau = controller.step(&state, &inputs);
+            let arm = arm_model.compute(&state.q, &state.qd);
+            let tau = controller.step(&state, &arm, &inputs);
             world.advance(&tau);
         };
         // Warm-up cycle outside the count (first-use initialisation, if any).

@@ -16,7 +16,7 @@ fn momentum_observer_recovers_a_constant_external_torque_within_two_percent() {
         friction_scale: 0.0,
         ..PlantConfig::default()
     };
-    let mut plant = Plant::new(model.clone(), "lwr_flange", config, q0).unwrap();
+    let mut plant = Plant::new(model.clone(), config, q0).unwrap();
     let tau_ext = Joints::from_row_slice(&[3.0, -4.0, 2.0, 1.5, -0.8, 0.5, 0.2]);
     let mut observer = MomentumObserver::new(Joints::repeat(40.0));
     let mut data = Data::new();

@@ -4,6 +4,7 @@
 //! per-thread counter; its own test binary).
 
 use std::path::Path;
+use trocar_controllers::arm::ArmModel;
 use trocar_sim::{Controller, JointPdGravity, Scenario, World};
 
 #[path = "../../test-support/counting_alloc.rs"]
@@ -26,8 +27,8 @@ fn a_control_cycle_allocates_nothing() {
     assert_eq!(s.plant_config.drive.model, trocar_sim::plant::DriveModel::Elastic);
     assert_eq!(s.krc_config.command_delay_cycles, 2);
     let mut world = World::new(&s).unwrap();
+    let mut arm_model = ArmModel::new(s.nominal.clone()).unwrap();
     let mut controller = JointPdGravity::new(
-        s.nominal.clone(),
         JointPdGravity::DEFAULT_KP.into(),
         JointPdGravity::DEFAULT_KD.into(),
         false,
@@ -36,7 +37,8 @@ fn a_control_cycle_allocates_nothing() {
     let before = allocations();
     for _ in 0..1500 {
         let (state, inputs) = world.observe();
-        let tau = controller.step(&state, &inputs);
+        let arm = arm_model.compute(&state.q, &state.qd);
+        let tau = controller.step(&state, &arm, &inputs);
         world.advance(&tau);
     }
     let after = allocations();

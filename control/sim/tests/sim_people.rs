@@ -3,6 +3,7 @@
 
 use nalgebra::{Matrix3, SVector, Vector3};
 use std::path::Path;
+use trocar_controllers::arm::ArmModel;
 use trocar_sim::breathing::{Breathing, BreathingProfile};
 use trocar_sim::nurse::{Push, PushDirection};
 use trocar_sim::teleoperator::{TaskPath, Teleoperator};
@@ -205,7 +206,8 @@ fn push(direction: &str) -> (f64, f64, f64) {
     let mut world = World::new(&s).unwrap();
     let kp = SVector::<f64, 7>::from([40.0, 40.0, 20.0, 20.0, 10.0, 5.0, 2.0]);
     let kd = SVector::<f64, 7>::from([8.0, 8.0, 3.0, 3.0, 0.5, 0.2, 0.05]);
-    let mut pd = JointPdGravity::new(s.nominal.clone(), kp, kd, false);
+    let mut arm_model = ArmModel::new(s.nominal.clone()).unwrap();
+    let mut pd = JointPdGravity::new(kp, kd, false);
     world.observe();
     let psi_start = world.truth.swivel;
     let mut before = 0.0;
@@ -214,7 +216,7 @@ fn push(direction: &str) -> (f64, f64, f64) {
         if k == 1900 {
             before = state.tau_ext_estimate.norm();
         }
-        let tau = pd.step(&state, &inputs);
+        let tau = pd.step(&state, &arm_model.compute(&state.q, &state.qd), &inputs);
         world.advance(&tau);
     }
     let (state, _) = world.observe();

@@ -31,7 +31,7 @@ fn free_plant(physics_hz: f64, drive: DriveConfig, motors: Motors) -> Plant {
         drive,
         ..PlantConfig::default()
     };
-    let mut p = Plant::new(model, "lwr_flange", config, J::from(DEFAULT_Q0)).unwrap();
+    let mut p = Plant::new(model, config, J::from(DEFAULT_Q0)).unwrap();
     p.qd = J::from([0.4, -0.3, 0.5, 0.4, -0.6, 0.5, 0.8]);
     p.theta_d = match motors {
         Motors::WithLinks => p.qd,
@@ -112,7 +112,7 @@ fn plant_at_rest_under_exact_gravity_compensation_stays_at_rest() {
         &Vector3::new(0.0, 0.0, -0.1),
     );
     let q0 = J::from(DEFAULT_Q0);
-    let mut plant = Plant::new(model.clone(), "lwr_flange", PlantConfig::default(), q0).unwrap();
+    let mut plant = Plant::new(model.clone(), PlantConfig::default(), q0).unwrap();
     let mut data = Data::<7>::new();
     for _ in 0..10_000 {
         // The plant's own gravity (exact compensation), with friction and end stops active.
@@ -132,7 +132,7 @@ fn plant_at_rest_under_exact_gravity_compensation_stays_at_rest() {
 fn uncompensated_plant_falls() {
     // The converse of the rest test: without compensation the arm moves (the test above is not vacuous).
     let q0 = J::from(DEFAULT_Q0);
-    let mut plant = Plant::new(lwr4plus(), "lwr_flange", PlantConfig::default(), q0).unwrap();
+    let mut plant = Plant::new(lwr4plus(), PlantConfig::default(), q0).unwrap();
     for _ in 0..1000 {
         plant.substep(&J::zeros(), |_, _, _, _| JointLoad::zero());
     }
@@ -235,7 +235,7 @@ fn scenario_refuses_a_physics_rate_beyond_the_stability_limit() {
         panic!("a 2e7 N/m wall at 5 kHz was accepted")
     };
     assert_eq!(e.field, "rates.physics_hz", "{e}");
-    assert!(e.message.contains("wall.contact_stiffness_n_m"), "{e}");
+    assert!(e.rule.contains("wall.contact_stiffness_n_m"), "{e}");
     // ... and accepted at a rate that satisfies the limit.
     let fast = stiff.replace("physics_hz = 5000.0", "physics_hz = 20000.0");
     assert!(Scenario::from_toml_str(&fast, base).is_ok());

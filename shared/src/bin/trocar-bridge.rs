@@ -140,7 +140,7 @@ fn main() -> Result<()> {
         "--poll-us {}: must be <= 1000000",
         cli.poll_us
     );
-    let config = Config::load(&cli.config).map_err(|e| anyhow::anyhow!("{}: {e}", cli.config.display()))?;
+    let config = Config::load(&cli.config)?;
     let transport = Transport::new(&config)?;
     let (to_udp, from_udp) = config.bridge_kinds();
     let mut pipes: Vec<Box<dyn Pipe>> = Vec::new();

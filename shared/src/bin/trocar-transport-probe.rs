@@ -82,7 +82,7 @@ fn parse_transport(s: &str) -> Result<TransportKind, String> {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     let mut config = match &cli.config {
-        Some(path) => Config::load(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
+        Some(path) => Config::load(path)?,
         None => Config::default(),
     };
     if let Some(t) = cli.transport {

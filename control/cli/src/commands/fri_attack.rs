@@ -36,8 +36,7 @@ pub struct FriAttackArgs {
 }
 
 pub fn run(args: FriAttackArgs) -> Result<()> {
-    let scenario =
-        Scenario::from_file(&args.scenario).with_context(|| format!("scenario {}", args.scenario.display()))?;
+    let scenario = Scenario::from_file(&args.scenario).context("scenario")?;
     let mut q = scenario.spec.robot.q0;
     let joint = q.get_mut(args.joint).context("--joint must be 0..=6")?;
     *joint += args.offset_rad;

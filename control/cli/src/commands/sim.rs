@@ -25,8 +25,7 @@ pub struct SimArgs {
 }
 
 pub fn run(args: SimArgs) -> Result<()> {
-    let scenario =
-        Scenario::from_file(&args.scenario).with_context(|| format!("scenario {}", args.scenario.display()))?;
+    let scenario = Scenario::from_file(&args.scenario).context("scenario")?;
     let options = RunOptions {
         duration_s: args.duration,
         seed: args.seed,

@@ -133,7 +133,7 @@ fn truth_row(out: &mut String, c: &CycleTruth) {
 }
 
 pub fn run(args: SimRobotArgs) -> Result<()> {
-    let scenario = Scenario::from_file(&args.scenario).map_err(|e| anyhow!("{}: {e}", args.scenario.display()))?;
+    let scenario = Scenario::from_file(&args.scenario)?;
     let every = if args.publish_trocar_hz > 0.0 {
         (scenario.spec.rates.control_hz / args.publish_trocar_hz)
             .round()
@@ -271,12 +271,10 @@ fn parse_vector(s: &str) -> Result<[f64; 3], String> {
 /// scenario's trocar, optionally with a reported velocity, a capture latency, another host's
 /// clock, or a jump part-way.
 pub fn run_vision_stub(args: VisionStubArgs) -> Result<()> {
-    let scenario = Scenario::from_file(&args.scenario).map_err(|e| anyhow!("{}: {e}", args.scenario.display()))?;
+    let scenario = Scenario::from_file(&args.scenario)?;
     let position: [f64; 3] = scenario.trocar_position().into();
     let config = match &args.transport_config {
-        Some(path) => {
-            trocar_shared::Config::load(path).map_err(|e| anyhow!("--transport-config {}: {e}", path.display()))?
-        }
+        Some(path) => trocar_shared::Config::load(path).map_err(|e| anyhow!("--transport-config {e}"))?,
         None => iox_config(&args.iox_prefix),
     };
     let transport = Transport::new(&config)?;

@@ -1,110 +1,24 @@
-//! One trait for "wait for the robot's state / write the torque" — the swap point between the
-//! real LWR4+ (FRI over UDP, clocked by the KRC's packets) and the in-process simulator (clocked
-//! by absolute-deadline sleeps). The loop, the controllers and the supervisor never know which
-//! one they drive (Drake's "same diagram, one block swapped").
+//! The LWR4+ (or `sim-robot`) over FRI: the KRC's measurement packets clock the loop.
 
-use serde::{Deserialize, Serialize};
+use super::{LinkQuality, LinkStatus, Robot, Sample, Wait};
 use std::io;
 use std::net::SocketAddr;
 use std::time::Duration;
-use trocar_controllers::interface::{Joints, RobotState, TrocarMotion};
+use trocar_controllers::interface::{Joints, RobotState};
 use trocar_fri::codec::{FriQuality, MsrPacket, JOINTS};
 use trocar_fri::remote::{FriRemote, SequenceStep};
 use trocar_fri::server::{FriServer, Received};
 use trocar_shared::clock::monotonic_ns;
-use trocar_shared::timing::DeadlineClock;
-use trocar_sim::World;
 
-/// The link as the robot reports it with one sample.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct LinkStatus {
-    /// Our torque is applied (FRI: command mode, drives on, quality above UNACCEPTABLE).
-    pub commanding: bool,
-    pub quality: FriQuality,
-    pub drives_on: bool,
-    /// Measurements missing right before this one (sequence gap).
-    pub lost: u64,
-    /// This measurement repeats the previous sequence number.
-    pub duplicate: bool,
-    /// Non-FRI datagrams refused since the previous sample.
-    pub rejected: u64,
-    /// Datagrams from an address other than the KRC's since the previous sample (dropped).
-    pub foreign: u64,
-    /// Measurements whose sequence went backwards since the previous sample (dropped).
-    pub regressed: u64,
-    /// The KRC's `desiredMsrSampleTime` is the configured control period (else the daemon
-    /// must not command: its q̇ and every rate would be wrong).
-    pub sample_time_ok: bool,
-    /// `desiredMsrSampleTime` as the packet says (s).
-    pub sample_time_s: f32,
-    /// `intf.quality` as on the wire (a value FRI does not define reads as UNACCEPTABLE).
-    pub quality_wire: u16,
-    /// The KRC's own link statistics (s, s, ratio).
-    pub krc_latency_s: f32,
-    pub krc_jitter_s: f32,
-    pub krc_miss_rate: f32,
-}
-
-impl Default for LinkStatus {
-    fn default() -> Self {
-        Self {
-            commanding: true,
-            quality: FriQuality::Perfect,
-            drives_on: true,
-            lost: 0,
-            duplicate: false,
-            rejected: 0,
-            foreign: 0,
-            regressed: 0,
-            sample_time_ok: true,
-            sample_time_s: 0.001,
-            quality_wire: FriQuality::Perfect.to_wire(),
-            krc_latency_s: 0.0,
-            krc_jitter_s: 0.0,
-            krc_miss_rate: 0.0,
+impl From<FriQuality> for LinkQuality {
+    fn from(q: FriQuality) -> Self {
+        match q {
+            FriQuality::Unacceptable => LinkQuality::Unacceptable,
+            FriQuality::Bad => LinkQuality::Bad,
+            FriQuality::Ok => LinkQuality::Ok,
+            FriQuality::Perfect => LinkQuality::Perfect,
         }
     }
-}
-
-/// One cycle's input from the robot.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Sample {
-    pub state: RobotState,
-    pub link: LinkStatus,
-    /// The simulator's vision stand-in (sim backend only).
-    pub sim_trocar: Option<TrocarMotion>,
-    /// How late this sample arrived against its expected time (wake-up jitter), ns.
-    pub wakeup_late_ns: u64,
-    /// When the torque for this sample must be written (ns, CLOCK_MONOTONIC).
-    pub deadline_ns: u64,
-}
-
-/// What [`Robot::wait_state`] produced.
-// Inline on purpose: boxing the large variant would put a heap allocation on the hot path.
-#[allow(clippy::large_enum_variant)]
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub enum Wait {
-    Sample(Sample),
-    /// Nothing usable within the receive timeout; `silence_ns` since the last sample. What
-    /// arrived instead and was dropped is counted.
-    Silence {
-        silence_ns: u64,
-        /// Non-FRI datagrams.
-        rejected: u64,
-        /// Datagrams from another address than the KRC's.
-        foreign: u64,
-        /// Measurements whose sequence went backwards.
-        regressed: u64,
-    },
-}
-
-pub trait Robot {
-    /// Block until the next state (the loop's clock) or a timeout.
-    fn wait_state(&mut self) -> io::Result<Wait>;
-    /// Answer the last sample with `tau` (FRI `addJntTrq`, Nm; finite and limited by the caller).
-    fn write_torque(&mut self, tau: &Joints) -> io::Result<()>;
-    /// Control period (s).
-    fn period_s(&self) -> f64;
 }
 
 fn joints_from_f32(v: &[f32; JOINTS]) -> Joints {
@@ -210,7 +124,7 @@ impl FriRobot {
             },
             link: LinkStatus {
                 commanding: FriRemote::authority(msr) == trocar_fri::remote::CommandAuthority::Torque,
-                quality: msr.quality(),
+                quality: msr.quality().into(),
                 drives_on: msr.drives_on(),
                 lost,
                 duplicate,
@@ -219,10 +133,10 @@ impl FriRobot {
                 regressed,
                 sample_time_ok,
                 sample_time_s,
-                quality_wire: msr.intf.quality,
-                krc_latency_s: msr.intf.stat.latency,
-                krc_jitter_s: msr.intf.stat.jitter,
-                krc_miss_rate: msr.intf.stat.miss_rate,
+                quality_code: msr.intf.quality,
+                robot_latency_s: msr.intf.stat.latency,
+                robot_jitter_s: msr.intf.stat.jitter,
+                robot_miss_rate: msr.intf.stat.miss_rate,
             },
             sim_trocar: None,
             wakeup_late_ns: gap.saturating_sub(period_ns),
@@ -270,50 +184,5 @@ impl Robot for FriRobot {
 
     fn period_s(&self) -> f64 {
         self.period_s
-    }
-}
-
-/// The in-process simulator, one control cycle per tick.
-pub struct SimRobot {
-    pub world: World,
-    clock: Option<DeadlineClock>,
-    period_ns: u64,
-}
-
-impl SimRobot {
-    /// `paced`: sleep to absolute deadlines (real time); otherwise run as fast as possible
-    /// (tests, benchmarks of compute time).
-    pub fn new(world: World, paced: bool) -> Self {
-        let period_ns = (world.control_dt() * 1e9).round() as u64;
-        Self {
-            clock: paced.then(|| DeadlineClock::new(period_ns)),
-            world,
-            period_ns,
-        }
-    }
-}
-
-impl Robot for SimRobot {
-    fn wait_state(&mut self) -> io::Result<Wait> {
-        let late = self.clock.as_mut().map_or(0, |c| c.wait());
-        let now = monotonic_ns();
-        let deadline = self.clock.as_ref().map_or(now + self.period_ns, |c| c.deadline_ns());
-        let (state, inputs) = self.world.observe();
-        Ok(Wait::Sample(Sample {
-            state,
-            link: LinkStatus::default(),
-            sim_trocar: Some(inputs.trocar),
-            wakeup_late_ns: late,
-            deadline_ns: deadline,
-        }))
-    }
-
-    fn write_torque(&mut self, tau: &Joints) -> io::Result<()> {
-        self.world.advance(tau);
-        Ok(())
-    }
-
-    fn period_s(&self) -> f64 {
-        self.world.control_dt()
     }
 }
