@@ -73,7 +73,6 @@ const TABLE_I_HELIX: PaperRow = PaperRow {
 const NEURAL: &[Variant] = &[paper("decoupled"), paper("neural-admittance")];
 const HUMAN_ROBOT: &[Variant] = &[paper("dcac"), paper("ihrcc")];
 const SAFETY: &[Variant] = &[paper("ccc"), paper("secs")];
-const SECS: &[Variant] = &[paper("secs")];
 /// Every controller with the papers' gains and the two best with gains tuned on this scenario
 /// (a stiffer swivel spring, a larger fuzzy bound); docs/results.md says which goals they meet.
 /// `ihrcc (stiff)` ([`IHRCC_STIFF`]) was removed: in the hardware envelope it saturates the
@@ -183,7 +182,7 @@ pub const EXPERIMENTS: &[Experiment] = &[
         paper: "002",
         title: "Fig. 8 (I), half-ellipse task",
         scenario: "002_half_ellipse.toml",
-        controllers: SECS,
+        controllers: SAFETY,
         paper_numbers: None,
     },
     Experiment {
@@ -191,7 +190,7 @@ pub const EXPERIMENTS: &[Experiment] = &[
         paper: "002",
         title: "Fig. 8 (II), sine task",
         scenario: "002_sine.toml",
-        controllers: SECS,
+        controllers: SAFETY,
         paper_numbers: None,
     },
     Experiment {
@@ -199,7 +198,7 @@ pub const EXPERIMENTS: &[Experiment] = &[
         paper: "002",
         title: "Fig. 8 (III), triangle task",
         scenario: "002_triangle.toml",
-        controllers: SECS,
+        controllers: SAFETY,
         paper_numbers: None,
     },
     Experiment {

@@ -308,7 +308,8 @@ impl Validate for HierarchicalGains {
     }
 }
 
-/// `ccc` and `secs` (002 Table I).
+/// `ccc` and `secs` (002 Table I; docs/controllers.md, "SECS and CCC", says how each value was
+/// chosen).
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct PoseGains {
@@ -318,9 +319,21 @@ pub struct PoseGains {
     pub damping: [f64; 6],
     /// Swivel safety force in the tip's null space (`secs` only).
     pub swivel: SwivelGains,
-    /// MIMO fuzzy compensator (`secs` only): rows 0–2 position (errors in mm), rows 3–5
-    /// orientation (mrad); unbounded by default (002 eq. 13).
+    /// MIMO fuzzy compensator (`secs` only): rows 0–2 position (errors in mm, forces in N), rows
+    /// 3–5 orientation (mrad, Nm); bounded by [`SECS_FUZZY_BOUND`] by default.
     pub fuzzy: FuzzyConfig,
+    /// τ_F on (`secs` only): false zeroes the fuzzy term (the compensator ablation).
+    pub compensator: bool,
+    /// 002 eq. 2's +τ̂_EXT with eq. 7's −N τ̂_EXT, i.e. (I − N) τ̂_EXT (`secs` only): the KRC's
+    /// external-torque estimate rejected in the task space, left alone in the null space. Off by
+    /// default: on our plant it rejects the abdominal wall's reaction and misplaces the hand's
+    /// torque in a friction-held null space, and SECS's tip RMSE rises 30–65 % on every 002
+    /// experiment (docs/controllers.md, "SECS and CCC").
+    pub external_torque: bool,
+    /// Cut-off of the first-order low-pass on τ̂_EXT (Hz; 002: "the filtered torque"). The
+    /// KRC's estimate is static (it leaves out M q̈), so through (I − N) it feeds the task inertia
+    /// back positively; below ≈ D_x/(2πΛ) (≈ 1 Hz for 30 N·s/m and a few kg) that stays stable.
+    pub external_torque_cutoff_hz: f64,
     /// Add Ĉ(q, q̇) q̇ from the controller's model (the KRC adds ĝ).
     pub coriolis_compensation: bool,
     /// Joint damping in N₆ᵀ, the null space of the 6-D tip task (Nm·s/rad); see
@@ -328,17 +341,27 @@ pub struct PoseGains {
     pub null_damping: [f64; 7],
 }
 
+/// `secs`' bound M_Θ on each row of Θ (N for rows 0–2, Nm for rows 3–5), derived from the model
+/// error the compensator must absorb (docs/controllers.md, "SECS and CCC"): the compensator's
+/// output is |θ_iᵀξ| ≤ M_Θ ‖ξ‖ with ‖ξ‖ = 0.486 (constant to < 1 % over the 002 workspace), it
+/// adapts with a time constant ≈ 3 s, and the largest 3-s mean of the spring wrench K_x x̃ that
+/// CCC carries on the 002 experiments is 6.5 N and 4.8 Nm: M_Θ = 6.5/0.486 → 15 N and
+/// 4.8/0.486 → 10 Nm. (001's M_Θ = 0.5 caps the output at 0.24 N, 0.08 mm of tip correction.)
+pub const SECS_FUZZY_BOUND: [f64; 6] = [15.0, 15.0, 15.0, 10.0, 10.0, 10.0];
+
 impl Default for PoseGains {
     fn default() -> Self {
         Self {
             stiffness: [3000.0, 3000.0, 3000.0, 300.0, 300.0, 300.0],
             damping: [30.0, 30.0, 30.0, 3.5, 3.5, 3.5],
             swivel: SwivelGains::default(),
-            // 002 eq. 13 has no bound.
             fuzzy: FuzzyConfig {
-                bound: [0.0; 6],
+                bound: SECS_FUZZY_BOUND,
                 ..FuzzyConfig::default()
             },
+            compensator: true,
+            external_torque: false,
+            external_torque_cutoff_hz: 1.0,
             coriolis_compensation: true,
             null_damping: DEFAULT_NULL_DAMPING,
         }
@@ -351,6 +374,7 @@ impl Validate for PoseGains {
         non_negative("damping", &self.damping)?;
         validate_swivel(&self.swivel)?;
         validate_fuzzy(&self.fuzzy)?;
+        positive("external_torque_cutoff_hz", &[self.external_torque_cutoff_hz])?;
         non_negative("null_damping", &self.null_damping)
     }
 }
