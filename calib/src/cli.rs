@@ -94,7 +94,8 @@ pub enum Command {
         /// Print resolution of the PNG.
         #[arg(long, default_value_t = 300.0)]
         dpi: f64,
-        /// Output PNG; the board file is written next to it with extension .toml.
+        /// Output image, `.png` (or the other lossless `.tif`/`.tiff`/`.bmp`); the board file
+        /// is written next to it with extension .toml.
         #[arg(long)]
         out: PathBuf,
     },
@@ -139,7 +140,9 @@ pub enum Command {
         poses: PathBuf,
         #[arg(long, value_enum, default_value = "shah")]
         method: Method,
-        /// Result (TOML): T_base_cam, T_flange_board, residuals.
+        /// Result (TOML): T_base_cam, T_flange_board, residuals, the ROS 2
+        /// static_transform_publisher line; T_base_cam also as a fixed joint base →
+        /// `camera_optical_frame` in `<out>.urdf`.
         #[arg(long)]
         out: PathBuf,
         /// One image per flange pose.
@@ -211,7 +214,7 @@ pub fn main() -> std::process::ExitCode {
     match run(cli.command) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", trocar_shared::error_text::error_chain(e.as_ref()));
             std::process::ExitCode::FAILURE
         }
     }
@@ -263,6 +266,7 @@ pub fn run(command: Command) -> Result<()> {
             dpi,
             out,
         } => {
+            check_board_image_name(&out)?;
             let target = match kind {
                 BoardKind::Charuco => Target::Aruco(BoardSpec::Charuco {
                     dictionary,
@@ -518,6 +522,8 @@ pub fn run(command: Command) -> Result<()> {
             let he = solve_hand_eye(&used_flange, &used_board, method, &HandEyeConfig::default())?;
             let report = HandEyeReport::new(&he, &used_names, &rejected);
             write_toml(&out, &report)?;
+            let urdf_path = out.with_extension("urdf");
+            write(&urdf_path, &camera_mount_urdf(&he.t_base_cam))?;
             let t = he.t_base_cam.translation.vector;
             let (r, p, y) = he.t_base_cam.rotation.euler_angles();
             println!(
@@ -686,6 +692,8 @@ struct HandEyeReport {
     t_base_cam: TransformOut,
     /// Board pose in the flange frame.
     t_flange_board: TransformOut,
+    /// T_base_cam for ROS 2 (the same transform is the fixed joint of `<out>.urdf`).
+    ros2_static_transform: String,
     residual_rotation_rms_deg: f64,
     residual_translation_rms_mm: f64,
     rotation_diversity_deg: f64,
@@ -701,6 +709,7 @@ impl HandEyeReport {
             method: he.method,
             t_base_cam: (&he.t_base_cam).into(),
             t_flange_board: (&he.t_flange_board).into(),
+            ros2_static_transform: ros2_static_transform(&he.t_base_cam),
             residual_rotation_rms_deg: he.rms_rot_deg(),
             residual_translation_rms_mm: he.rms_trans_mm(),
             rotation_diversity_deg: he.diversity_deg,
@@ -716,5 +725,62 @@ impl HandEyeReport {
                 .collect(),
             rejected: rejected.to_vec(),
         }
+    }
+}
+
+/// The camera link a URDF or a ROS graph takes from the hand-eye result.
+pub const CAMERA_FRAME: &str = "camera_optical_frame";
+
+/// T_base_cam as a URDF fixed joint from the robot's base link to the camera's optical frame
+/// (OpenCV's camera axes: x right, y down, z forward = ROS's `_optical_frame` convention), in a
+/// complete URDF that parses on its own. URDF's rpy is fixed-axis roll, pitch, yaw:
+/// R = Rz(y) Ry(p) Rx(r), as nalgebra's `euler_angles`.
+pub fn camera_mount_urdf(t_base_cam: &Isometry3<f64>) -> String {
+    let base = trocar_model::LWR4PLUS_BASE;
+    let t = t_base_cam.translation.vector;
+    let (r, p, y) = t_base_cam.rotation.euler_angles();
+    format!(
+        "<?xml version=\"1.0\"?>\n\
+         <!-- trocar-calib handeye: the camera in the robot base frame (eye-to-hand). Paste the joint\n     \
+         into the robot's URDF; handeye.toml's ros2_static_transform publishes the same transform. -->\n\
+         <robot name=\"camera_mount\">\n  <link name=\"{base}\"/>\n  <link name=\"{CAMERA_FRAME}\"/>\n  \
+         <joint name=\"{base}_to_camera\" type=\"fixed\">\n    <parent link=\"{base}\"/>\n    \
+         <child link=\"{CAMERA_FRAME}\"/>\n    <origin xyz=\"{} {} {}\" rpy=\"{r} {p} {y}\"/>\n  </joint>\n</robot>\n",
+        t.x, t.y, t.z,
+    )
+}
+
+/// The ROS 2 command that publishes T_base_cam as a static transform.
+fn ros2_static_transform(t_base_cam: &Isometry3<f64>) -> String {
+    let t = t_base_cam.translation.vector;
+    let q = t_base_cam.rotation.quaternion();
+    format!(
+        "ros2 run tf2_ros static_transform_publisher --x {} --y {} --z {} --qx {} --qy {} --qz {} --qw {} \
+         --frame-id {} --child-frame-id {CAMERA_FRAME}",
+        t.x,
+        t.y,
+        t.z,
+        q.i,
+        q.j,
+        q.k,
+        q.w,
+        trocar_model::LWR4PLUS_BASE
+    )
+}
+
+/// The board image must be lossless (a JPEG's ringing moves the printed corners) and named so
+/// OpenCV picks the encoder: refused before anything is rendered or written.
+fn check_board_image_name(out: &Path) -> Result<()> {
+    let ext = out.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    match ext.as_deref() {
+        Some("png" | "tif" | "tiff" | "bmp") => Ok(()),
+        Some(other) => bail!(
+            "--out {}: `.{other}` is not a lossless image format; name the board image `.png` (or `.tif`, `.bmp`)",
+            out.display()
+        ),
+        None => bail!(
+            "--out {}: no extension; name the board image `.png` (or `.tif`, `.bmp`)",
+            out.display()
+        ),
     }
 }

@@ -94,11 +94,9 @@ fn bad_input_names_the_file_line_and_column() {
     assert!(!out.exists());
 }
 
-#[test]
-fn board_command_writes_a_png_and_a_board_file_that_loads() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("charuco.png");
-    run(Command::Board {
+/// `board` for a 5 × 7 ChArUco at 100 dpi, written to `out`.
+fn charuco_board_cmd(out: &Path) -> Command {
+    Command::Board {
         kind: trocar_calib::cli::BoardKind::Charuco,
         dictionary: "DICT_4X4_50".into(),
         squares_x: 5,
@@ -112,13 +110,35 @@ fn board_command_writes_a_png_and_a_board_file_that_loads() {
         margin_mm: 10.0,
         allow_even_rows: false,
         dpi: 100.0,
-        out: out.clone(),
-    })
-    .unwrap();
+        out: out.to_path_buf(),
+    }
+}
+
+#[test]
+fn board_command_writes_a_png_and_a_board_file_that_loads() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("charuco.png");
+    run(charuco_board_cmd(&out)).unwrap();
     let img = opencv::imgcodecs::imread(out.to_str().unwrap(), opencv::imgcodecs::IMREAD_GRAYSCALE).unwrap();
     use opencv::prelude::MatTraitConst;
     // 170 mm at 100 dpi = 669 px.
     assert_eq!(img.cols(), 669);
     let spec = trocar_vision::BoardSpec::load(&dir.path().join("charuco.toml")).unwrap();
     assert!(matches!(spec, trocar_vision::BoardSpec::Charuco { squares_y: 7, .. }));
+}
+
+#[test]
+fn board_command_refuses_an_image_name_without_a_lossless_extension() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, says) in [("board", "no extension"), ("board.jpg", "`.jpg` is not a lossless")] {
+        let out = dir.path().join(name);
+        let err = run(charuco_board_cmd(&out)).unwrap_err().to_string();
+        assert!(err.contains(says) && err.contains(".png"), "{name}: {err}");
+        // Nothing written: neither the image nor the board file.
+        assert_eq!(
+            std::fs::read_dir(dir.path()).unwrap().count(),
+            0,
+            "{name}: files were written"
+        );
+    }
 }

@@ -238,4 +238,19 @@ fn handeye_command_on_rendered_images_recovers_the_camera_pose() {
     eprintln!("rendered hand-eye: T_base_cam off by {mm:.3} mm, {deg:.4}°");
     assert!(mm < 1.0 && deg < 0.1, "T_base_cam off by {mm:.3} mm, {deg:.4}°");
     assert_eq!(r["views"].as_array().unwrap().len(), 14);
+    // The URDF snippet parses with urdf-rs and its fixed joint is the same T_base_cam.
+    let urdf = urdf_rs::read_file(out.with_extension("urdf")).unwrap();
+    let joint = &urdf.joints[0];
+    assert_eq!(joint.parent.link, trocar_model::LWR4PLUS_BASE);
+    assert_eq!(joint.child.link, trocar_calib::cli::CAMERA_FRAME);
+    let (xyz, rpy) = (joint.origin.xyz.0, joint.origin.rpy.0);
+    let from_urdf = Isometry3::from_parts(
+        Translation3::new(xyz[0], xyz[1], xyz[2]),
+        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+    );
+    let (mm, deg) = error(&from_urdf, &got);
+    assert!(
+        mm < 1e-9 && deg < 1e-9,
+        "the URDF joint differs from the TOML by {mm} mm, {deg}°"
+    );
 }

@@ -18,6 +18,7 @@
 pub mod clock;
 pub mod config;
 pub mod drops;
+pub mod error_text;
 pub mod field_error;
 pub mod frame;
 pub mod iox;

@@ -40,9 +40,10 @@ pub enum Command {
         board: PathBuf,
         #[arg(long)]
         intrinsics: PathBuf,
-        /// Trocar offset in the board frame, m, "x,y,z" (default: 4 cm below the board).
-        #[arg(long, value_delimiter = ',', num_args = 3)]
-        trocar: Option<Vec<f64>>,
+        /// Trocar offset in the board frame, m: `--trocar x,y,z`, e.g. `--trocar 0,0,-0.04`
+        /// (default: 4 cm below the board).
+        #[arg(long, value_parser = parse_xyz, allow_hyphen_values = true, value_name = "X,Y,Z")]
+        trocar: Option<[f64; 3]>,
         #[arg(long)]
         json: bool,
         /// Use the ArUco3 fast path.
@@ -152,6 +153,21 @@ pub fn detect_images(
     Ok(out)
 }
 
+/// `x,y,z`: three finite numbers separated by commas (no spaces needed, none refused).
+fn parse_xyz(text: &str) -> Result<[f64; 3], String> {
+    let values: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [x, y, z] = values[..] else {
+        return Err(format!(
+            "expected x,y,z (three numbers, m, separated by commas), got `{text}`"
+        ));
+    };
+    let number = |v: &str| match v.parse::<f64>() {
+        Ok(n) if n.is_finite() => Ok(n),
+        _ => Err(format!("`{v}` in `{text}` is not a finite number (m)")),
+    };
+    Ok([number(x)?, number(y)?, number(z)?])
+}
+
 /// Runs the CLI; returns the process exit code.
 pub fn main_with(cli: Cli) -> anyhow::Result<i32> {
     match cli.command {
@@ -181,7 +197,7 @@ pub fn main_with(cli: Cli) -> anyhow::Result<i32> {
             aruco3,
             images,
         } => {
-            let trocar = trocar.map(|v| Point3::new(v[0], v[1], v[2]));
+            let trocar = trocar.map(|[x, y, z]| Point3::new(x, y, z));
             let reports = detect_images(&board, &intrinsics, trocar, aruco3, &images)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&reports)?);
@@ -260,7 +276,10 @@ pub fn main() {
     match main_with(cli) {
         Ok(code) => std::process::exit(code),
         Err(e) => {
-            eprintln!("trocar-vision: error: {e:#}");
+            eprintln!(
+                "trocar-vision: error: {}",
+                trocar_shared::error_text::error_chain(e.as_ref())
+            );
             std::process::exit(1);
         }
     }

@@ -176,18 +176,31 @@ impl Intrinsics {
         } else {
             ("plumb_bob", 5)
         };
-        let list = |v: &[f64]| v.iter().map(|x| format!("{x:e}")).collect::<Vec<_>>().join(", ");
+        let list = |v: &[f64]| v.iter().map(|&x| yaml_float(x)).collect::<Vec<_>>().join(", ");
         format!(
             "image_width: {w}\nimage_height: {h}\ncamera_name: {camera_name}\ncamera_matrix:\n  rows: 3\n  cols: 3\n  \
              data: [{k}]\ndistortion_model: {model}\ndistortion_coefficients:\n  rows: 1\n  cols: {n}\n  data: [{dd}]\n\
-             rectification_matrix:\n  rows: 3\n  cols: 3\n  data: [1, 0, 0, 0, 1, 0, 0, 0, 1]\nprojection_matrix:\n  \
+             rectification_matrix:\n  rows: 3\n  cols: 3\n  data: [{r}]\nprojection_matrix:\n  \
              rows: 3\n  cols: 4\n  data: [{p}]\n",
             w = self.width,
             h = self.height,
             k = list(&[self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0]),
             dd = list(&d[..n]),
+            r = list(&[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]),
             p = list(&[self.fx, 0.0, self.cx, 0.0, 0.0, self.fy, self.cy, 0.0, 0.0, 0.0, 1.0, 0.0]),
         )
+    }
+}
+
+/// A float as YAML 1.1 reads it (PyYAML, so ROS's Python camera tools): a plain decimal with a
+/// point. Rust's `{}` never writes an exponent and is the shortest text that reads back to the
+/// same f64; `1e3` or `0e0` would be strings to PyYAML, `0` an int.
+fn yaml_float(x: f64) -> String {
+    let s = format!("{x}");
+    if s.contains('.') || !x.is_finite() {
+        s
+    } else {
+        s + ".0"
     }
 }
 

@@ -232,3 +232,55 @@ fn run_writes_stats_json_with_tracking_and_sub_half_millimetre_trocar_error() {
     eprintln!("stats: {v}");
     assert!(p50 < 0.5, "trocar error p50 {p50} mm");
 }
+
+/// The command line as docs/vision.md writes it (`--trocar x,y,z`, a negative first value
+/// included) moves the reported trocar by exactly the offset; a malformed one and a missing
+/// intrinsics file give one clear error, each cause printed once.
+#[test]
+fn the_documented_trocar_form_works_and_errors_print_each_cause_once() {
+    let dir = tempfile::tempdir().unwrap();
+    render_set(dir.path(), &[View::new(0.4, 0.0, 0.0)]);
+    let image = dir.path().join("frame_00000.png");
+    let detect = |trocar: &str, intrinsics: &Path| {
+        Command::new(BIN)
+            .args(["detect", "--board"])
+            .arg(dir.path().join("board.toml"))
+            .arg("--intrinsics")
+            .arg(intrinsics)
+            .args(["--trocar", trocar, "--json"])
+            .arg(&image)
+            .output()
+            .unwrap()
+    };
+    let intrinsics = dir.path().join("intrinsics.yaml");
+    let trocar_of = |out: &std::process::Output| -> Vec<f64> {
+        assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        serde_json::from_value(v[0]["trocar_cam_m"].clone()).unwrap()
+    };
+    let origin = trocar_of(&detect("0,0,0", &intrinsics));
+    let moved = trocar_of(&detect("-0.01,0.02,-0.04", &intrinsics));
+    let shift = (0..3).map(|i| (moved[i] - origin[i]).powi(2)).sum::<f64>().sqrt();
+    let expected = (0.01f64.powi(2) + 0.02f64.powi(2) + 0.04f64.powi(2)).sqrt();
+    assert!(
+        (shift - expected).abs() < 1e-9,
+        "the offset moved the trocar {shift} m, not {expected} m"
+    );
+
+    let bad = detect("0.1,0.2", &intrinsics);
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(bad.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("--trocar") && stderr.contains("x,y,z"), "{stderr}");
+
+    let missing = detect("0,0,0", &dir.path().join("no-such.yaml"));
+    let stderr = String::from_utf8_lossy(&missing.stderr);
+    assert_eq!(missing.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("no-such.yaml"), "{stderr}");
+    // ENOENT's text, as the OS error in the message.
+    let os_text = "No such file or directory";
+    assert_eq!(
+        stderr.matches(os_text).count(),
+        1,
+        "the OS error must appear once: {stderr}"
+    );
+}

@@ -33,7 +33,7 @@ fn main() {
         Command::Replay(args) => trocar_daemon::replay::run_cli(&args.run_dir),
     };
     if let Err(e) = result {
-        eprintln!("error: {e:#}");
+        eprintln!("error: {}", trocar_shared::error_text::error_chain(e.as_ref()));
         std::process::exit(1);
     }
 }

@@ -15,7 +15,7 @@ struct Args {
 
 fn main() {
     if let Err(e) = trocar_pipeline::demo::run(Args::parse().demo) {
-        eprintln!("error: {e:#}");
+        eprintln!("error: {}", trocar_shared::error_text::error_chain(e.as_ref()));
         std::process::exit(1);
     }
 }
