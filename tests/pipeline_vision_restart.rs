@@ -45,8 +45,10 @@ fn a_killed_vision_freezes_the_trocar_then_resumes_on_restart_or_stops_after_the
     assert!(!run.events_of("trocar_stale").is_empty(), "{}", run.brief());
     assert!(run.events_of("trocar_timeout").is_empty(), "{}", run.brief());
     // While frozen the trocar did not move; afterwards it follows the true one again.
-    // Freeze episodes: runs of consecutive frozen cycles. The first is the kill; vision may
-    // also miss 100 ms later (a slow frame on a loaded machine), freezing elsewhere.
+    // Freeze episodes: runs of consecutive frozen cycles. The kill's is the longest (it lasts
+    // until the restart, seconds); vision may also miss 100 ms before or after (a slow frame on
+    // a loaded machine: under a two-core CPU hog one such episode came first), freezing
+    // elsewhere.
     let mut episodes: Vec<Vec<&CycleRow>> = Vec::new();
     let mut in_freeze = false;
     for c in &run.cycles {
@@ -60,7 +62,7 @@ fn a_killed_vision_freezes_the_trocar_then_resumes_on_restart_or_stops_after_the
         in_freeze = frozen;
     }
     let dist = |a: [f64; 3], b: [f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt();
-    let kill = episodes.first().expect("a freeze was logged");
+    let kill = episodes.iter().max_by_key(|e| e.len()).expect("a freeze was logged");
     assert!(kill.len() > 10, "{} frozen cycles logged after the kill", kill.len());
     for c in kill {
         let d = dist(c.trocar, frozen_at);

@@ -2,7 +2,10 @@
 //! three processes — the daemon (in-process simulator, 1 kHz deadline loop, teleop), the
 //! attacker (`trocar-udp-attacker flood`: well-formed headers, random tags) and this test. The
 //! daemon spends at most its per-tick HMAC budget on the flood, counts every frame it read,
-//! and keeps teleoperating; the missed deadlines are compared with a run without the flood.
+//! and keeps teleoperating. Its missed deadlines are compared with a run in which the same
+//! attacker floods four other ports at the same rate: the same competition for the two cores
+//! (the attacker's sends, the kernel's work, a CPU hog if one runs), nothing for the daemon to
+//! verify, so the difference is the daemon's own cost of the flood.
 
 mod daemon_common;
 use daemon_common::*;
@@ -14,7 +17,16 @@ struct Run {
     sent: u64,
 }
 
-fn run(name: &str, flood: bool) -> Run {
+/// Where the attacker sends.
+#[derive(Clone, Copy, PartialEq)]
+enum Flood {
+    /// The daemon's four input ports.
+    Daemon,
+    /// Four sockets of this test that nobody reads (the kernel drops what overflows).
+    Decoy,
+}
+
+fn run(name: &str, flood: Flood) -> Run {
     let dir = temp_dir(name);
     // Every family with its own key, as between two PCs.
     let transport = keyed_udp_transport(&dir);
@@ -28,13 +40,23 @@ fn run(name: &str, flood: bool) -> Run {
         nested_transport(&transport)
     );
     std::fs::write(dir.join("daemon.toml"), config).unwrap();
+    let decoys: Vec<std::net::UdpSocket> = (0..4)
+        .map(|_| std::net::UdpSocket::bind("127.0.0.1:0").unwrap())
+        .collect();
     let mut daemon = start_sim_daemon(&dir);
-    let mut sent = 0;
-    if flood {
+    let sent;
+    {
         let mut a = Command::new(udp_attacker());
         a.args(["flood", "--rate-pps", "100000", "--seconds", "3"]);
-        for m in ["trocar_estimate", "task_path", "master_state", "command"] {
-            a.args(["--target", &format!("{m}={}", port(m))]);
+        for (m, decoy) in ["trocar_estimate", "task_path", "master_state", "command"]
+            .iter()
+            .zip(&decoys)
+        {
+            let target = match flood {
+                Flood::Daemon => port(m),
+                Flood::Decoy => i64::from(decoy.local_addr().unwrap().port()),
+            };
+            a.args(["--target", &format!("{m}={target}")]);
         }
         let out = a.stderr(Stdio::inherit()).output().expect("run the attacker");
         assert!(out.status.success(), "attacker failed");
@@ -54,11 +76,18 @@ fn run(name: &str, flood: bool) -> Run {
 #[test]
 fn a_bad_tag_flood_at_100k_per_second_is_counted_within_the_hmac_budget_and_teleop_goes_on() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let quiet = run("flood-baseline", false);
-    let flooded = run("flood", true);
+    let quiet = run("flood-baseline", Flood::Decoy);
+    let flooded = run("flood", Flood::Daemon);
     let m = &flooded.metrics;
     assert_eq!(m["final_mode"], "teleop", "events {}", m["events"]);
     assert!(flooded.sent > 200_000, "the attacker sent only {}", flooded.sent);
+    // The baseline's flood went elsewhere: its daemon read none of it.
+    assert!(quiet.sent > 200_000, "the decoy flood sent only {}", quiet.sent);
+    let quiet_drops = quiet.metrics["transport_drops"].to_string();
+    assert!(
+        !quiet_drops.contains("bad_tag"),
+        "the decoy flood reached the daemon: {quiet_drops}"
+    );
 
     // Every frame the daemon read is counted, and no more were hashed than the budget allows.
     let drops = &m["transport_drops"];
@@ -87,15 +116,16 @@ fn a_bad_tag_flood_at_100k_per_second_is_counted_within_the_hmac_budget_and_tele
     let p99 = |r: &Run| r.metrics["loop"]["compute_us"]["p99_us"].as_f64().unwrap_or(f64::NAN);
     eprintln!(
         "flood: {} sent, {bad_tag} hashed (bad_tag), {over_budget} over budget, {ticks} ticks; missed deadlines {} \
-         (without the flood {}); compute p99 {:.0} µs (without {:.0} µs)",
+         (flooding decoys instead {}); compute p99 {:.0} µs (decoys {:.0} µs)",
         flooded.sent,
         missed(&flooded),
         missed(&quiet),
         p99(&flooded),
         p99(&quiet)
     );
-    // The attacker shares these two cores with the daemon, so some extra lateness is the
-    // scheduler's, not the HMACs'; the bound is 1 % of the ticks beyond the quiet run.
+    // The baseline had the same attacker on the same cores (flooding decoys), so what is left
+    // is the daemon's own cost of reading and verifying; the bound is 1 % of the ticks beyond it.
+    // (Against a run without any attacker, a two-core CPU hog made this 84–274 vs 0–2.)
     assert!(
         missed(&flooded) <= missed(&quiet) + ticks / 100,
         "missed deadlines {} under the flood, {} without",
