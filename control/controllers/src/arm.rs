@@ -96,10 +96,33 @@ impl ArmState {
     pub fn j_tip_position(&self) -> SMatrix<f64, 3, 7> {
         self.j_tip.fixed_rows::<3>(0).into_owned()
     }
+}
 
-    /// Compute from the measured state: one kinematics pass (FK, inertias) for every frame,
+/// The controllers' model of the arm with its scratch data and named frames: what turns a
+/// measured (q, q̇) into the cycle's [`ArmState`]. Set up once (may allocate); `compute` does not.
+#[derive(Clone, Debug)]
+pub struct ArmModel {
+    /// The model (the controller's own: it may differ from the plant's).
+    pub model: Model<7>,
+    data: Data<7>,
+    /// Its arm frames.
+    pub frames: ArmFrames,
+}
+
+impl ArmModel {
+    /// Fails with `UnknownFrame` if `model` has no arm frames ([`Model::with_arm_frames`]).
+    pub fn new(model: Model<7>) -> Result<Self, trocar_model::ModelError> {
+        Ok(Self {
+            frames: ArmFrames::of(&model)?,
+            model,
+            data: Data::new(),
+        })
+    }
+
+    /// The cycle's [`ArmState`] at (q, q̇): one kinematics pass (FK, inertias) for every frame,
     /// Jacobian and dynamics term.
-    pub fn compute(model: &Model<7>, data: &mut Data<7>, frames: &ArmFrames, q: &Joints, qd: &Joints) -> ArmState {
+    pub fn compute(&mut self, q: &Joints, qd: &Joints) -> ArmState {
+        let (model, data, frames) = (&self.model, &mut self.data, &self.frames);
         let dynamics = model.all_terms(data, q, qd);
         let tip_x = model.frame_placement(data, frames.tip);
         let j_tip = model.frame_jacobian(data, frames.tip);
@@ -132,33 +155,6 @@ impl ArmState {
             coriolis: dynamics.coriolis,
             gravity: dynamics.gravity,
         }
-    }
-}
-
-/// The controllers' model of the arm with its scratch data and named frames: what turns a
-/// measured (q, q̇) into the cycle's [`ArmState`]. Set up once (may allocate); `compute` does not.
-#[derive(Clone, Debug)]
-pub struct ArmModel {
-    /// The model (the controller's own: it may differ from the plant's).
-    pub model: Model<7>,
-    data: Data<7>,
-    /// Its arm frames.
-    pub frames: ArmFrames,
-}
-
-impl ArmModel {
-    /// Fails with `UnknownFrame` if `model` has no arm frames ([`Model::with_arm_frames`]).
-    pub fn new(model: Model<7>) -> Result<Self, trocar_model::ModelError> {
-        Ok(Self {
-            frames: ArmFrames::of(&model)?,
-            model,
-            data: Data::new(),
-        })
-    }
-
-    /// The cycle's [`ArmState`] at (q, q̇).
-    pub fn compute(&mut self, q: &Joints, qd: &Joints) -> ArmState {
-        ArmState::compute(&self.model, &mut self.data, &self.frames, q, qd)
     }
 }
 
