@@ -52,6 +52,9 @@ pub enum DropReason {
     /// Not verified: this receive call's HMAC budget was spent (a flood of frames with a
     /// well-formed header). Read from the socket and counted, never hashed.
     OverBudget,
+    /// Never read: the kernel dropped it because the socket's receive buffer was full
+    /// (`SO_RXQ_OVFL`; a flood faster than the subscriber reads).
+    SocketOverflow,
     /// Payload bytes are not a message of the type.
     Undecodable,
     /// The message decoded but [`crate::Message::validate`] rejected it (NaN, range, code).
@@ -60,7 +63,7 @@ pub enum DropReason {
 
 impl DropReason {
     /// Every reason, in counter order.
-    pub const ALL: [DropReason; 18] = [
+    pub const ALL: [DropReason; 19] = [
         DropReason::Oversized,
         DropReason::Truncated,
         DropReason::BadMagic,
@@ -77,6 +80,7 @@ impl DropReason {
         DropReason::Expired,
         DropReason::FromFuture,
         DropReason::OverBudget,
+        DropReason::SocketOverflow,
         DropReason::Undecodable,
         DropReason::Invalid,
     ];
@@ -100,6 +104,7 @@ impl DropReason {
             DropReason::Expired => "expired",
             DropReason::FromFuture => "from_future",
             DropReason::OverBudget => "over_budget",
+            DropReason::SocketOverflow => "socket_overflow",
             DropReason::Undecodable => "undecodable",
             DropReason::Invalid => "invalid",
         }
@@ -129,6 +134,16 @@ impl DropCounters {
             logged_counts: [0; N],
             last_log_ns: [None; N],
         }
+    }
+
+    /// Count `n` drops of one reason at once (what the kernel reports in bulk); logged like
+    /// [`DropCounters::record`].
+    pub fn record_many(&mut self, reason: DropReason, n: u64, now_ns: u64) {
+        if n == 0 {
+            return;
+        }
+        self.counts[reason as usize] += n - 1;
+        self.record(reason, None, now_ns);
     }
 
     /// Count one drop at `now_ns` and log it unless this reason was logged less than

@@ -17,6 +17,7 @@
 
 pub mod clock;
 pub mod config;
+pub mod datagram_batch;
 pub mod drops;
 pub mod error_text;
 pub mod field_error;

@@ -21,7 +21,9 @@
 //! ([`crate::replay`]) — which makes a replay fail across restarts of either end.
 //!
 //! **Budget.** A receive call reads every waiting datagram (at most [`MAX_DRAIN`]) into fixed
-//! slots and screens each header (cheap, no hashing). It then verifies, in arrival order, at
+//! slots in one `recvmmsg` system call ([`crate::datagram_batch`]; datagrams the kernel dropped
+//! from a full buffer are counted as [`DropReason::SocketOverflow`]) and screens each header
+//! (cheap, no hashing). It then verifies, in arrival order, at
 //! most a [`VerifyBudget`] of HMACs — the *newest* candidates, since a latest-value subscriber
 //! wants those; older candidates beyond the budget are dropped as [`DropReason::OverBudget`]
 //! without hashing. The default budget of [`UdpSubscriber::receive`] is a token bucket:
@@ -34,11 +36,11 @@
 //! **Age.** Machines do not share `CLOCK_MONOTONIC`, so the subscriber's age of a sample counts
 //! from its *arrival* ([`Latest`]); network delay between machines is not included.
 
-use std::io::ErrorKind;
 use std::marker::PhantomData;
 use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket};
 
 use crate::clock::{monotonic_ns, realtime_us};
+use crate::datagram_batch::{Datagram, DatagramBatch};
 use crate::drops::{DropCounters, DropReason};
 use crate::field_error::FieldError;
 use crate::frame::{FrameCodec, FrameHeader, HEADER_LEN, MAX_FRAME_LEN};
@@ -47,7 +49,7 @@ use crate::replay::{FrameClock, SenderWindows};
 use crate::staleness::{AgeLimit, Latest};
 use crate::transport::TransportError;
 
-/// Most datagrams one [`UdpSubscriber::receive`] reads: bounds its system calls under a flood
+/// Most datagrams one [`UdpSubscriber::receive`] reads (in one system call): bounds its work under a flood
 /// (the rest wait in the socket buffer for the next tick, or the kernel drops them). 64 lets a
 /// subscriber polled at 30 Hz (vision) keep up with a 1 kHz stream (telemetry).
 pub const MAX_DRAIN: usize = 64;
@@ -245,7 +247,13 @@ impl<T: Message> FrameFilter<T> {
         Ok(msg)
     }
 
-    /// Count a screened frame dropped unverified because the budget was spent.
+    /// Count datagrams the kernel dropped before they could be read (full receive buffer).
+    pub fn socket_overflow(&mut self, dropped: u64, now: Now) {
+        self.drops
+            .record_many(DropReason::SocketOverflow, dropped, now.monotonic_ns);
+    }
+
+    /// Count a screened frame this call has no HMAC budget for.
     pub fn over_budget(&mut self, now: Now) {
         self.drops.record(DropReason::OverBudget, None, now.monotonic_ns);
     }
@@ -373,8 +381,11 @@ pub struct UdpSubscriber<T: Message> {
     last_frame: Option<FrameHeader>,
     /// `MAX_DRAIN` receive slots of `SLOT_LEN` bytes (allocated once, at bind).
     slots: Box<[u8]>,
-    /// Per slot holding a screened candidate of this call: its length, sender and header.
-    candidates: [(usize, SocketAddr, FrameHeader); MAX_DRAIN],
+    /// The `recvmmsg` headers that fill `slots` in one system call, and what each slot got.
+    batch: Box<DatagramBatch<MAX_DRAIN>>,
+    datagrams: [Datagram; MAX_DRAIN],
+    /// The screened candidates of this call, in arrival order: slot, length, sender, header.
+    candidates: [(usize, usize, SocketAddr, FrameHeader); MAX_DRAIN],
     /// Token bucket of the default budget, in thousandths of a verification.
     milli_tokens: u64,
     last_refill_ns: u64,
@@ -400,13 +411,20 @@ impl<T: Message> UdpSubscriber<T> {
         socket
             .set_nonblocking(true)
             .map_err(|e| TransportError::setup("udp subscriber set_nonblocking", e))?;
+        let batch = DatagramBatch::new(&socket).map_err(|e| TransportError::setup("udp subscriber SO_RXQ_OVFL", e))?;
+        let unspecified = SocketAddr::from(([0, 0, 0, 0], 0));
         Ok(UdpSubscriber {
+            batch,
+            datagrams: [Datagram {
+                len: 0,
+                from: unspecified,
+            }; MAX_DRAIN],
             socket,
             filter: FrameFilter::new(codec, FrameClock::new(realtime_us(), max_clock_offset_us)),
             latest: Latest::new(age_limit),
             last_frame: None,
             slots: vec![0; MAX_DRAIN * SLOT_LEN].into_boxed_slice(),
-            candidates: [(0, SocketAddr::from(([0, 0, 0, 0], 0)), FrameHeader::EMPTY); MAX_DRAIN],
+            candidates: [(0, 0, unspecified, FrameHeader::EMPTY); MAX_DRAIN],
             milli_tokens: VERIFY_BURST as u64 * 1000,
             last_refill_ns: monotonic_ns(),
             verify_per_ms: VERIFY_PER_MS,
@@ -443,22 +461,20 @@ impl<T: Message> UdpSubscriber<T> {
         let now = Now::read();
         let used_before = budget.used();
         self.receive_calls += 1;
-        // 1. Read everything waiting (bounded) and screen the headers.
+        // 1. Read everything waiting (bounded) in one system call and screen the headers.
+        let read = self
+            .batch
+            .receive(&self.socket, &mut self.slots, SLOT_LEN, &mut self.datagrams)
+            .map_err(|e| TransportError::UdpReceive(e.kind()))?;
+        self.filter.socket_overflow(read.kernel_dropped, now);
         let mut n = 0;
-        for _ in 0..MAX_DRAIN {
-            let slot = &mut self.slots[n * SLOT_LEN..(n + 1) * SLOT_LEN];
-            let (len, from) = match self.socket.recv_from(slot) {
-                Ok(got) => got,
-                Err(e) if e.kind() == ErrorKind::WouldBlock => break,
-                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
-                // ICMP errors of earlier sends surface here on some systems; not fatal.
-                Err(e) if e.kind() == ErrorKind::ConnectionRefused => continue,
-                Err(e) => return Err(TransportError::UdpReceive(e.kind())),
-            };
+        for i in 0..read.count {
+            let Datagram { len, from } = self.datagrams[i];
             // `len == SLOT_LEN` means the datagram was at least one byte longer than a frame
             // can be; `screen` sees the extra byte and reports `Oversized`.
-            if let Ok(header) = self.filter.screen(&slot[..len], now) {
-                self.candidates[n] = (len, from, header);
+            let slot = &self.slots[i * SLOT_LEN..i * SLOT_LEN + len];
+            if let Ok(header) = self.filter.screen(slot, now) {
+                self.candidates[n] = (i, len, from, header);
                 n += 1;
             }
         }
@@ -466,8 +482,8 @@ impl<T: Message> UdpSubscriber<T> {
         let mut fresh = false;
         let first = n.saturating_sub(budget.remaining() as usize);
         for i in 0..n {
-            let (len, from, header) = self.candidates[i];
-            let frame = &self.slots[i * SLOT_LEN..i * SLOT_LEN + len];
+            let (slot, len, from, header) = self.candidates[i];
+            let frame = &self.slots[slot * SLOT_LEN..slot * SLOT_LEN + len];
             if i < first {
                 self.filter.over_budget(now);
                 continue;

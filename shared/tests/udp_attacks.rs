@@ -406,7 +406,9 @@ fn a_bad_tag_flood_at_100k_datagrams_per_second_stays_within_the_hmac_budget_and
         assert_eq!(bad_tag, verified, "every verified flood frame failed its tag");
         assert!(bad_tag > 1000, "the flood reached the HMAC check: {bad_tag}");
         assert!(over > 1000, "the excess was dropped unhashed and counted: {over}");
-        // Nothing else was dropped (the flood's headers are valid): the counts are the flood.
+        // Nothing else was dropped (the flood's headers are valid): the counts are the flood,
+        // with what the kernel dropped from a full socket buffer before it could be read.
+        let overflow = inputs.count(DropReason::SocketOverflow);
         let total: u64 = [
             &inputs.trocar.drops(),
             &inputs.path.drops(),
@@ -416,7 +418,7 @@ fn a_bad_tag_flood_at_100k_datagrams_per_second_stays_within_the_hmac_budget_and
         .iter()
         .map(|d| d.total())
         .sum();
-        assert_eq!(total, bad_tag + over);
+        assert_eq!(total, bad_tag + over + overflow, "socket_overflow {overflow}");
     }
 }
 

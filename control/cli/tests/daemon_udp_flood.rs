@@ -97,7 +97,7 @@ fn a_bad_tag_flood_at_100k_per_second_is_counted_within_the_hmac_budget_and_tele
             .map(|p| drops[p][reason].as_u64().unwrap_or(0))
             .sum()
     };
-    let (bad_tag, over_budget) = (sum("bad_tag"), sum("over_budget"));
+    let (bad_tag, over_budget, overflow) = (sum("bad_tag"), sum("over_budget"), sum("socket_overflow"));
     let ticks = m["loop"]["ticks"].as_u64().unwrap();
     let budget = trocar_daemon::inputs::VERIFY_BUDGET_PER_TICK as u64;
     assert!(bad_tag > 0 && over_budget > 0, "drops {drops}");
@@ -105,17 +105,21 @@ fn a_bad_tag_flood_at_100k_per_second_is_counted_within_the_hmac_budget_and_tele
         bad_tag <= budget * ticks,
         "{bad_tag} HMACs in {ticks} ticks: over the budget of {budget}"
     );
-    // The kernel may drop some of a 100 k/s stream from full socket buffers; what was read is counted.
+    // Every datagram is accounted for: read and hashed, read and over budget, or dropped by the
+    // kernel from a full buffer (reported with the next datagram read, so the flood's last
+    // moments, and what is still queued at exit, may be missing: at most 2 %).
+    let counted = bad_tag + over_budget + overflow;
     assert!(
-        bad_tag + over_budget <= flooded.sent && bad_tag + over_budget > flooded.sent / 2,
-        "counted {bad_tag} + {over_budget} of {} sent",
+        counted <= flooded.sent && counted >= flooded.sent * 98 / 100,
+        "counted {bad_tag} hashed + {over_budget} over budget + {overflow} kernel-dropped = {counted} of {} sent",
         flooded.sent
     );
 
     let missed = |r: &Run| r.metrics["loop"]["missed_deadlines"].as_u64().unwrap();
     let p99 = |r: &Run| r.metrics["loop"]["compute_us"]["p99_us"].as_f64().unwrap_or(f64::NAN);
     eprintln!(
-        "flood: {} sent, {bad_tag} hashed (bad_tag), {over_budget} over budget, {ticks} ticks; missed deadlines {} \
+        "flood: {} sent, {bad_tag} hashed (bad_tag), {over_budget} over budget, {overflow} dropped by the kernel, \
+         {ticks} ticks; missed deadlines {} \
          (flooding decoys instead {}); compute p99 {:.0} µs (decoys {:.0} µs)",
         flooded.sent,
         missed(&flooded),
@@ -128,7 +132,7 @@ fn a_bad_tag_flood_at_100k_per_second_is_counted_within_the_hmac_budget_and_tele
     // (Against a run without any attacker, a two-core CPU hog made this 84–274 vs 0–2.)
     assert!(
         missed(&flooded) <= missed(&quiet) + ticks / 100,
-        "missed deadlines {} under the flood, {} without",
+        "missed deadlines {} under the flood, {} with the flood on decoy ports",
         missed(&flooded),
         missed(&quiet)
     );
