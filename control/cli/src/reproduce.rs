@@ -70,8 +70,45 @@ const TABLE_I_HELIX: PaperRow = PaperRow {
     rcm_max: (19.199, 18.55),
 };
 
-const NEURAL: &[Variant] = &[paper("decoupled"), paper("neural-admittance")];
-const HUMAN_ROBOT: &[Variant] = &[paper("dcac"), paper("ihrcc")];
+/// 000: the paper's pair and the ablations of docs/controllers.md ("Neural admittance and
+/// decoupled"): the compensator off (γ = 0), the wrist network (not in 000), the RBF inputs
+/// unscaled (metres, m/s, as the centres −3 … 3.5 would read them literally), and the baseline with
+/// the whole observer torque read as a tip force (the shaft force then drives the admittance).
+const NEURAL: &[Variant] = &[
+    paper("decoupled"),
+    paper("neural-admittance"),
+    Variant {
+        label: "neural-admittance (compensator off)",
+        name: "neural-admittance",
+        gains: "rbf_rate = 0.0\n",
+    },
+    Variant {
+        label: "neural-admittance (wrist RBF)",
+        name: "neural-admittance",
+        gains: "rbf_on_wrist = true\n",
+    },
+    Variant {
+        label: "neural-admittance (unscaled inputs)",
+        name: "neural-admittance",
+        gains: "rbf_position_scale_m = 1.0\nrbf_velocity_scale_m_s = 1.0\n",
+    },
+    Variant {
+        label: "decoupled (shaft force in admittance)",
+        name: "decoupled",
+        gains: "admittance_excludes_shaft_force = false\n",
+    },
+];
+/// 001's comparison and its ablation: `ihrcc` without the fuzzy compensators (τ_T2, τ_N12) is
+/// DCAC plus the swivel term (docs/controllers.md, "IHRCC and DCAC").
+const HUMAN_ROBOT: &[Variant] = &[
+    paper("dcac"),
+    paper("ihrcc"),
+    Variant {
+        label: "ihrcc (no compensator)",
+        name: "ihrcc",
+        gains: "compensator = false\n",
+    },
+];
 const SAFETY: &[Variant] = &[paper("ccc"), paper("secs")];
 /// Every controller with the papers' gains and the two best with gains tuned on this scenario
 /// (a stiffer swivel spring, a larger fuzzy bound); docs/results.md says which goals they meet.
@@ -108,7 +145,7 @@ pub const EXPERIMENTS: &[Experiment] = &[
     Experiment {
         id: "000_line",
         paper: "000",
-        title: "Table I, straight line, moving RCM (0.05 m at 5 Hz)",
+        title: "Table I, straight line, moving RCM (0.05 m at 5 Hz, compliant trocar)",
         scenario: "000_line.toml",
         controllers: NEURAL,
         paper_numbers: Some(TABLE_I_LINE),
@@ -116,7 +153,7 @@ pub const EXPERIMENTS: &[Experiment] = &[
     Experiment {
         id: "000_sine",
         paper: "000",
-        title: "Table I, sine, moving RCM (0.05 m at 5 Hz)",
+        title: "Table I, sine (4× slower), moving RCM (0.05 m at 5 Hz, compliant trocar)",
         scenario: "000_sine.toml",
         controllers: NEURAL,
         paper_numbers: Some(TABLE_I_SINE),
@@ -124,7 +161,7 @@ pub const EXPERIMENTS: &[Experiment] = &[
     Experiment {
         id: "000_helix",
         paper: "000",
-        title: "Table I, helix, moving RCM (0.05 m at 5 Hz)",
+        title: "Table I, helix (10× slower), moving RCM (0.05 m at 5 Hz, compliant trocar)",
         scenario: "000_helix.toml",
         controllers: NEURAL,
         paper_numbers: Some(TABLE_I_HELIX),
@@ -156,7 +193,7 @@ pub const EXPERIMENTS: &[Experiment] = &[
     Experiment {
         id: "001_nurse_push",
         paper: "001",
-        title: "Fig. 10, fixed pose, nurse pushes the elbow",
+        title: "Fig. 10, fixed pose, a nurse guides the elbow out (25 N toward ψ = 0.6 rad)",
         scenario: "001_nurse_push.toml",
         controllers: HUMAN_ROBOT,
         paper_numbers: None,
@@ -164,8 +201,24 @@ pub const EXPERIMENTS: &[Experiment] = &[
     Experiment {
         id: "001_teleop",
         paper: "001",
-        title: "Fig. 11, teleoperated tasks",
+        title: "Fig. 11, teleoperated half ellipse (eq. 15, scale 0.5, yaw −90°)",
         scenario: "001_teleop.toml",
+        controllers: HUMAN_ROBOT,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "001_teleop_sine",
+        paper: "001",
+        title: "Fig. 11, teleoperated sine (eq. 15, scale 0.5)",
+        scenario: "001_teleop_sine.toml",
+        controllers: HUMAN_ROBOT,
+        paper_numbers: None,
+    },
+    Experiment {
+        id: "001_teleop_triangle",
+        paper: "001",
+        title: "Fig. 11, teleoperated triangle (eq. 15, scale 0.5)",
+        scenario: "001_teleop_triangle.toml",
         controllers: HUMAN_ROBOT,
         paper_numbers: None,
     },

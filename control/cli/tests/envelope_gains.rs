@@ -18,15 +18,19 @@ use trocar_sim::sweep::divergence;
 use trocar_sim::{RunOptions, Scenario};
 
 /// (experiment id, variant label) that diverge in the envelope, with what the fix needs.
-/// Controllers II empties this list.
-/// Measured with the papers' gains: 000's decoupled admittance and its RBF variant let the tip
-/// lag 47–56 mm behind the 4 Hz helix (0.63 m/s) once the command is two cycles late and the
-/// joints are soft — the tip admittance's gains, a controller fix.
+/// Measured with the papers' gains (Controllers II, docs/controllers.md): on the 000 line the
+/// wall force peaks at 30.3–32.8 N (limit 30 N) at the path's abrupt stop (t ≈ 1.1 s) once the
+/// command is two cycles late and the joints are soft — the teleoperator's stop has no
+/// deceleration ramp, a scenario fix; the wrist-RBF variant (not the paper's network) also
+/// diverges on the sine. The helix entries of Simulator II's list are fixed (the 000 helix plays
+/// at a speed the arm can reach).
 const KNOWN_FAILURES: &[(&str, &str)] = &[
-    ("000_helix", "decoupled"),
-    ("000_helix", "neural-admittance"),
-    ("000_helix_breathing", "decoupled"),
-    ("000_helix_breathing", "neural-admittance"),
+    ("000_line", "decoupled"),
+    ("000_line", "neural-admittance"),
+    ("000_line", "neural-admittance (compensator off)"),
+    ("000_line", "neural-admittance (unscaled inputs)"),
+    ("000_line", "neural-admittance (wrist RBF)"),
+    ("000_sine", "neural-admittance (wrist RBF)"),
 ];
 
 fn in_envelope(file: &str) -> Scenario {

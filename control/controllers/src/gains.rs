@@ -191,8 +191,18 @@ pub struct DecoupledGains {
     pub rbf_rate: f64,
     /// ς: leakage of the RBF update Ω̇ = γ (e ξᵀ − ς Ω) (dimensionless).
     pub rbf_leakage: f64,
-    /// Also compensate the wrist (RCM) task with its own RBF network (docs/controllers.md, 20).
+    /// Also compensate the wrist (RCM) task with its own RBF network: not in 000, the labelled
+    /// variant `neural-admittance (wrist RBF)` of `reproduce` (docs/controllers.md, 20).
     pub rbf_on_wrist: bool,
+    /// RBF inputs Z = ((r₁ − r₁,₀) / s_r, ṙ₁ / s_v): s_r (m) and s_v (m/s) map the workspace the
+    /// 000 paths use (±0.1 m from the start r₁,₀, ±0.15 m/s) onto the centres −3 … 3.5.
+    pub rbf_position_scale_m: f64,
+    /// s_v (m/s), see `rbf_position_scale_m`.
+    pub rbf_velocity_scale_m_s: f64,
+    /// Split the observer's τ̂_ext into a tip force and a force on the shaft at the trocar
+    /// (000 Sec. 2: F_e = F_eX + F_eN) and feed only the tip force to the admittance; false: the
+    /// whole τ̂_ext read as a tip force (the shaft force then drives the admittance).
+    pub admittance_excludes_shaft_force: bool,
     /// Add Ĉ(q, q̇) q̇ from the controller's model (000 eq. 27; the KRC adds ĝ).
     pub coriolis_compensation: bool,
     /// Joint damping in the null space of the tip and the wrist's lateral rows (Nm·s/rad); see
@@ -214,7 +224,10 @@ impl Default for DecoupledGains {
             observer_gain: 50.0,
             rbf_rate: 0.2,
             rbf_leakage: 0.05,
-            rbf_on_wrist: true,
+            rbf_on_wrist: false,
+            rbf_position_scale_m: 0.1 / 3.0,
+            rbf_velocity_scale_m_s: 0.05,
+            admittance_excludes_shaft_force: true,
             coriolis_compensation: true,
             null_damping: DEFAULT_NULL_DAMPING,
         }
@@ -234,6 +247,8 @@ impl Validate for DecoupledGains {
         positive("observer_gain", &[self.observer_gain])?;
         non_negative("rbf_rate", &[self.rbf_rate])?;
         non_negative("rbf_leakage", &[self.rbf_leakage])?;
+        positive("rbf_position_scale_m", &[self.rbf_position_scale_m])?;
+        positive("rbf_velocity_scale_m_s", &[self.rbf_velocity_scale_m_s])?;
         non_negative("null_damping", &self.null_damping)
     }
 }
@@ -255,13 +270,25 @@ pub struct HierarchicalGains {
     pub lambda: f64,
     /// Swivel safety force in the second null space (`ihrcc` only).
     pub swivel: SwivelGains,
-    /// Fuzzy compensators (`ihrcc` only): rows 0–2 the tip task θ_X, rows 3–5 the RCM task θ_N.
+    /// Fuzzy compensators (`ihrcc` only): rows 0–2 the tip task θ_X, rows 3–5 the RCM task θ_N;
+    /// bounded by [`IHRCC_FUZZY_BOUND`] by default.
     pub fuzzy: FuzzyConfig,
+    /// τ_T2 and τ_N12 on (`ihrcc` only): false zeroes both fuzzy terms (the compensator ablation).
+    pub compensator: bool,
     /// Add Ĉ(q, q̇) q̇ from the controller's model (the KRC adds ĝ).
     pub coriolis_compensation: bool,
     /// Joint damping in N_{T,W}ᵀ, the deepest null space (Nm·s/rad); see [`DEFAULT_NULL_DAMPING`].
     pub null_damping: [f64; 7],
 }
+
+/// `ihrcc`'s bound M_Θ on each row of Θ (N; rows 0–2 θ_X of the tip task, rows 3–5 θ_N of the
+/// RCM wrist task), derived from the model error the compensators must absorb
+/// (docs/controllers.md, "IHRCC and DCAC"): the output is |θ_iᵀξ| ≤ M_Θ‖ξ‖ with ‖ξ‖ = 0.48
+/// (tip and wrist inputs, constant to < 1 % over the 001 workspace), and the largest 3-s mean of
+/// the springs DCAC carries on the 001 experiments is 10.6 N for K_X(X_d − X) (nurse push, x)
+/// and 8.6 N for K_N e_N1 (half ellipse): M_Θ = 10.6/0.48 → 25 N and 8.6/0.48 → 20 N (up to the
+/// next 5 N). 001 Table I's M_Θ = 0.5 caps the output at 0.24 N, 0.08 mm of tip correction: inert.
+pub const IHRCC_FUZZY_BOUND: [f64; 6] = [25.0, 25.0, 25.0, 20.0, 20.0, 20.0];
 
 impl Default for HierarchicalGains {
     fn default() -> Self {
@@ -272,7 +299,11 @@ impl Default for HierarchicalGains {
             rcm_damping: [10.0; 3],
             lambda: 0.5,
             swivel: SwivelGains::default(),
-            fuzzy: FuzzyConfig::default(),
+            fuzzy: FuzzyConfig {
+                bound: IHRCC_FUZZY_BOUND,
+                ..FuzzyConfig::default()
+            },
+            compensator: true,
             coriolis_compensation: true,
             null_damping: DEFAULT_NULL_DAMPING,
         }

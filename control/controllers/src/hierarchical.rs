@@ -37,6 +37,11 @@ pub struct HierarchicalRcm {
     pub fuzzy_rcm: AdaptiveFuzzy<3>,
     /// The swivel force of the last step (N), for telemetry.
     pub swivel_force: Vector3<f64>,
+    /// θ_Xᵀξ of the last step: the tip-task force the compensator adds (N; zero for `dcac` or
+    /// with `compensator = false`).
+    pub tip_compensation: Vector3<f64>,
+    /// θ_Nᵀξ of the last step: the force the compensator adds to the RCM wrist task (N).
+    pub rcm_compensation: Vector3<f64>,
 }
 
 /// Fuzzy input (desired, desired rate, actual, actual rate): 12 values.
@@ -71,6 +76,8 @@ impl HierarchicalRcm {
             fuzzy_tip: AdaptiveFuzzy::default(),
             fuzzy_rcm: AdaptiveFuzzy::default(),
             swivel_force: Vector3::zeros(),
+            tip_compensation: Vector3::zeros(),
+            rcm_compensation: Vector3::zeros(),
         })
     }
 }
@@ -89,6 +96,8 @@ impl Controller for HierarchicalRcm {
         self.fuzzy_tip.reset();
         self.fuzzy_rcm.reset();
         self.swivel_force = Vector3::zeros();
+        self.tip_compensation = Vector3::zeros();
+        self.rcm_compensation = Vector3::zeros();
     }
 
     fn step(&mut self, state: &RobotState, arm: &ArmState, inputs: &ControlInputs) -> Joints {
@@ -110,8 +119,8 @@ impl Controller for HierarchicalRcm {
         let n_tw = nullspace_or_identity(&stack_lateral(&jt, &lateral_rows(&arm.j_wrist, &arm.tool_axis)), &m_inv);
         let mut tau_swivel = Joints::zeros();
 
-        if self.compensated {
-            // Decoupled fuzzy compensators (001 eqs. 22–23), errors in mm.
+        if self.compensated && g.compensator {
+            // Decoupled fuzzy compensators (001 eqs. 21–23), errors in mm.
             let xi_x = fuzzy_basis(&fuzzy_input(&x_des, &xd_des, &x, &xd));
             self.fuzzy_tip.update(
                 &g.fuzzy.rows::<3>(0),
@@ -120,14 +129,18 @@ impl Controller for HierarchicalRcm {
                 &((xd_des - xd) * MM),
                 dt,
             );
-            f_task += self.fuzzy_tip.output(&xi_x);
+            self.tip_compensation = self.fuzzy_tip.output(&xi_x);
+            f_task += self.tip_compensation;
             let n1 = arm.wrist;
             let n1_rate = arm.wrist_velocity;
             let (n1d, n1d_rate) = (n1 - e_n, n1_rate - e_n_rate);
             let xi_n = fuzzy_basis(&fuzzy_input(&n1d, &n1d_rate, &n1, &n1_rate));
             self.fuzzy_rcm
                 .update(&g.fuzzy.rows::<3>(3), &xi_n, &(-e_n * MM), &(-e_n_rate * MM), dt);
-            f_n += self.fuzzy_rcm.output(&xi_n);
+            self.rcm_compensation = self.fuzzy_rcm.output(&xi_n);
+            f_n += self.rcm_compensation;
+        }
+        if self.compensated {
             // Swivel safety in the second null space (001 eq. 18).
             let band = swivel_spring(&inputs.swivel_band, &g.swivel);
             self.swivel_force = swivel_force(
@@ -148,5 +161,88 @@ impl Controller for HierarchicalRcm {
             + tau_swivel
             + coriolis_feedforward(g.coriolis_compensation, arm)
             + null_space_damping(&n_tw, &g.null_damping, qd)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::arm::ArmModel;
+    use crate::interface::{SwivelBand, TrocarMotion};
+
+    /// The 001 start pose, its arm state, and inputs that hold it (trocar 10 cm up the shaft).
+    fn at_start() -> (RobotState, ArmState, ControlInputs) {
+        let q = Joints::from_row_slice(&[-1.13, 0.36, 0.0, -1.7, 0.0, 0.91, 0.0]);
+        let arm = ArmModel::new(trocar_model::lwr4plus())
+            .unwrap()
+            .compute(&q, &Joints::zeros());
+        let inputs = ControlInputs {
+            tip_desired: arm.tip,
+            tip_desired_velocity: Vector3::zeros(),
+            trocar: TrocarMotion {
+                position: arm.tip - arm.tool_axis * 0.1,
+                velocity: Vector3::zeros(),
+            },
+            swivel_band: SwivelBand::around(arm.swivel.angle),
+            dt: 1e-3,
+        };
+        (RobotState::at_rest(q), arm, inputs)
+    }
+
+    #[test]
+    fn the_compensator_flag_zeroes_both_fuzzy_terms_and_nothing_else() {
+        let (state, arm, mut inputs) = at_start();
+        // A tip error and an RCM error (the trocar 2 mm off the shaft).
+        inputs.tip_desired += Vector3::new(0.002, 0.0, 0.0);
+        inputs.trocar.position += Vector3::new(0.0, 0.002, 0.0);
+        let model = trocar_model::lwr4plus();
+        let mut on = HierarchicalRcm::new(&model, HierarchicalGains::default(), true).unwrap();
+        let off_gains = HierarchicalGains {
+            compensator: false,
+            ..HierarchicalGains::default()
+        };
+        let mut off = HierarchicalRcm::new(&model, off_gains, true).unwrap();
+        let mut dcac = HierarchicalRcm::new(&model, HierarchicalGains::default(), false).unwrap();
+        let (mut tau_on, mut tau_off, mut tau_dcac) = (Joints::zeros(), Joints::zeros(), Joints::zeros());
+        for _ in 0..1000 {
+            tau_on = on.step(&state, &arm, &inputs);
+            tau_off = off.step(&state, &arm, &inputs);
+            tau_dcac = dcac.step(&state, &arm, &inputs);
+        }
+        // The compensators learn forces along the errors: +x at the tip; the wrist moves away
+        // from the side the trocar lies on (e_N1 = −(I − ûûᵀ)(P_t − X)/λ, F_N ∝ −e_N1).
+        assert!(on.tip_compensation.x > 0.1, "θ_Xᵀξ = {}", on.tip_compensation);
+        let e_n = wrist_error_lambda(&inputs.trocar.position, &arm.tip, &arm.wrist, 0.5);
+        assert!(on.rcm_compensation.dot(&e_n) < 0.0, "θ_Nᵀξ = {}", on.rcm_compensation);
+        assert_eq!(off.tip_compensation, Vector3::zeros());
+        assert_eq!(off.rcm_compensation, Vector3::zeros());
+        assert_eq!(off.fuzzy_tip.theta, AdaptiveFuzzy::<3>::default().theta);
+        // Off, IHRCC is DCAC plus the swivel term, which is zero at the start (ψ mid-band).
+        assert_eq!(off.swivel_force, Vector3::zeros());
+        assert!((tau_off - tau_dcac).norm() < 1e-12, "{tau_off} vs {tau_dcac}");
+        assert!((tau_on - tau_off).norm() > 1e-3);
+    }
+
+    #[test]
+    fn the_default_fuzzy_bound_lets_the_compensator_correct_millimetres() {
+        // 001 Table I's M_Θ = 0.5 caps θᵀξ at 0.5‖ξ‖: a fraction of a newton against
+        // K_X = 3000 N/m. The derived bound must allow at least a millimetre of correction.
+        let (_, arm, inputs) = at_start();
+        let xi = fuzzy_basis(&fuzzy_input(
+            &inputs.tip_desired,
+            &Vector3::zeros(),
+            &arm.tip,
+            &Vector3::zeros(),
+        ));
+        let gains = HierarchicalGains::default();
+        for i in 0..6 {
+            let reach = gains.fuzzy.bound[i] * xi.norm();
+            assert!(reach >= 3.0, "row {i}: M_Θ‖ξ‖ = {reach:.2} N < 3 N (1 mm at K_X)");
+        }
+        assert!(
+            0.5 * xi.norm() < 0.5,
+            "Table I's bound is inert: {:.3} N",
+            0.5 * xi.norm()
+        );
     }
 }

@@ -234,7 +234,7 @@ pub fn run_with_controller(
             recorder.log_row(&truth, &tau_cmd, &tau_motor);
         }
         done = k + 1;
-        if done % 1000 == 0 {
+        if done.is_multiple_of(1000) {
             if let Some(p) = &options.progress {
                 p.advance(done);
             }

@@ -254,6 +254,21 @@ pub struct WallSpec {
     pub trocar_mass_kg: f64,
     pub tissue_stiffness_n_m: f64,
     pub tissue_damping_ns_m: f64,
+    /// How the breathing moves the trocar: `compliant` (default) moves the rest point of the
+    /// trocar's tissue spring; `kinematic` prescribes the trocar's position itself, the moving
+    /// RCM r₀(t) of 000 Sec. 3 (the shaft cannot push it away).
+    pub trocar_motion: TrocarMotionMode,
+}
+
+/// `[wall] trocar_motion`: what the breathing model moves.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum TrocarMotionMode {
+    /// The breathing moves the rest point of the trocar's tissue spring (000 eq. 4).
+    #[default]
+    Compliant,
+    /// The trocar follows the breathing exactly (000 Sec. 3's moving RCM r₀(t)).
+    Kinematic,
 }
 
 impl Default for WallSpec {
@@ -265,6 +280,7 @@ impl Default for WallSpec {
             trocar_mass_kg: d.trocar_mass,
             tissue_stiffness_n_m: d.tissue_stiffness,
             tissue_damping_ns_m: d.tissue_damping,
+            trocar_motion: TrocarMotionMode::Compliant,
         }
     }
 }
@@ -326,6 +342,11 @@ impl Default for TissueSpec {
 pub enum DirectionSpec {
     Named(String),
     Vector([f64; 3]),
+    /// `{ swivel_to_rad = ψ_goal }`: a hand guiding the arm to ψ_goal and letting go there
+    /// (`nurse::PushDirection::SwivelTo`).
+    Goal {
+        swivel_to_rad: f64,
+    },
 }
 
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -923,6 +944,10 @@ fn build_pushes(specs: &[PushSpec]) -> Result<Vec<Push>, FieldError> {
                     )
                 }
                 DirectionSpec::Vector(v) => PushDirection::Fixed(unit_vector(&f("direction"), *v)?),
+                DirectionSpec::Goal { swivel_to_rad } => {
+                    finite(&f("direction.swivel_to_rad"), *swivel_to_rad)?;
+                    PushDirection::SwivelTo(*swivel_to_rad)
+                }
             };
             Ok(Push {
                 start: p.start_s,

@@ -67,7 +67,7 @@ pub fn ping_pong(t: f64, period: f64) -> (f64, f64) {
     let f = phase - pass;
     let s = 0.5 * (1.0 - (PI * f).cos());
     let ds = 0.5 * PI * (PI * f).sin() / period;
-    if (pass as u64) % 2 == 0 {
+    if (pass as u64).is_multiple_of(2) {
         (s, ds)
     } else {
         (1.0 - s, -ds)

@@ -8,14 +8,15 @@
 //! 2. The controller computes τ_cmd from what `observe` returned.
 //! 3. [`World::advance`]: τ_motor = τ_cmd of `krc.command_delay_cycles` cycles ago + KRC
 //!    compensation (zero-order hold; the FRI command path); per sub-step the
-//!    breathing moves the trocar's rest position, the wall, tissue and hand act on the arm, the
+//!    breathing moves the trocar's rest position (or, `[wall] trocar_motion = "kinematic"`,
+//!    the trocar itself), the wall, tissue and hand act on the arm, the
 //!    plant and the trocar integrate.
 
 use super::breathing::Breathing;
 use super::krc::{Krc, NormalSource};
 use super::nurse::{Nurse, NurseFrames};
 use super::plant::{DriveModel, JointLoad, Plant};
-use super::scenario::Scenario;
+use super::scenario::{Scenario, TrocarMotionMode};
 use super::teleoperator::Teleoperator;
 use super::tissue::Tissue;
 use super::wall::{rcm_error, Wall, WallConfig};
@@ -56,6 +57,8 @@ pub struct World {
     pub swivel_band: SwivelBand,
     swivel_frames: SwivelFrames,
     trocar_rest0: Vector3<f64>,
+    /// `kinematic`: the trocar is placed on the breathing path each sub-step (000 Sec. 3).
+    kinematic_trocar: bool,
     trocar_noise_m: f64,
     trocar_noise: NormalSource,
     control_dt: f64,
@@ -154,6 +157,7 @@ impl World {
             swivel_band,
             swivel_frames,
             trocar_rest0: trocar,
+            kinematic_trocar: w.trocar_motion == TrocarMotionMode::Kinematic,
             trocar_noise_m: spec.trocar.estimate_noise_m,
             // A separate stream, so the trocar noise does not shift the torque-sensor noise.
             trocar_noise: NormalSource::new(spec.seed ^ 0x7a0c_a12e_5eed_0001),
@@ -244,6 +248,11 @@ impl World {
             let t = self.time + f64::from(k) * h;
             let (rest, rest_velocity) = self.breathing.rest(&self.trocar_rest0, t);
             self.wall.set_rest(rest, rest_velocity);
+            if self.kinematic_trocar {
+                // 000's moving RCM is prescribed: the shaft force does not move it.
+                self.wall.position = rest;
+                self.wall.velocity = rest_velocity;
+            }
             let (wall, tissue, nurse) = (&mut self.wall, &mut self.tissue, &mut self.nurse);
             let (flange, tool_body) = (self.plant.flange, self.plant.tool_body);
             self.plant.substep(&u, |model, data, _q, qd| {
@@ -255,7 +264,9 @@ impl World {
                 nurse.apply(t, model, data, &mut load);
                 load
             });
-            self.wall.integrate(h);
+            if !self.kinematic_trocar {
+                self.wall.integrate(h);
+            }
             self.krc.record_joint_torque(&self.plant.tau_joint);
         }
         self.torque_saturated = self.plant.flags.torque_saturated;

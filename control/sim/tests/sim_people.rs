@@ -199,9 +199,10 @@ fn breathing_profiles_have_their_amplitude_and_period() {
 /// in `direction`, with a soft joint PD so the hand can move the arm.
 fn push(direction: &str) -> (f64, f64, f64) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/001_nurse_push.toml");
-    let text = std::fs::read_to_string(path)
-        .unwrap()
-        .replace("direction = \"swivel+\"", &format!("direction = \"{direction}\""));
+    let text = std::fs::read_to_string(path).unwrap().replace(
+        "direction = { swivel_to_rad = 0.6 }",
+        &format!("direction = \"{direction}\""),
+    );
     let s = Scenario::from_toml_str(&text, Path::new(".")).unwrap();
     let mut world = World::new(&s).unwrap();
     let kp = SVector::<f64, 7>::from([40.0, 40.0, 20.0, 20.0, 10.0, 5.0, 2.0]);

@@ -193,12 +193,12 @@ pub fn run(args: SimRobotArgs) -> Result<()> {
             let _ = out.flush();
         },
         |c: &CycleTruth| {
-            if every > 0 && c.cycle % u64::from(every) == 0 {
+            if every > 0 && c.cycle.is_multiple_of(u64::from(every)) {
                 if let Some(p) = publisher.as_mut() {
                     let _ = p.publish(&estimate(c.trocar.position.into(), c.trocar.velocity.into()));
                 }
             }
-            if args.truth_csv.is_some() && c.cycle % truth_every == 0 {
+            if args.truth_csv.is_some() && c.cycle.is_multiple_of(truth_every) {
                 truth_row(&mut truth_rows, c);
             }
         },
@@ -304,7 +304,7 @@ pub fn run_vision_stub(args: VisionStubArgs) -> Result<()> {
         let mut e = estimate(p, args.velocity_mps);
         e.capture_ns = theirs.saturating_sub(age_ns).max(1);
         publisher.publish_at(&e, theirs)?;
-        if let (Some(paths), true) = (paths.as_mut(), k % path_every == 0) {
+        if let (Some(paths), true) = (paths.as_mut(), k.is_multiple_of(path_every)) {
             let since_s = (now - start) as f64 * 1e-9;
             let d = match args.path_jump_at_s.is_some_and(|t| since_s >= t) {
                 true => args.path_jump_m,
