@@ -500,7 +500,7 @@ pub fn load_key_file(path: &Path, field: &str) -> Result<Vec<u8>, FieldError> {
     let text = std::str::from_utf8(&bytes).map(str::trim).unwrap_or("");
     let is_hex = !text.is_empty() && text.bytes().all(|b| b.is_ascii_hexdigit());
     let key = if is_hex {
-        if text.len() % 2 != 0 {
+        if !text.len().is_multiple_of(2) {
             return Err(FieldError::new(
                 field,
                 format!("{}: hex key has an odd number of digits", path.display()),

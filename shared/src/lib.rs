@@ -26,6 +26,7 @@ pub mod iox;
 pub mod keys;
 pub mod messages;
 pub mod replay;
+pub mod respiration;
 pub mod sample;
 pub mod serde_nan;
 pub mod staleness;

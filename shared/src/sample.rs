@@ -42,6 +42,23 @@ impl Example for TrocarEstimate {
             reprojection_error_px: 0.3 + wobble(n, 10).abs(),
             markers_used: (n % 24) as u32 + 1,
             status: pick(EstimateStatus::ALL, n).code(),
+            breathing: if n.is_multiple_of(2) {
+                crate::messages::BreathingModel::default()
+            } else {
+                let mut m = crate::messages::BreathingModel {
+                    kind: crate::respiration::MODEL_PERIODIC,
+                    harmonics: 2,
+                    omega_rad_s: 1.5 + 0.1 * wobble(n, 11),
+                    mean_m: vec3(n, 1, 1.0),
+                    drift_mps: vec3(n, 12, 0.001),
+                    std_m: 1e-4,
+                    std_growth_mps: 1e-3,
+                    ..Default::default()
+                };
+                m.cos_m[0] = vec3(n, 13, 0.004);
+                m.sin_m[1] = vec3(n, 14, 0.001);
+                m
+            },
         }
     }
 }

@@ -97,6 +97,26 @@ fn nan_infinity_and_out_of_range_values_name_the_field() {
         ),
         (TrocarEstimate { status: 0, ..base }, "status"),
         (TrocarEstimate { capture_ns: 0, ..base }, "capture_ns"),
+        (
+            TrocarEstimate {
+                breathing: messages::BreathingModel {
+                    kind: 9,
+                    ..published::<TrocarEstimate>(1).breathing
+                },
+                ..base
+            },
+            "breathing.kind",
+        ),
+        (
+            TrocarEstimate {
+                breathing: messages::BreathingModel {
+                    omega_rad_s: f64::INFINITY,
+                    ..published::<TrocarEstimate>(1).breathing
+                },
+                ..base
+            },
+            "breathing",
+        ),
     ];
     for (msg, field) in cases {
         assert_eq!(msg.validate().unwrap_err().field, field);

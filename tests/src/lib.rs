@@ -12,6 +12,7 @@
 
 pub mod demo;
 pub mod harness;
+pub mod prediction;
 pub mod process;
 pub mod report;
 pub mod rig;

@@ -162,6 +162,10 @@ pub struct Summary {
     pub rcm_used_mm: Stats,
     /// ‖trocar the daemon used (vision, extrapolated) − true trocar‖ over teleop (mm).
     pub trocar_estimate_error_mm: Stats,
+    /// The same error with vision's respiratory model and with the constant-velocity model,
+    /// side by side on this run's recorded inputs (`crate::prediction`; `None` without a
+    /// replay log).
+    pub trocar_prediction: Option<crate::prediction::Comparison>,
     /// Breathing motion of the true trocar in the window (peak to peak, mm).
     pub trocar_motion_mm: f64,
     // JSON, as the pipeline tests index them by key.
@@ -235,6 +239,7 @@ pub fn summarize(folder: &RunFolder, truth: &[TruthRow]) -> Result<Summary> {
         tip_tracking_mm: mm(&teleop.tip_error_m),
         rcm_used_mm: mm(&teleop.rcm_error_m),
         trocar_estimate_error_mm,
+        trocar_prediction: crate::prediction::replay_side_by_side(&folder.daemon_dir, truth).ok(),
         trocar_motion_mm: if motion.is_finite() { motion * 1e3 } else { 0.0 },
         latency_capture_to_torque_us: serde_json::to_value(latency.capture_to_torque_us)?,
         latency_capture_to_publish_us: serde_json::to_value(latency.capture_to_publish_us)?,
@@ -357,6 +362,22 @@ pub fn write_report(folder: &RunFolder) -> Result<Summary> {
          {:.3} mm, max {:.3} mm.",
         s.trocar_estimate_error_mm.rmse, s.trocar_estimate_error_mm.max
     );
+    if let Some(p) = &s.trocar_prediction {
+        let _ = writeln!(
+            r,
+            "\nSide by side on the same recorded inputs ({} teleop ticks): with vision's respiratory model RMS \
+             {:.3} / p95 {:.3} / max {:.3} mm ({:.0} % of the ticks on the model), with the constant-velocity \
+             model RMS {:.3} / p95 {:.3} / max {:.3} mm.",
+            p.ticks,
+            p.model_mm.rmse,
+            p.model_mm.p95,
+            p.model_mm.max,
+            p.model_share * 100.0,
+            p.constant_velocity_mm.rmse,
+            p.constant_velocity_mm.p95,
+            p.constant_velocity_mm.max
+        );
+    }
     let _ = writeln!(
         r,
         "\nAlso: tip tracking ‖X_d − X‖ RMSE {:.3} mm (max {:.3}); RCM error against the *estimated* trocar RMSE \

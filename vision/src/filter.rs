@@ -38,6 +38,9 @@ pub struct FilterConfig {
     pub max_coast_s: f64,
     /// Initial velocity standard deviation, m/s.
     pub initial_velocity_std_mps: f64,
+    /// The respiratory motion predictor fed by the accepted measurements
+    /// (`[filter.breathing]`, [`crate::respiration`]).
+    pub breathing: crate::respiration::PredictorConfig,
 }
 
 impl Default for FilterConfig {
@@ -49,6 +52,7 @@ impl Default for FilterConfig {
             max_consecutive_rejects: 5,
             max_coast_s: 0.25,
             initial_velocity_std_mps: 0.05,
+            breathing: Default::default(),
         }
     }
 }
@@ -71,7 +75,7 @@ impl FilterConfig {
         if self.max_consecutive_rejects == 0 {
             return fail("filter.max_consecutive_rejects", "must be >= 1");
         }
-        Ok(())
+        self.breathing.validate()
     }
 }
 
@@ -224,6 +228,14 @@ impl TrocarFilter {
         self.last_accepted_ns = Some(t_ns);
         self.consecutive_rejects = 0;
         UpdateOutcome::Accepted { mahalanobis2: d2 }
+    }
+
+    /// Where the filter predicts the trocar at `t_ns` from its last state (`p + v·Δt`), without
+    /// changing it: the constant-velocity rival of the respiratory predictor.
+    pub fn predicted_position(&self, t_ns: u64) -> Option<Vector3<f64>> {
+        let last = self.last_ns?;
+        let dt = t_ns.saturating_sub(last) as f64 * 1e-9;
+        Some(self.x.fixed_rows::<3>(0) + self.x.fixed_rows::<3>(3) * dt)
     }
 
     /// Advances the time without a measurement (a frame with no usable pose).

@@ -4,7 +4,8 @@
 //!
 //! One concept per module, in pipeline order:
 //! [`source`] (camera, video, folder, synthetic) → [`detect`] (markers) → [`pose`] (T_cam_board)
-//! → [`trocar`] (base ← cam ← board ← trocar) → [`filter`] (CV Kalman, gating) → [`overlay`]
+//! → [`trocar`] (base ← cam ← board ← trocar) → [`filter`] (CV Kalman, gating) → [`respiration`]
+//! (the breathing cycle learned online, published for the daemon's prediction) → [`overlay`]
 //! (AR drawing; [`strip`], the frame strip for reports) and [`service`] (publishing; [`stats`],
 //! the run statistics). Around them: [`board`] (board definitions and the 4.6 frame
 //! convention), [`intrinsics`] (camera model, camera_info / FileStorage YAML), [`paths`] (task
@@ -24,6 +25,7 @@ pub mod paths;
 pub mod phantom;
 pub mod pose;
 pub mod render;
+pub mod respiration;
 pub mod service;
 pub mod source;
 pub mod stats;

@@ -4,7 +4,10 @@
 //! board frame (default −z, towards a camera facing the board: in the 4.6 board frame +z points
 //! into the board) and s(t) the profile: `sine`: s = sin(2π f t); `lujan`: s = cos^{2n}(π f t)
 //! (Lujan et al., Med. Phys. 1999 — the classic respiratory model, a sharp inhale and a long
-//! exhale rest).
+//! exhale rest); `waveform`: breathing that is not a sine (`trocar_shared::respiration::Waveform`:
+//! period and amplitude variability, sighs, drift, a breath hold, a ventilator's square-ish
+//! flow; seeded, the same generator as the simulator's; its own `period_s` replaces
+//! `frequency_hz`).
 
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -14,6 +17,7 @@ use serde::{Deserialize, Serialize};
 pub enum Profile {
     Sine,
     Lujan { n: u32 },
+    Waveform(trocar_shared::respiration::Waveform),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -52,6 +56,7 @@ impl Breathing {
                 let ds = -(2 * n) as f64 * c.powi(2 * n - 1) * a.sin() * std::f64::consts::PI * f;
                 (s, ds)
             }
+            Profile::Waveform(w) => w.displacement(t),
         }
     }
 
@@ -86,7 +91,13 @@ mod tests {
 
     #[test]
     fn velocity_is_the_derivative_of_position() {
-        for profile in [Profile::Sine, Profile::Lujan { n: 2 }] {
+        let irregular = trocar_shared::respiration::Waveform {
+            period_cv: 0.2,
+            sigh_every: 4,
+            seed: 2,
+            ..Default::default()
+        };
+        for profile in [Profile::Sine, Profile::Lujan { n: 2 }, Profile::Waveform(irregular)] {
             let b = Breathing {
                 profile,
                 ..Breathing::default()

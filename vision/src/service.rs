@@ -24,6 +24,7 @@ use crate::intrinsics::Intrinsics;
 use crate::overlay::{DrawPath, Hud, Overlay};
 use crate::paths::PathShape;
 use crate::pose::{estimate_pose, BoardPose, PoseConfig, PoseError};
+use crate::respiration::RespiratoryPredictor;
 use crate::source::Frame;
 pub use crate::stats::RunStats;
 use crate::stats::StatsRecorder;
@@ -46,6 +47,8 @@ pub struct FrameProcessor {
     pub pose_config: PoseConfig,
     pub chain: FrameChain,
     pub filter: TrocarFilter,
+    /// The breathing cycle, learned from the measurements the filter accepted.
+    pub predictor: RespiratoryPredictor,
     pub last_pose: Option<Isometry3<f64>>,
 }
 
@@ -62,6 +65,7 @@ impl FrameProcessor {
             intrinsics,
             pose_config: pose,
             chain,
+            predictor: RespiratoryPredictor::new(filter.config().breathing),
             filter,
             last_pose: None,
         }
@@ -94,11 +98,10 @@ impl FrameProcessor {
                 let r = self
                     .chain
                     .cov_cam_to_base(&p.point_covariance(&self.chain.trocar_in_board));
-                (
-                    Some(self.filter.update(capture_ns, &z, &r)),
-                    p.markers_used,
-                    p.reprojection_rms_px,
-                )
+                let cv = self.filter.predicted_position(capture_ns);
+                let outcome = self.filter.update(capture_ns, &z, &r);
+                self.learn(outcome, capture_ns, &z, cv);
+                (Some(outcome), p.markers_used, p.reprojection_rms_px)
             }
             Err(PoseError::HighReprojectionError { rms_px, .. }) => {
                 self.filter.predict_to(capture_ns);
@@ -120,6 +123,27 @@ impl FrameProcessor {
             pose: pose.map_err(|e| e.to_string()),
             outcome,
             estimate,
+        }
+    }
+
+    /// Feeds the predictor what the filter accepted; a re-initialisation after repeated
+    /// rejects is a jump (the board re-taped, the patient moved): the old cycle is forgotten.
+    fn learn(
+        &mut self,
+        outcome: UpdateOutcome,
+        capture_ns: u64,
+        z: &nalgebra::Vector3<f64>,
+        constant_velocity: Option<nalgebra::Vector3<f64>>,
+    ) {
+        match outcome {
+            UpdateOutcome::Accepted { .. } => {
+                self.predictor.update(capture_ns, z, constant_velocity);
+            }
+            UpdateOutcome::Initialized => {
+                self.predictor.reset();
+                self.predictor.update(capture_ns, z, None);
+            }
+            UpdateOutcome::Rejected { .. } | UpdateOutcome::OutOfOrder => {}
         }
     }
 
@@ -153,8 +177,27 @@ impl FrameProcessor {
             m.position_m = e.position_m.into();
             m.velocity_mps = e.velocity_mps.into();
             m.position_std_m = e.position_std_m().map(|s| s.min(1.0)).into();
+            // The model learned up to this capture (time origin: this capture); a frame
+            // without a measurement re-bases the last one on its own capture time.
+            m.breathing = self.rebased_model(capture_ns);
         }
         m
+    }
+}
+
+impl FrameProcessor {
+    /// The predictor's model with its time origin moved to `capture_ns`, or the
+    /// constant-velocity kind when the last measurement is older than the filter's coasting
+    /// limit.
+    fn rebased_model(&self, capture_ns: u64) -> trocar_shared::messages::BreathingModel {
+        let Some((t0, m)) = self.predictor.published() else {
+            return Default::default();
+        };
+        let dt = capture_ns.saturating_sub(t0) as f64 * 1e-9;
+        if dt > self.filter.config().max_coast_s {
+            return Default::default();
+        }
+        crate::respiration::shift(&m, dt)
     }
 }
 

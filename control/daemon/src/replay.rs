@@ -32,8 +32,8 @@ use trocar_sim::Scenario;
 /// The replay log's name in a run folder.
 pub const REPLAY_FILE: &str = "inputs.bin";
 const MAGIC: &[u8; 8] = b"TROCREPL";
-/// 2: `TickInput::log_failing`.
-const VERSION: u32 = 2;
+/// 2: `TickInput::log_failing`; 3: the trocar estimate carries a breathing model.
+const VERSION: u32 = 3;
 /// Records in flight between the loop and the recorder thread (≈ 2 s at 1 kHz).
 pub const REPLAY_RING: usize = 2048;
 

@@ -511,6 +511,7 @@ impl Tick {
             capture_ns: now_ns,
             published_ns: now_ns,
             quality: None,
+            breathing: Default::default(),
         };
         match self.trocar_source {
             TrocarSource::Transport => {
@@ -521,6 +522,7 @@ impl Tick {
                     stamp_ns: self.latest_trocar.stamp_ns()?,
                     capture_ns: e.capture_ns,
                     published_ns: e.header.stamp_ns,
+                    breathing: e.breathing,
                     quality: Some(VisionQuality {
                         // A validated message's code decodes; a bad one counts as lost.
                         status: e.status().unwrap_or(trocar_shared::EstimateStatus::Lost),
@@ -951,7 +953,7 @@ impl Tick {
         };
         self.blackbox.push(&record);
         self.last_record = record;
-        if self.cycle % u64::from(self.log_every) == 0 {
+        if self.cycle.is_multiple_of(u64::from(self.log_every)) {
             self.log.push(LogRecord::Cycle(record));
             if obs.finite {
                 // ĝ(q) of this tick's pass (q is the measured one: `finite`).
@@ -962,7 +964,7 @@ impl Tick {
         }
         self.drain_blackbox();
 
-        if self.cycle % u64::from(self.telemetry_every) == 0 {
+        if self.cycle.is_multiple_of(u64::from(self.telemetry_every)) {
             let clamp3 = |v: Vector3<f64>| -> [f64; 3] {
                 v.map(|x| if x.is_finite() { x.clamp(-3.0, 3.0) } else { 0.0 }).into()
             };

@@ -7,9 +7,18 @@
 //! plus `(now − arrival)`, both stamped by this host: never a difference of two hosts' clocks.
 //! What it leaves out is the transport hop itself (publish → arrival, 0.5 ms p50 on iceoryx2 in
 //! the demo); the Breathing issue's clock offset estimate will add it.
+//!
+//! Prediction over that horizon: with vision's respiratory motion model
+//! ([`trocar_shared::respiration`], a Fourier series on the breathing phase learned online,
+//! docs/vision.md "Respiratory motion predictor") the trocar is the model evaluated at the
+//! horizon; without one (start-up, a cough, apnoea: vision publishes the constant-velocity
+//! kind), or when the model disagrees with the constant-velocity prediction by more than
+//! `gate.max_step_m` (a model vision should not have published), it is `p + v·horizon`.
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
+use trocar_shared::messages::BreathingModel;
+use trocar_shared::respiration;
 use trocar_shared::EstimateStatus;
 
 /// The gate's limits (`[trocar.gate]`).
@@ -105,6 +114,9 @@ pub struct TrocarCandidate {
     pub published_ns: u64,
     /// Vision's own quality report (`None`: a trusted source — the simulator, a registration).
     pub quality: Option<VisionQuality>,
+    /// Vision's respiratory motion model, time origin `capture_ns` (the constant-velocity kind
+    /// for other sources).
+    pub breathing: BreathingModel,
 }
 
 /// The last good trocar sample.
@@ -115,6 +127,18 @@ struct Good {
     stamp_ns: u64,
     capture_ns: u64,
     published_ns: u64,
+    breathing: BreathingModel,
+}
+
+/// How a fresh sample is predicted to the tick (`trocar.predict`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Prediction {
+    /// The sample as it is (no latency compensation).
+    Off,
+    /// `p + v·horizon`, ignoring vision's respiratory model.
+    ConstantVelocity,
+    /// Vision's respiratory model where it has one, else constant velocity.
+    Breathing,
 }
 
 /// This tick's trocar.
@@ -139,8 +163,12 @@ pub struct TrocarTracker {
     step_anchor: bool,
     max_age_ns: u64,
     stop_age_ns: u64,
-    predict: bool,
+    prediction: Prediction,
     gate: TrocarGateConfig,
+    /// Ticks predicted with the respiratory model, and ticks where its prediction was refused
+    /// (further than `gate.max_step_m` from the constant-velocity one).
+    pub model_ticks: u64,
+    pub model_refused: u64,
     /// Set when an update accepted a new sample: (capture_ns, published_ns), taken by the loop
     /// to measure the capture-to-torque latency.
     pub new_sample: Option<(u64, u64)>,
@@ -154,10 +182,23 @@ impl TrocarTracker {
             step_anchor: true,
             max_age_ns: (max_age_ms * 1e6) as u64,
             stop_age_ns: (stop_age_ms * 1e6) as u64,
-            predict,
+            prediction: if predict {
+                Prediction::Breathing
+            } else {
+                Prediction::Off
+            },
             gate,
+            model_ticks: 0,
+            model_refused: 0,
             new_sample: None,
         }
+    }
+
+    /// The same tracker predicting the other way (the side-by-side measurement of the
+    /// Breathing issue runs one of each on the same recorded inputs).
+    pub fn with_prediction(mut self, prediction: Prediction) -> Self {
+        self.prediction = prediction;
+        self
     }
 
     /// Seed with a known-good value (fixed or registered trocar, or the start of a run).
@@ -170,6 +211,7 @@ impl TrocarTracker {
             stamp_ns: now_ns,
             capture_ns: now_ns,
             published_ns: now_ns,
+            breathing: BreathingModel::default(),
         });
     }
 
@@ -255,6 +297,7 @@ impl TrocarTracker {
                         stamp_ns: c.stamp_ns,
                         capture_ns: c.capture_ns,
                         published_ns: c.published_ns,
+                        breathing: c.breathing,
                     });
                     self.new_sample = Some((c.capture_ns, c.published_ns));
                     self.step_anchor = true;
@@ -292,14 +335,22 @@ impl TrocarTracker {
         }
         // Where the trocar is now, not where the camera saw it; each difference on one clock
         // (module doc), and no further than max_age in all.
-        let position = if self.predict {
-            let on_sender = g.published_ns.saturating_sub(g.capture_ns);
-            let horizon_ns = (on_sender + age).min(self.max_age_ns);
-            g.position + g.velocity * (horizon_ns as f64 * 1e-9)
-        } else {
-            g.position
-        };
-        done(position, g.velocity, status)
+        if self.prediction == Prediction::Off {
+            return done(g.position, g.velocity, status);
+        }
+        let on_sender = g.published_ns.saturating_sub(g.capture_ns);
+        let horizon = (on_sender + age).min(self.max_age_ns) as f64 * 1e-9;
+        let constant_velocity = g.position + g.velocity * horizon;
+        if self.prediction == Prediction::Breathing && g.breathing.is_periodic() {
+            let (p, v, _) = respiration::evaluate(&g.breathing, horizon);
+            let (p, v) = (Vector3::from(p), Vector3::from(v));
+            if (p - constant_velocity).norm() <= self.gate.max_step_m {
+                self.model_ticks += 1;
+                return done(p, v, status);
+            }
+            self.model_refused += 1;
+        }
+        done(constant_velocity, g.velocity, status)
     }
 }
 
@@ -331,6 +382,7 @@ mod tests {
             capture_ns: capture,
             published_ns: capture + 20 * MS,
             quality: Some(quality()),
+            breathing: BreathingModel::default(),
         }
     }
 
@@ -467,5 +519,66 @@ mod tests {
         let u = t.update(Some(c), now);
         let expected = p + v * 0.022;
         assert!((u.position - expected).norm() < 1e-12, "{} vs {}", u.position, expected);
+    }
+
+    /// A model of the demo's Lujan breathing as vision would publish it at capture time
+    /// `t_s`: the exact series of `breathing` (cos⁶ = harmonics 1..3), phase-shifted to `t_s`.
+    fn lujan_model(t_s: f64) -> BreathingModel {
+        // 0.010·(1 − cos⁶(πt/4)) = 0.010·(1 − (10 + 15 cos ωt + 6 cos 2ωt + cos 3ωt)/32), ω = π/2.
+        let w = std::f64::consts::FRAC_PI_2;
+        let mut m = BreathingModel {
+            kind: trocar_shared::respiration::MODEL_PERIODIC,
+            harmonics: 3,
+            omega_rad_s: w,
+            mean_m: [0.0, 0.0, 0.010 * (1.0 - 10.0 / 32.0)],
+            std_m: 1e-4,
+            ..Default::default()
+        };
+        for (k, a) in [15.0, 6.0, 1.0].into_iter().enumerate() {
+            let phase = (k + 1) as f64 * w * t_s;
+            // cos(kω(t_s + h)) = cos(kωt_s) cos(kωh) − sin(kωt_s) sin(kωh)
+            m.cos_m[k][2] = -0.010 * a / 32.0 * phase.cos();
+            m.sin_m[k][2] = 0.010 * a / 32.0 * phase.sin();
+        }
+        m
+    }
+
+    #[test]
+    fn with_a_breathing_model_the_sharp_inhale_is_predicted_where_constant_velocity_overshoots() {
+        // Capture at 1.5 s (the inhale's steepest curvature), horizon 22 ms. Vision's
+        // constant-velocity Kalman filter lags on the curve: its position and velocity are
+        // about those of 60 ms earlier (the model does not use them).
+        let t_ms = 1500.0;
+        let (p, v) = breathing(t_ms * 1e-3 - 0.060);
+        let mut c = sample(t_ms, p, v);
+        c.breathing = lujan_model(t_ms * 1e-3);
+        let now = c.stamp_ns + 2 * MS;
+        let (truth, _) = breathing(t_ms * 1e-3 + 0.022);
+        let mut model = tracker();
+        let mut cv = tracker().with_prediction(Prediction::ConstantVelocity);
+        let um = model.update(Some(c), now);
+        let uc = cv.update(Some(c), now);
+        let (em, ec) = ((um.position - truth).norm(), (uc.position - truth).norm());
+        // Precondition: constant velocity is off here (> 10 µm; 22 µm measured); the model is exact.
+        assert!(ec > 1e-5, "constant velocity error {ec} m: not a curved stretch");
+        assert!(em < 1e-9, "model error {em} m");
+        assert_eq!((model.model_ticks, cv.model_ticks), (1, 0));
+    }
+
+    #[test]
+    fn a_model_far_from_the_constant_velocity_prediction_is_refused() {
+        let p = Vector3::new(0.1, 0.2, 0.3);
+        let mut c = sample(1000.0, p, Vector3::zeros());
+        c.breathing = BreathingModel {
+            kind: trocar_shared::respiration::MODEL_PERIODIC,
+            omega_rad_s: 1.0,
+            mean_m: [0.1, 0.2, 0.31],
+            ..Default::default()
+        };
+        let mut t = tracker();
+        let u = t.update(Some(c), c.stamp_ns + MS);
+        // 10 mm away > max_step_m (5 mm): the constant-velocity trocar (v = 0) is used.
+        assert_eq!(u.position, p);
+        assert_eq!((t.model_ticks, t.model_refused), (0, 1));
     }
 }

@@ -155,6 +155,16 @@ fn the_vision_path_in_the_tick_allocates_nothing() {
                 position_std_m: [0.0005; 3],
                 markers_used: 20,
                 status: trocar_shared::EstimateStatus::Tracking.code(),
+                // A periodic respiratory model (1 mm, 4 s): the tick evaluates it at its horizon.
+                breathing: trocar_shared::messages::BreathingModel {
+                    kind: trocar_shared::respiration::MODEL_PERIODIC,
+                    harmonics: 2,
+                    omega_rad_s: std::f64::consts::FRAC_PI_2,
+                    mean_m: trocar,
+                    cos_m: [[0.0, 0.0, 0.001], [0.0, 0.0, 0.0002], [0.0; 3], [0.0; 3]],
+                    std_m: 1e-4,
+                    ..Default::default()
+                },
                 ..Default::default()
             })
             .unwrap();

@@ -10,9 +10,15 @@
 //!   `s(t) = A (1 − cos^{2n}(π t / T))`: exhale-to-inhale excursion A (peak to peak), period T
 //!   (≈ 4 s), a longer end-exhale rest for larger n. It is a finite sum of harmonics
 //!   (n = 2: `A (5/8 − ½ cos ωt − ⅛ cos 2ωt)`), evaluated in closed form here.
+//! - `Waveform`: breathing that is not a sine — `A w(t)` with `w` a
+//!   [`trocar_shared::respiration::Waveform`]: cycle-to-cycle period and amplitude variability,
+//!   sighs, baseline drift, a breath hold, the Lujan shape or a ventilator's square-ish flow;
+//!   seeded and deterministic, the same generator the synthetic camera's phantom uses
+//!   (ranges and sources: docs/vision.md, "Breathing that is not a sine").
 
 use nalgebra::Vector3;
 use std::f64::consts::{PI, TAU};
+use trocar_shared::respiration::Waveform;
 
 /// At most this many harmonics (fixed size: no allocation on the hot path).
 pub const MAX_HARMONICS: usize = 8;
@@ -34,6 +40,11 @@ pub enum BreathingProfile {
         count: usize,
         amplitude: [f64; MAX_HARMONICS],
         phase: [f64; MAX_HARMONICS],
+    },
+    /// `amplitude · w(t)`: nominal peak-to-peak excursion (m) times the irregular waveform.
+    Waveform {
+        amplitude: f64,
+        waveform: Waveform,
     },
 }
 
@@ -91,6 +102,10 @@ impl Breathing {
                 }
                 (s - s0, v)
             }
+            BreathingProfile::Waveform { amplitude, waveform } => {
+                let (s, v) = waveform.displacement(t);
+                (amplitude * s, amplitude * v)
+            }
         }
     }
 
@@ -98,5 +113,45 @@ impl Breathing {
     pub fn rest(&self, r0: &Vector3<f64>, t: f64) -> (Vector3<f64>, Vector3<f64>) {
         let (s, v) = self.displacement(t);
         (r0 + self.axis * s, self.axis * v)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use trocar_shared::respiration::BreathShape;
+
+    #[test]
+    fn an_irregular_waveform_moves_the_rest_position_along_the_axis_with_its_rate() {
+        let waveform = Waveform {
+            period_cv: 0.2,
+            amplitude_cv: 0.1,
+            sigh_every: 5,
+            drift: 0.1,
+            shape: BreathShape::Lujan { n: 2 },
+            seed: 3,
+            ..Waveform::default()
+        };
+        let b = Breathing {
+            profile: BreathingProfile::Waveform {
+                amplitude: 0.012,
+                waveform,
+            },
+            axis: Vector3::new(0.0, 0.6, 0.8),
+        };
+        let r0 = Vector3::new(0.1, 0.2, 0.3);
+        let mut excursion: f64 = 0.0;
+        for k in 1..400 {
+            let t = k as f64 * 0.1;
+            let (r, v) = b.rest(&r0, t);
+            let (s, _) = waveform.displacement(t);
+            assert!((r - (r0 + b.axis * 0.012 * s)).norm() < 1e-15);
+            let h = 1e-6;
+            let num = (b.rest(&r0, t + h).0 - b.rest(&r0, t - h).0) / (2.0 * h);
+            assert!((num - v).norm() < 1e-7, "rate at {t}: {v} vs {num}");
+            excursion = excursion.max((r - r0).norm());
+        }
+        // Precondition: it breathes (a sigh reaches beyond the nominal 12 mm).
+        assert!(excursion > 0.012, "excursion {excursion}");
     }
 }

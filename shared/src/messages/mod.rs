@@ -15,6 +15,7 @@
 //!   the transport's publisher, so no producer can forget them.
 
 mod big_array;
+pub mod breathing_model;
 mod check;
 pub mod codes;
 mod command;
@@ -28,6 +29,7 @@ use std::fmt::Debug;
 use iceoryx2::prelude::ZeroCopySend;
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
 
+pub use breathing_model::BreathingModel;
 pub use codes::{CommandKind, ControllerKind, EstimateStatus, Mode, PathKind, ReplyResult, SafetyState};
 pub use command::{Command, Reply};
 pub use control_telemetry::{ControlTelemetry, TimingStats};

@@ -4,7 +4,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
 use super::check;
-use super::{EstimateStatus, Header, ValidationError};
+use super::{BreathingModel, EstimateStatus, Header, ValidationError};
 
 /// Most ArUco markers a board carries; `markers_used` above this is corrupt.
 pub const MAX_MARKERS: u32 = 1024;
@@ -22,7 +22,9 @@ const MAX_POSITION_STD_M: f64 = 1.0;
 /// [`EstimateStatus::Tracking`]/[`EstimateStatus::Predicted`].
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
-#[type_name("trocar.TrocarEstimate.v1")]
+// v2: `breathing` (the Breathing issue). The encoded length grew, so a v1 datagram is refused
+// by length before it is parsed, and an iceoryx2 service of the v1 type does not connect.
+#[type_name("trocar.TrocarEstimate.v2")]
 pub struct TrocarEstimate {
     /// Sequence number and publish time.
     pub header: Header,
@@ -42,6 +44,10 @@ pub struct TrocarEstimate {
     pub markers_used: u32,
     /// [`EstimateStatus`] code.
     pub status: u32,
+    /// The respiratory motion model learned up to this capture: what the daemon predicts the
+    /// trocar to its tick with (`trocar_shared::respiration::evaluate`); the constant-velocity
+    /// kind when the motion is not periodic (start-up, a cough, apnoea, the patient moved).
+    pub breathing: BreathingModel,
 }
 
 impl TrocarEstimate {
@@ -73,6 +79,7 @@ impl TrocarEstimate {
             "must be in 0..=100 px",
         )?;
         check::require(self.markers_used <= MAX_MARKERS, "markers_used", "must be <= 1024")?;
-        check::code(self.status, EstimateStatus::from_code, "status")
+        check::code(self.status, EstimateStatus::from_code, "status")?;
+        self.breathing.validate()
     }
 }

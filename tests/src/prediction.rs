@@ -1,0 +1,344 @@
+//! The Breathing issue's measurement: the trocar the daemon uses against the true trocar at the
+//! tick, with vision's respiratory model and with the constant-velocity model side by side on
+//! the same inputs — the daemon's own [`TrocarTracker`] run twice, once per [`Prediction`].
+//!
+//! * [`replay_side_by_side`]: on a pipeline run's recorded inputs (`daemon/inputs.bin`: every
+//!   `TrocarEstimate` as it arrived, each tick's clock) against sim-robot's `truth.csv`, over
+//!   the teleop window. One run, real rendered images, real transport.
+//! * [`simulate`]: the same comparison on a synthetic measurement stream (truth + noise at the
+//!   camera rate, vision's filter and predictor, a publish latency), for the irregular profiles
+//!   of [`trocar_shared::respiration::Waveform`] that the pipeline's scenario cannot yet select.
+
+use crate::report::{truth_trocar_at, TruthRow};
+use anyhow::{Context, Result};
+use nalgebra::{Matrix3, Vector3};
+use rand::{Rng, SeedableRng};
+use serde::Serialize;
+use std::path::Path;
+use trocar_daemon::metrics::RunMetrics;
+use trocar_daemon::trocar::{Prediction, TrocarCandidate, TrocarGateConfig, TrocarTracker, VisionQuality};
+use trocar_shared::respiration::{BreathShape, Waveform};
+use trocar_shared::{EstimateStatus, Message, TrocarEstimate};
+use trocar_sim::metrics::Stats;
+use trocar_vision::filter::{FilterConfig, TrocarFilter, UpdateOutcome};
+use trocar_vision::respiration::{shift, RespiratoryPredictor};
+
+/// Errors of the two predictions over the same ticks (mm), and how often the model was used.
+#[derive(Clone, Debug, Serialize)]
+pub struct Comparison {
+    pub ticks: usize,
+    pub model_mm: Stats,
+    pub constant_velocity_mm: Stats,
+    /// Fraction of the ticks predicted with the respiratory model (the rest fell back).
+    pub model_share: f64,
+}
+
+/// The daemon's candidate for an estimate (as `Tick::trocar_candidate` builds it).
+pub fn candidate(e: &TrocarEstimate, arrival_ns: u64) -> TrocarCandidate {
+    TrocarCandidate {
+        position: Vector3::from(e.position_m),
+        velocity: Vector3::from(e.velocity_mps),
+        stamp_ns: arrival_ns,
+        capture_ns: e.capture_ns,
+        published_ns: e.header.stamp_ns,
+        breathing: e.breathing,
+        quality: Some(VisionQuality {
+            status: e.status().unwrap_or(EstimateStatus::Lost),
+            std_max_m: e.position_std_m.iter().copied().fold(0.0, f64::max),
+            markers: e.markers_used,
+            reprojection_px: e.reprojection_error_px,
+        }),
+    }
+}
+
+/// Runs both trackers over `(now_ns, arrival)` ticks, scoring ticks where `truth` is known
+/// and `score` holds.
+fn compare(
+    ticks: impl Iterator<Item = (u64, Option<TrocarCandidate>)>,
+    truth: impl Fn(u64) -> Option<Vector3<f64>>,
+    score: impl Fn(u64) -> bool,
+    max_age_ms: f64,
+) -> Comparison {
+    let gate = TrocarGateConfig::default();
+    let mut model = TrocarTracker::new(max_age_ms, 500.0, true, gate).with_prediction(Prediction::Breathing);
+    let mut cv = TrocarTracker::new(max_age_ms, 500.0, true, gate).with_prediction(Prediction::ConstantVelocity);
+    let (mut em, mut ec) = (Vec::new(), Vec::new());
+    let mut seeded = false;
+    let mut on_model = 0u64;
+    for (now, c) in ticks {
+        if !seeded {
+            if let Some(c) = c {
+                model.seed(c.position, c.stamp_ns - 1);
+                cv.seed(c.position, c.stamp_ns - 1);
+                seeded = true;
+            }
+        }
+        let before = model.model_ticks;
+        let um = model.update(c, now);
+        let uc = cv.update(c, now);
+        if !score(now) {
+            continue;
+        }
+        if let Some(t) = truth(now) {
+            em.push((um.position - t).norm() * 1e3);
+            ec.push((uc.position - t).norm() * 1e3);
+            on_model += model.model_ticks - before;
+        }
+    }
+    Comparison {
+        ticks: em.len(),
+        model_share: on_model as f64 / em.len().max(1) as f64,
+        model_mm: Stats::of(&em),
+        constant_velocity_mm: Stats::of(&ec),
+    }
+}
+
+/// The side-by-side comparison on a finished run's daemon folder, over its teleop window.
+pub fn replay_side_by_side(daemon: &Path, truth: &[TruthRow]) -> Result<Comparison> {
+    let metrics = RunMetrics::read(&daemon.join("metrics.json"))?;
+    let [a, b] = metrics.teleop.mono_ns.context("the run has no teleop window")?;
+    let records = trocar_daemon::replay::read_replay_log(&daemon.join(trocar_daemon::replay::REPLAY_FILE))?;
+    let config = trocar_daemon::DaemonConfig::load(&daemon.join("config.toml"))?;
+    let ticks = records.iter().map(|r| {
+        let c = r.input.arrivals.trocar.map(|s| candidate(&s.value, s.arrival_ns));
+        (r.input.now_ns, c)
+    });
+    Ok(compare(
+        ticks,
+        |t| truth_trocar_at(truth, t).map(Vector3::from),
+        |t| t >= a && t <= b,
+        config.trocar.max_age_ms,
+    ))
+}
+
+/// A breathing profile of the offline comparison.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Profile {
+    pub name: &'static str,
+    /// Nominal peak-to-peak excursion along base z, m.
+    pub amplitude_m: f64,
+    pub waveform: Waveform,
+}
+
+/// The profiles of docs/pipeline.md, "Breathing prediction": the demo's regular Lujan breath
+/// and four that are not a sine (ranges: docs/vision.md, "Breathing that is not a sine").
+pub fn profiles() -> Vec<Profile> {
+    let lujan = Waveform {
+        period_s: 4.0,
+        shape: BreathShape::Lujan { n: 3 },
+        ..Waveform::default()
+    };
+    vec![
+        Profile {
+            name: "lujan (regular, 10 mm, 4 s, n = 3)",
+            amplitude_m: 0.010,
+            waveform: lujan,
+        },
+        Profile {
+            name: "ventilated (volume control, 5 s, I:E 1:2, square flow)",
+            amplitude_m: 0.010,
+            waveform: Waveform {
+                period_s: 5.0,
+                period_cv: 0.01,
+                amplitude_cv: 0.02,
+                shape: BreathShape::Ventilator {
+                    ie_ratio: 2.0,
+                    tau_fraction: 0.06,
+                },
+                seed: 3,
+                ..Waveform::default()
+            },
+        },
+        Profile {
+            name: "free breathing (period CV 15 %, amplitude CV 15 %, sighs, drift)",
+            amplitude_m: 0.010,
+            waveform: Waveform {
+                period_s: 4.0,
+                period_cv: 0.15,
+                amplitude_cv: 0.15,
+                sigh_every: 10,
+                sigh_gain: 1.8,
+                drift: 0.1,
+                drift_period_s: 45.0,
+                seed: 5,
+                ..lujan
+            },
+        },
+        Profile {
+            name: "free breathing, period CV 25 %",
+            amplitude_m: 0.010,
+            waveform: Waveform {
+                period_s: 4.0,
+                period_cv: 0.25,
+                amplitude_cv: 0.2,
+                seed: 9,
+                ..lujan
+            },
+        },
+        Profile {
+            name: "lujan with a 10 s breath hold at 40 s",
+            amplitude_m: 0.010,
+            waveform: Waveform {
+                hold_start_s: 40.0,
+                hold_s: 10.0,
+                seed: 1,
+                ..lujan
+            },
+        },
+    ]
+}
+
+/// The synthetic measurement stream of [`simulate`].
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Stream {
+    pub duration_s: f64,
+    pub fps: f64,
+    /// Measurement noise per axis (1 σ), m: the demo's rendered board gives 0.25 mm p50 (3-D).
+    pub noise_m: f64,
+    /// Capture → publish, ms (vision's processing; 18 ms p50 in the demo).
+    pub latency_ms: f64,
+    /// Ticks before this are not scored (start-up; the model needs `min_span_s`), s.
+    pub score_from_s: f64,
+    pub seed: u64,
+}
+
+impl Default for Stream {
+    fn default() -> Self {
+        Stream {
+            duration_s: 90.0,
+            fps: 30.0,
+            noise_m: 1.5e-4,
+            latency_ms: 20.0,
+            score_from_s: 10.0,
+            seed: 1,
+        }
+    }
+}
+
+/// The comparison on `profile` measured as `stream` says: vision's filter and predictor on the
+/// noisy measurements, the daemon's two trackers at 1 kHz against the truth.
+pub fn simulate(profile: &Profile, stream: &Stream) -> Comparison {
+    let r0 = Vector3::new(-0.23, 0.49, 0.31);
+    let truth = |t: f64| r0 + Vector3::z() * (profile.amplitude_m * profile.waveform.displacement(t).0);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(stream.seed);
+    let mut normal = move || {
+        let u1: f64 = rng.random_range(1e-12..1.0);
+        let u2: f64 = rng.random_range(0.0..1.0);
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    };
+    let config = FilterConfig::default();
+    let mut filter = TrocarFilter::new(config);
+    let mut predictor = RespiratoryPredictor::new(config.breathing);
+    let t0_ns = 1_000_000_000u64;
+    let ns = |t: f64| t0_ns + (t * 1e9) as u64;
+    let frame_ns = 1e9 / stream.fps;
+    let latency_ns = (stream.latency_ms * 1e6) as u64;
+    // Every frame's estimate, published at capture + latency, arriving 0.5 ms later.
+    let mut arrivals: Vec<(u64, TrocarEstimate)> = Vec::new();
+    let r = Matrix3::identity() * stream.noise_m.powi(2);
+    let frames = (stream.duration_s * stream.fps) as u64;
+    for k in 0..frames {
+        let capture = t0_ns + (k as f64 * frame_ns) as u64;
+        let t = (capture - t0_ns) as f64 * 1e-9;
+        let z = truth(t) + Vector3::new(normal(), normal(), normal()) * stream.noise_m;
+        let cv = filter.predicted_position(capture);
+        let outcome = filter.update(capture, &z, &r);
+        match outcome {
+            UpdateOutcome::Accepted { .. } => {
+                predictor.update(capture, &z, cv);
+            }
+            UpdateOutcome::Initialized => {
+                predictor.reset();
+                predictor.update(capture, &z, None);
+            }
+            _ => {}
+        }
+        let Some(e) = filter.estimate(capture) else { continue };
+        let breathing = predictor
+            .published()
+            .map(|(t, m)| shift(&m, (capture - t) as f64 * 1e-9))
+            .unwrap_or_default();
+        let msg = TrocarEstimate {
+            capture_ns: capture,
+            frame_seq: k + 1,
+            position_m: e.position_m.into(),
+            velocity_mps: e.velocity_mps.into(),
+            position_std_m: e.position_std_m().into(),
+            reprojection_error_px: 0.3,
+            markers_used: 20,
+            status: EstimateStatus::Tracking.code(),
+            breathing,
+            ..TrocarEstimate::default()
+        }
+        .stamped(k + 1, capture + latency_ns);
+        arrivals.push((capture + latency_ns + 500_000, msg));
+    }
+    let end = ns(stream.duration_s);
+    let mut next = 0;
+    let ticks = (t0_ns..end).step_by(1_000_000).map(move |now| {
+        let mut c = None;
+        while next < arrivals.len() && arrivals[next].0 <= now {
+            c = Some(candidate(&arrivals[next].1, arrivals[next].0));
+            next += 1;
+        }
+        (now, c)
+    });
+    let from = ns(stream.score_from_s);
+    compare(
+        ticks,
+        |now| Some(truth((now - t0_ns) as f64 * 1e-9)),
+        |now| now >= from,
+        100.0,
+    )
+}
+
+/// The offline table of docs/pipeline.md: every profile, both predictions.
+pub fn offline_table(stream: &Stream) -> String {
+    let mut out = String::from(
+        "| profile | model RMS / p95 / max (mm) | constant velocity RMS / p95 / max (mm) | ticks on the model |\n|---|---|---|---|\n",
+    );
+    for p in profiles() {
+        let c = simulate(&p, stream);
+        out += &format!(
+            "| {} | {:.3} / {:.3} / {:.3} | {:.3} / {:.3} / {:.3} | {:.0} % |\n",
+            p.name,
+            c.model_mm.rmse,
+            c.model_mm.p95,
+            c.model_mm.max,
+            c.constant_velocity_mm.rmse,
+            c.constant_velocity_mm.p95,
+            c.constant_velocity_mm.max,
+            c.model_share * 100.0
+        );
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn print_offline_table() {
+        eprintln!("{}", offline_table(&Stream::default()));
+    }
+}
+
+#[cfg(test)]
+mod on_a_run {
+    use super::*;
+
+    /// `TROCAR_RUN=<demo run folder> cargo test --release -p trocar-pipeline --lib
+    /// side_by_side_on_a_run -- --ignored --nocapture`: the comparison on a finished run.
+    #[test]
+    #[ignore = "reads a finished run folder named by TROCAR_RUN"]
+    fn side_by_side_on_a_run() {
+        let dir = std::path::PathBuf::from(std::env::var("TROCAR_RUN").expect("TROCAR_RUN"));
+        let truth = crate::report::read_truth(&dir.join("truth.csv")).unwrap();
+        let records = trocar_daemon::replay::read_replay_log(&dir.join("daemon").join("inputs.bin")).unwrap();
+        let estimates: Vec<_> = records.iter().filter_map(|r| r.input.arrivals.trocar).collect();
+        let periodic = estimates.iter().filter(|e| e.value.breathing.is_periodic()).count();
+        eprintln!("{} estimates, {periodic} with a periodic model", estimates.len());
+        eprintln!("{:#?}", replay_side_by_side(&dir.join("daemon"), &truth).unwrap());
+    }
+}
