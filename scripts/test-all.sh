@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 . scripts/lib/ensure-packages.sh
 ensure_packages build-essential pkg-config clang libclang-dev libopencv-dev libopencv-contrib-dev python3-venv python3-pip
 
-if [ ! -x .venv/bin/python ] || ! .venv/bin/python -c "import pinocchio, cv2, yaml" >/dev/null 2>&1; then
+if [ ! -x .venv/bin/python ] || ! .venv/bin/python -c "import pinocchio, cv2, yaml, mcap, mcap_protobuf" >/dev/null 2>&1; then
   echo "creating .venv with the oracle libraries (scripts/requirements-test.txt)"
   python3 -m venv .venv
   .venv/bin/pip install -q --upgrade pip

@@ -168,7 +168,7 @@ pub enum Command {
         #[arg(long, default_value_t = 10)]
         min_lines: usize,
     },
-    /// Flange poses CSV from a control-daemon run log (`log.mcap`, `/joint_state` through the
+    /// Flange poses CSV from a control-daemon run log (`log.mcap`, `/joint_states` through the
     /// daemon's LWR4+ model), for `handeye` and `pivot`.
     Poses {
         /// The run's log.mcap.

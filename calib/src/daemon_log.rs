@@ -1,6 +1,6 @@
 //! Flange poses from a control-daemon run log instead of a hand-made CSV.
 //!
-//! The daemon's `log.mcap` carries `/joint_state` (JSON `{"time_s", "q": [7], …}`) but no flange
+//! The daemon's `log.mcap` carries `/joint_states` (JSON `trocar_daemon::channels::JointStates`: `{"time_s", "position": [7], …}`) but no flange
 //! orientation, so the poses are recomputed here with the daemon's own kinematic model
 //! (`trocar_model::lwr4plus`, the shipped URDF) — the same forward kinematics the
 //! daemon used when the samples were taken. The flange is the origin of `lwr_link_7` (the
@@ -32,9 +32,9 @@ pub enum LogError {
     Io { path: String, error: std::io::Error },
     #[error("{path}: not a readable MCAP file: {reason}")]
     Mcap { path: String, reason: String },
-    #[error("{path}: /joint_state message {index}: {reason}")]
+    #[error("{path}: /joint_states message {index}: {reason}")]
     Message { path: String, index: usize, reason: String },
-    #[error("{path}: no /joint_state messages (was the log written with mcap enabled?)")]
+    #[error("{path}: no /joint_states messages (was the log written with mcap enabled?)")]
     Empty { path: String },
     #[error("{path}: requested time {time_s:.3} s is {gap_s:.3} s from the nearest sample (log spans {first_s:.3}–{last_s:.3} s)")]
     NoSample {
@@ -48,7 +48,7 @@ pub enum LogError {
     Frame(String),
 }
 
-/// `(time_s, q)` of every `/joint_state` message, in log order.
+/// `(time_s, q)` of every `/joint_states` message, in log order.
 pub fn joint_states(path: &Path) -> Result<Vec<(f64, [f64; 7])>, LogError> {
     let p = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|error| LogError::Io { path: p.clone(), error })?;
@@ -62,7 +62,7 @@ pub fn joint_states(path: &Path) -> Result<Vec<(f64, [f64; 7])>, LogError> {
             path: p.clone(),
             reason: e.to_string(),
         })?;
-        if msg.channel.topic != "/joint_state" {
+        if msg.channel.topic != "/joint_states" {
             continue;
         }
         let bad = |reason: String| LogError::Message {
@@ -72,16 +72,16 @@ pub fn joint_states(path: &Path) -> Result<Vec<(f64, [f64; 7])>, LogError> {
         };
         let v: serde_json::Value = serde_json::from_slice(&msg.data).map_err(|e| bad(e.to_string()))?;
         let t = v["time_s"].as_f64().ok_or_else(|| bad("no numeric `time_s`".into()))?;
-        let q: Vec<f64> = v["q"]
+        let q: Vec<f64> = v["position"]
             .as_array()
-            .ok_or_else(|| bad("no `q` array".into()))?
+            .ok_or_else(|| bad("no `position` array".into()))?
             .iter()
             .map(|x| x.as_f64().filter(|x| x.is_finite()))
             .collect::<Option<_>>()
-            .ok_or_else(|| bad("`q` holds a non-number".into()))?;
+            .ok_or_else(|| bad("`position` holds a non-number".into()))?;
         let q: [f64; 7] = q
             .try_into()
-            .map_err(|q: Vec<f64>| bad(format!("`q` has {} joints, expected 7", q.len())))?;
+            .map_err(|q: Vec<f64>| bad(format!("`position` has {} joints, expected 7", q.len())))?;
         out.push((t, q));
     }
     if out.is_empty() {
@@ -144,7 +144,7 @@ mod tests {
     use super::*;
     use std::collections::BTreeMap;
 
-    /// A log like the daemon's: `/joint_state` JSON messages (and another topic to skip).
+    /// A log like the daemon's: `/joint_states` JSON messages (and another topic to skip).
     fn write_log(path: &Path, samples: &[(f64, [f64; 7])]) {
         let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
         let mut w = mcap::WriteOptions::new()
@@ -154,7 +154,7 @@ mod tests {
             .unwrap();
         let meta = BTreeMap::new();
         let schema = w.add_schema("trocar.JointState", "jsonschema", b"{}").unwrap();
-        let joint = w.add_channel(schema, "/joint_state", "json", &meta).unwrap();
+        let joint = w.add_channel(schema, "/joint_states", "json", &meta).unwrap();
         let other = w.add_channel(schema, "/errors", "json", &meta).unwrap();
         for (k, (t, q)) in samples.iter().enumerate() {
             let header = |channel_id| mcap::records::MessageHeader {

@@ -23,6 +23,10 @@ pub struct DaemonArgs {
     /// Override `transport.iceoryx2.service_prefix`.
     #[arg(long)]
     pub iox_prefix: Option<String>,
+    /// Serve the run live to Foxglove (WebSocket) on ADDR; without a value 127.0.0.1:8765.
+    /// Listens on another interface only if told to (e.g. `--live 0.0.0.0:8765`).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    pub live: Option<std::net::SocketAddr>,
 }
 
 pub fn run(args: DaemonArgs) -> Result<()> {
@@ -38,6 +42,9 @@ pub fn run(args: DaemonArgs) -> Result<()> {
     }
     if let Some(p) = args.iox_prefix {
         config.transport.iceoryx2.service_prefix = p;
+    }
+    if let Some(a) = args.live {
+        config.run.live = Some(a);
     }
     config.validate()?;
     let backend = config.robot.backend;

@@ -3,6 +3,7 @@
 //! The schema with defaults is in docs/operations.md §Daemon config.
 
 use serde::{Deserialize, Serialize};
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use trocar_controllers::ControllerName;
 use trocar_shared::field_error::fail;
@@ -295,6 +296,9 @@ pub struct RunConfig {
     pub record_inputs: bool,
     /// Use the transport (telemetry, commands, vision, master). Off: no iceoryx2/UDP at all.
     pub transport: bool,
+    /// Serve the recording's channels live to Foxglove (WebSocket) on this address, e.g.
+    /// `"127.0.0.1:8765"`; default off. Port 0 picks a free port (printed at start).
+    pub live: Option<SocketAddr>,
 }
 
 impl Default for RunConfig {
@@ -309,6 +313,7 @@ impl Default for RunConfig {
             mcap: true,
             record_inputs: true,
             transport: true,
+            live: None,
         }
     }
 }

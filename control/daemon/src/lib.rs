@@ -14,7 +14,10 @@
 //! | `blackbox` | the last cycles, dumped on every stop |
 //! | `stats` | fixed-bucket histograms of compute time and wake-up jitter |
 //! | `log` | `Copy` log records through a bounded lock-free SPSC ring (`rtrb`) |
-//! | `writer` | non-RT writer thread: MCAP (Foxglove JSON), events.jsonl, black-box dumps |
+//! | `writer` | non-RT writer thread: the recording, events.jsonl, cycles.csv, black-box dumps |
+//! | `recording` | the writer's outlets: `log.mcap` segments (zstd, metadata, attachments) and the live Foxglove server |
+//! | `scene` | the arm's link transforms, poses and scene (shaft, trocar, wall) as Foxglove messages |
+//! | `channels` | the recording's topics and its JSON message types |
 //! | `tick_io` | what one tick reads (`TickInput`: sample, arrivals, clock) and writes (`TickOutput`) |
 //! | `tick` | the allocation-free loop body: observe → supervise → mode → command → emit |
 //! | `replay` | the replay log (`inputs.bin`) and `replay RUN_DIR`: re-run the tick, compare torques |
@@ -22,6 +25,7 @@
 //! | `metrics` | metrics.json as one typed record (`RunMetrics`), shared by its writer and its readers |
 
 pub mod blackbox;
+pub mod channels;
 pub mod cli;
 pub mod config;
 pub mod ctl;
@@ -29,10 +33,12 @@ pub mod inputs;
 pub mod log;
 pub mod metrics;
 pub mod path_follower;
+pub mod recording;
 pub mod replay;
 pub mod robot;
 pub mod rt;
 pub mod run;
+pub mod scene;
 pub mod slew;
 pub mod state_machine;
 pub mod stats;

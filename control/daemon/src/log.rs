@@ -41,7 +41,7 @@ impl WriteHealth {
 }
 
 /// Loop statistics snapshot, logged every `run.stats_every_s` and at exit.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct StatsRecord {
     pub time_s: f64,
     pub ticks: u64,

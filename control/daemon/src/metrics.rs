@@ -97,7 +97,7 @@ pub struct TorqueMetrics {
 
 /// A safety event with the mode it happened in: a line of events.jsonl, an entry of
 /// `first_events`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct LoggedEvent {
     #[serde(flatten)]
     pub event: SafetyEvent,

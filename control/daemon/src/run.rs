@@ -6,11 +6,13 @@ use super::config::{Backend, DaemonConfig};
 use super::inputs::TransportIo;
 use super::log::{log_ring, LogRecord};
 use super::metrics::{ReplayMetrics, RunMetrics, TorqueMetrics};
+use super::recording::RecordingInfo;
 use super::replay::{start_recorder, ReplayProducer};
 use super::robot::{FriRobot, LinkStatus, Robot, SimRobot, Wait};
+use super::scene::RobotScene;
 use super::tick::Tick;
 use super::tick_io::{Arrivals, ReplayRecord, TickInput};
-use super::writer::{mode_name, Writer};
+use super::writer::{mode_name, Writer, WriterSetup};
 use anyhow::{anyhow, Context, Result};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -126,6 +128,50 @@ pub struct RunSummary {
     pub metrics: serde_json::Value,
 }
 
+/// What the recording carries: the robot drawn from the scenario's URDF, the run's config,
+/// scenario and URDF as attachments, the software version and controller as metadata.
+fn writer_setup(config: &DaemonConfig, scenario: &Scenario) -> Result<WriterSetup> {
+    let robot = &scenario.spec.robot;
+    let urdf = match robot.urdf.as_str() {
+        "builtin:lwr4plus" => trocar_model::LWR4PLUS_URDF.to_string(),
+        file => {
+            let path = scenario.base_dir.join(file);
+            std::fs::read_to_string(&path).with_context(|| format!("robot.urdf: read {}", path.display()))?
+        }
+    };
+    let scene = RobotScene::new(&scenario.nominal, &urdf, &robot.base)?;
+    let metadata = [
+        ("software", concat!("trocar ", env!("CARGO_PKG_VERSION")).to_string()),
+        ("controller", config.controller.name.as_str().to_string()),
+        ("scenario", config.robot.scenario.display().to_string()),
+        ("backend", format!("{:?}", config.robot.backend).to_lowercase()),
+        ("base_frame", robot.base.clone()),
+        ("urdf", robot.urdf.clone()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    let attachments = vec![
+        (
+            "config.toml".into(),
+            "application/toml".into(),
+            config.to_toml().into_bytes(),
+        ),
+        (
+            "scenario.toml".into(),
+            "application/toml".into(),
+            scenario.source.clone().into_bytes(),
+        ),
+        ("robot.urdf".into(), "application/xml".into(), urdf.into_bytes()),
+    ];
+    Ok(WriterSetup {
+        mcap: config.run.mcap,
+        live: config.run.live,
+        scene: Some(scene),
+        info: RecordingInfo { metadata, attachments },
+    })
+}
+
 /// Run the daemon until `run.duration_s` passes or SIGINT/SIGTERM. `on_ready` is called once
 /// the robot side is bound (with the FRI address for the FRI backend).
 pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr>)) -> Result<RunSummary> {
@@ -148,7 +194,14 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
     }
 
     let (producer, consumer) = log_ring(config.run.log_ring_capacity);
-    let writer = Writer::create(&dir, config.run.mcap, producer.health.clone())?;
+    let writer = Writer::create(&dir, writer_setup(config, &scenario)?, producer.health.clone())?;
+    if let Some(port) = writer.live_port() {
+        let ip = config
+            .run
+            .live
+            .map_or_else(|| "127.0.0.1".into(), |a| a.ip().to_string());
+        println!("live view: open Foxglove → Open connection → ws://{ip}:{port}");
+    }
     let writer = std::thread::Builder::new()
         .name("trocar-log-writer".into())
         .spawn(move || writer.run(consumer))?;

@@ -46,6 +46,7 @@ use strum::{EnumCount, IntoEnumIterator};
     strum::EnumCount,
     strum::EnumIter,
     strum::IntoStaticStr,
+    schemars::JsonSchema,
 )]
 #[serde(rename_all = "snake_case")]
 #[strum(serialize_all = "snake_case")]
@@ -83,7 +84,7 @@ pub enum Reason {
 }
 
 /// The defined reaction to an event.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Reaction {
     /// Log only (torque and rate limits: the shaper saturates every torque anyway).
@@ -268,7 +269,7 @@ impl Findings {
 }
 
 /// One supervisor event (Copy: it travels through the log ring).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SafetyEvent {
     pub time_s: f64,
     pub reason: Reason,

@@ -1,5 +1,6 @@
 //! The non-RT writer thread: drains the log ring into the run folder as the records arrive —
-//! `log.mcap` (Foxglove JSON schemas), `events.jsonl`, `blackbox-<n>.jsonl`, `cycles.csv` (the
+//! `log.mcap` (Foxglove's standard schemas and typed JSON records: `channels`, `scene`,
+//! `recording`; also served live with `run.live`), `events.jsonl`, `blackbox-<n>.jsonl`, `cycles.csv` (the
 //! logged cycles, streamed) — prints the stats lines, and accumulates what `metrics.json` needs
 //! in constant memory (no per-cycle record is kept).
 //!
@@ -17,24 +18,27 @@
 //!   `log_write_failed`. Stderr is written the same way (an error there is ignored, never a panic).
 
 use super::blackbox::CycleRecord;
+use super::channels::{self, CycleErrors, JointStates, RobotDescription};
 use super::log::{LogRecord, RegistrationRecord, StatsRecord, WriteHealth};
 use super::metrics::LoggedEvent;
+use super::recording::{Recording, RecordingInfo, RunClock};
+use super::scene::RobotScene;
 use super::stats::TeleopStats;
+use super::supervisor::Reaction;
 use anyhow::{Context, Result};
+use foxglove::messages::{log::Level, Log, Timestamp};
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::fmt::Display;
 use std::fs::File;
 use std::io::{BufWriter, Write};
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// How often the MCAP chunk is finished and the files are fsynced.
 pub const SYNC_EVERY: Duration = Duration::from_secs(1);
-/// First and longest wait before a failed MCAP file is replaced by the next segment.
-const MCAP_RETRY_MIN: Duration = Duration::from_secs(1);
-const MCAP_RETRY_MAX: Duration = Duration::from_secs(60);
 /// Events kept whole for metrics.json's `first_events` (the rest are counted).
 const FIRST_EVENTS: usize = 20;
 
@@ -43,6 +47,34 @@ macro_rules! note {
     ($($arg:tt)*) => {{
         let _ = writeln!(std::io::stderr(), $($arg)*);
     }};
+}
+
+/// Transforms and the scene are published at most this often (s): 50 Hz is smooth in the 3D
+/// panel, and the 1 kHz loop's log rate would only make the recording bigger.
+const SCENE_PERIOD_S: f64 = 0.02;
+
+/// What the recording and the live view get besides the run folder's files.
+#[derive(Default)]
+pub struct WriterSetup {
+    /// Write `log.mcap`.
+    pub mcap: bool,
+    /// Serve the messages live (Foxglove WebSocket) on this address.
+    pub live: Option<SocketAddr>,
+    /// The robot drawn from its URDF (transforms, poses, scene); without it the recording has
+    /// joint states, errors, events and statistics only.
+    pub scene: Option<RobotScene>,
+    /// MCAP metadata and attachments.
+    pub info: RecordingInfo,
+}
+
+impl WriterSetup {
+    /// Only the MCAP log (or nothing), without the robot's scene.
+    pub fn mcap_only(mcap: bool) -> Self {
+        Self {
+            mcap,
+            ..Self::default()
+        }
+    }
 }
 
 /// What the writer collected, for metrics.json: constant size but for the registrations and
@@ -112,12 +144,6 @@ impl WriteErrors {
     }
 }
 
-const POSE_SCHEMA: &str = r#"{"title":"foxglove.PoseInFrame","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_id":{"type":"string"},"pose":{"type":"object","properties":{"position":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"orientation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}}}"#;
-const JOINT_SCHEMA: &str = r#"{"title":"trocar.JointState","type":"object","properties":{"time_s":{"type":"number"},"q":{"type":"array","items":{"type":"number"}},"qd":{"type":"array","items":{"type":"number"}},"tau_cmd":{"type":"array","items":{"type":"number"}},"tau_sent":{"type":"array","items":{"type":"number"}},"tau_measured":{"type":"array","items":{"type":"number"}}}}"#;
-const ERRORS_SCHEMA: &str = r#"{"title":"trocar.Errors","type":"object","properties":{"time_s":{"type":"number"},"tip_error_m":{"type":"number"},"rcm_error_m":{"type":"number"},"swivel_rad":{"type":"number"},"mode":{"type":"string"},"safety":{"type":"string"}}}"#;
-const EVENT_SCHEMA: &str = r#"{"title":"trocar.SafetyEvent","type":"object","properties":{"time_s":{"type":"number"},"reason":{"type":"string"},"reaction":{"type":"string"},"value":{"type":"number"},"limit":{"type":"number"},"joint":{"type":"integer"},"mode":{"type":"string"}}}"#;
-const STATS_SCHEMA: &str = r#"{"title":"trocar.LoopStats","type":"object"}"#;
-
 pub fn mode_name(code: u32) -> &'static str {
     use trocar_shared::Mode;
     match Mode::from_code(code) {
@@ -140,186 +166,6 @@ pub fn safety_name(code: u32) -> &'static str {
         Some(S::Stopped) => "stopped",
         Some(S::ShuttingDown) => "shutting_down",
         None => "unknown",
-    }
-}
-
-fn pose(time_s: f64, p: &[f64; 3]) -> serde_json::Value {
-    json!({
-        "timestamp": {"sec": time_s.floor() as i64, "nsec": ((time_s.fract()) * 1e9) as i64},
-        "frame_id": "lwr_base",
-        "pose": {"position": {"x": p[0], "y": p[1], "z": p[2]}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
-    })
-}
-
-/// One MCAP file.
-struct Mcap {
-    path: PathBuf,
-    writer: mcap::Writer<BufWriter<File>>,
-    /// The same file, for fsync.
-    file: File,
-    channels: BTreeMap<&'static str, u16>,
-    sequence: u32,
-    t0_ns: u64,
-}
-
-impl Mcap {
-    fn create(path: &Path) -> Result<Self> {
-        let file = File::create(path).with_context(|| format!("create {}", path.display()))?;
-        let sync = file.try_clone()?;
-        let mut writer = mcap::WriteOptions::new()
-            .compression(None)
-            .profile("")
-            .create(BufWriter::new(file))?;
-        let mut channels = BTreeMap::new();
-        let meta = BTreeMap::new();
-        let pose_schema = writer.add_schema("foxglove.PoseInFrame", "jsonschema", POSE_SCHEMA.as_bytes())?;
-        for topic in ["/tip", "/tip_desired", "/trocar"] {
-            channels.insert(topic, writer.add_channel(pose_schema, topic, "json", &meta)?);
-        }
-        for (topic, name, schema) in [
-            ("/joint_state", "trocar.JointState", JOINT_SCHEMA),
-            ("/errors", "trocar.Errors", ERRORS_SCHEMA),
-            ("/safety_events", "trocar.SafetyEvent", EVENT_SCHEMA),
-            ("/blackbox", "trocar.JointState", JOINT_SCHEMA),
-            ("/stats", "trocar.LoopStats", STATS_SCHEMA),
-        ] {
-            let id = writer.add_schema(name, "jsonschema", schema.as_bytes())?;
-            channels.insert(topic, writer.add_channel(id, topic, "json", &meta)?);
-        }
-        Ok(Self {
-            path: path.to_path_buf(),
-            writer,
-            file: sync,
-            channels,
-            sequence: 0,
-            t0_ns: trocar_shared::clock::realtime_ns(),
-        })
-    }
-
-    fn write(&mut self, topic: &'static str, time_s: f64, value: &serde_json::Value) -> Result<()> {
-        self.sequence += 1;
-        let t = self.t0_ns + (time_s.max(0.0) * 1e9) as u64;
-        let header = mcap::records::MessageHeader {
-            channel_id: self.channels[topic],
-            sequence: self.sequence,
-            log_time: t,
-            publish_time: t,
-        };
-        self.writer
-            .write_to_known_channel(&header, value.to_string().as_bytes())?;
-        Ok(())
-    }
-
-    /// Finish the chunk (readers can stream to here) and fsync.
-    fn sync(&mut self) -> Result<()> {
-        self.writer.flush()?;
-        self.file.sync_data()?;
-        Ok(())
-    }
-
-    /// The summary and footer, then fsync.
-    fn finish(mut self) -> Result<()> {
-        self.writer.finish()?;
-        self.writer.into_inner().flush()?;
-        self.file.sync_data()?;
-        Ok(())
-    }
-}
-
-/// The run's MCAP log: `log.mcap`, continued in `log-<k>.mcap` after a write failure.
-struct McapLog {
-    dir: PathBuf,
-    open: Option<Mcap>,
-    /// Segment number of `open` (or of the last one).
-    segment: u32,
-    retry_at: Instant,
-    backoff: Duration,
-}
-
-impl McapLog {
-    fn path(dir: &Path, segment: u32) -> PathBuf {
-        match segment {
-            1 => dir.join("log.mcap"),
-            k => dir.join(format!("log-{k}.mcap")),
-        }
-    }
-
-    fn create(dir: &Path) -> Result<Self> {
-        Ok(Self {
-            dir: dir.to_path_buf(),
-            open: Some(Mcap::create(&Self::path(dir, 1))?),
-            segment: 1,
-            retry_at: Instant::now(),
-            backoff: MCAP_RETRY_MIN,
-        })
-    }
-
-    fn failing(&self) -> bool {
-        self.open.is_none()
-    }
-
-    /// The open file, or a new segment if the retry is due; `None` drops the message.
-    fn file(&mut self, errors: &mut WriteErrors) -> Option<&mut Mcap> {
-        if self.open.is_none() && Instant::now() >= self.retry_at {
-            let path = Self::path(&self.dir, self.segment + 1);
-            match Mcap::create(&path) {
-                Ok(m) => {
-                    note!("log: the MCAP log continues in {}", path.display());
-                    self.segment += 1;
-                    self.backoff = MCAP_RETRY_MIN;
-                    self.open = Some(m);
-                }
-                Err(e) => {
-                    errors.failed(&path, &format!("{e:#}"));
-                    self.wait();
-                }
-            }
-        }
-        self.open.as_mut()
-    }
-
-    fn wait(&mut self) {
-        self.retry_at = Instant::now() + self.backoff;
-        self.backoff = (self.backoff * 2).min(MCAP_RETRY_MAX);
-    }
-
-    /// A write failed: leave the file as it stands (its finished chunks stay readable; no
-    /// summary is written over a broken chunk) and try a new segment later.
-    fn abandon(&mut self, errors: &mut WriteErrors, e: &anyhow::Error) {
-        if let Some(m) = self.open.take() {
-            errors.failed(&m.path, &format!("{e:#}"));
-            drop(m.writer.into_inner());
-        }
-        self.wait();
-    }
-
-    fn write(&mut self, topic: &'static str, time_s: f64, value: &serde_json::Value, errors: &mut WriteErrors) {
-        let Some(m) = self.file(errors) else {
-            errors.report.dropped_records += 1;
-            return;
-        };
-        if let Err(e) = m.write(topic, time_s, value) {
-            errors.report.dropped_records += 1;
-            self.abandon(errors, &e);
-        }
-    }
-
-    fn sync(&mut self, errors: &mut WriteErrors) {
-        if let Some(m) = self.file(errors) {
-            if let Err(e) = m.sync() {
-                self.abandon(errors, &e);
-            }
-        }
-    }
-
-    fn finish(mut self, errors: &mut WriteErrors) -> u32 {
-        if let Some(m) = self.open.take() {
-            let path = m.path.clone();
-            if let Err(e) = m.finish() {
-                errors.failed(&path, &format!("{e:#}"));
-            }
-        }
-        self.segment
     }
 }
 
@@ -382,10 +228,6 @@ impl LineFile {
     }
 }
 
-fn joint_json(r: &CycleRecord) -> serde_json::Value {
-    json!({"time_s": r.time_s, "q": r.q, "qd": r.qd, "tau_cmd": r.tau_cmd, "tau_sent": r.tau_sent, "tau_measured": r.tau_measured})
-}
-
 /// The header of `cycles.csv`.
 pub const CYCLES_CSV_HEADER: &str =
     "time_s,mono_ns,mode,safety,tip_x,tip_y,tip_z,tip_desired_x,tip_desired_y,tip_desired_z,\
@@ -414,7 +256,11 @@ pub fn cycle_row(c: &CycleRecord) -> String {
 /// The writer thread's state.
 pub struct Writer {
     dir: PathBuf,
-    mcap: Option<McapLog>,
+    recording: Recording,
+    clock: RunClock,
+    scene: Option<RobotScene>,
+    joint_names: Vec<String>,
+    next_scene_s: f64,
     events: LineFile,
     cycles: LineFile,
     /// The black box being written: (dump number, its file); `None` between dumps (or while
@@ -428,7 +274,7 @@ pub struct Writer {
 
 impl Writer {
     /// Create the run folder's log files; an error here refuses the start (it names the file).
-    pub fn create(dir: &Path, mcap: bool, health: Arc<WriteHealth>) -> Result<Self> {
+    pub fn create(dir: &Path, setup: WriterSetup, health: Arc<WriteHealth>) -> Result<Self> {
         let line_file = |name: &str| {
             let path = dir.join(name);
             LineFile::create(path.clone()).with_context(|| format!("create {}", path.display()))
@@ -436,14 +282,25 @@ impl Writer {
         let mut errors = WriteErrors::new(health);
         let mut cycles = line_file("cycles.csv")?;
         cycles.line(CYCLES_CSV_HEADER, &mut errors);
+        let clock = RunClock::starting_now();
+        let mut recording = Recording::create(dir, setup.mcap, setup.live, setup.info)?;
+        let joint_names = match &setup.scene {
+            Some(scene) => {
+                let description = RobotDescription {
+                    data: scene.urdf.clone(),
+                };
+                recording.publish(channels::ROBOT_DESCRIPTION, &description, clock.ns(0.0), &mut errors);
+                scene.joint_names()
+            }
+            None => (1..=7).map(|k| format!("joint_{k}")).collect(),
+        };
         Ok(Self {
             dir: dir.to_path_buf(),
-            mcap: match mcap {
-                true => {
-                    Some(McapLog::create(dir).with_context(|| format!("write {}", dir.join("log.mcap").display()))?)
-                }
-                false => None,
-            },
+            recording,
+            clock,
+            scene: setup.scene,
+            joint_names,
+            next_scene_s: 0.0,
             events: line_file("events.jsonl")?,
             cycles,
             blackbox: None,
@@ -484,25 +341,77 @@ impl Writer {
         self.finish()
     }
 
-    fn mcap(&mut self, topic: &'static str, time_s: f64, value: &serde_json::Value) {
-        if let Some(m) = self.mcap.as_mut() {
-            m.write(topic, time_s, value, &mut self.errors);
+    /// The live server's port, if it runs.
+    pub fn live_port(&self) -> Option<u16> {
+        self.recording.live_port()
+    }
+
+    fn publish<M: foxglove::Encode>(&mut self, topic: &'static str, time_s: f64, message: &M) {
+        let t = self.clock.ns(time_s);
+        self.recording.publish(topic, message, t, &mut self.errors);
+    }
+
+    fn log_line(&mut self, time_s: f64, level: Level, name: &str, message: String) {
+        let log = Log {
+            timestamp: Some(self.clock.stamp(time_s)),
+            level: level as i32,
+            message,
+            name: name.into(),
+            file: String::new(),
+            line: 0,
+        };
+        self.publish(channels::LOG, time_s, &log);
+    }
+
+    fn joint_states(&self, r: &CycleRecord, stamp: Timestamp) -> JointStates {
+        JointStates {
+            timestamp: stamp.into(),
+            time_s: r.time_s,
+            name: self.joint_names.clone(),
+            position: r.q.to_vec(),
+            velocity: r.qd.to_vec(),
+            effort: r.tau_measured.to_vec(),
+            effort_commanded: r.tau_cmd.to_vec(),
+            effort_sent: r.tau_sent.to_vec(),
+        }
+    }
+
+    /// Every channel of one logged cycle.
+    fn publish_cycle(&mut self, r: &CycleRecord) {
+        let stamp = self.clock.stamp(r.time_s);
+        let joints = self.joint_states(r, stamp);
+        self.publish(channels::JOINT_STATES, r.time_s, &joints);
+        let errors = CycleErrors {
+            timestamp: stamp.into(),
+            time_s: r.time_s,
+            tip_error_m: r.tip_error_m,
+            rcm_error_m: r.rcm_error_m,
+            path_deviation_m: Some(r.path_deviation_m).filter(|d| d.is_finite()),
+            swivel_rad: r.swivel_rad,
+            mode: mode_name(r.mode).into(),
+            safety: safety_name(r.safety).into(),
+        };
+        self.publish(channels::ERRORS, r.time_s, &errors);
+        let Some(scene) = self.scene.as_mut() else {
+            return;
+        };
+        let with_scene = r.time_s >= self.next_scene_s;
+        let out = scene.cycle(r, stamp);
+        self.publish(channels::TIP, r.time_s, &out.tip);
+        self.publish(channels::TIP_DESIRED, r.time_s, &out.tip_desired);
+        self.publish(channels::TROCAR, r.time_s, &out.trocar);
+        self.publish(channels::RCM, r.time_s, &out.rcm);
+        if with_scene {
+            self.next_scene_s = r.time_s + SCENE_PERIOD_S;
+            self.publish(channels::TF, r.time_s, &out.transforms);
+            self.publish(channels::SCENE, r.time_s, &out.scene);
         }
     }
 
     fn record(&mut self, record: LogRecord) {
         match record {
             LogRecord::Cycle(r) => {
-                self.mcap("/joint_state", r.time_s, &joint_json(&r));
-                self.mcap("/tip", r.time_s, &pose(r.time_s, &r.tip_m));
-                self.mcap("/tip_desired", r.time_s, &pose(r.time_s, &r.tip_desired_m));
-                self.mcap("/trocar", r.time_s, &pose(r.time_s, &r.trocar_m));
-                self.mcap(
-                    "/errors",
-                    r.time_s,
-                    &json!({"time_s": r.time_s, "tip_error_m": r.tip_error_m, "rcm_error_m": r.rcm_error_m,
-                            "swivel_rad": r.swivel_rad, "mode": mode_name(r.mode), "safety": safety_name(r.safety)}),
-                );
+                self.publish_cycle(&r);
                 self.cycles.line(&cycle_row(&r), &mut self.errors);
                 self.out.teleop.push(&r);
                 self.out.cycles += 1;
@@ -523,7 +432,20 @@ impl Writer {
                     event.limit,
                     event.joint
                 );
-                self.mcap("/safety_events", event.time_s, &v);
+                self.publish(channels::SAFETY_EVENTS, event.time_s, &logged);
+                let level = match event.reaction {
+                    Reaction::Warn => Level::Warning,
+                    _ => Level::Error,
+                };
+                self.log_line(
+                    event.time_s,
+                    level,
+                    "supervisor",
+                    format!(
+                        "{:?} → {:?} (value {:.4}, limit {:.4}, joint {}) in {}",
+                        event.reason, event.reaction, event.value, event.limit, event.joint, logged.mode
+                    ),
+                );
                 let name = |v: serde_json::Value| v.as_str().unwrap_or("?").to_string();
                 *self.out.events_by_reason.entry(name(json!(event.reason))).or_default() += 1;
                 *self
@@ -537,7 +459,9 @@ impl Writer {
             }
             LogRecord::BlackBox { dump, record, last } => {
                 self.blackbox_record(dump, &record, last);
-                self.mcap("/blackbox", record.time_s, &joint_json(&record));
+                let stamp = self.clock.stamp(record.time_s);
+                let joints = self.joint_states(&record, stamp);
+                self.publish(channels::BLACKBOX, record.time_s, &joints);
             }
             LogRecord::Stats(s) => {
                 note!(
@@ -545,7 +469,7 @@ impl Writer {
                     s.time_s, s.ticks, s.compute_p50_us, s.compute_p99_us, s.compute_max_us, s.wakeup_p99_us,
                     s.wakeup_max_us, s.missed_deadlines, s.packets_lost, s.datagrams_rejected, s.log_dropped
                 );
-                self.mcap("/stats", s.time_s, &json!(s));
+                self.publish(channels::STATS, s.time_s, &s);
                 self.out.stats = Some(s);
             }
             LogRecord::Registration(r) => {
@@ -558,10 +482,29 @@ impl Writer {
                     r.lines,
                     r.spread_deg
                 );
+                self.log_line(
+                    r.time_s,
+                    if r.accepted { Level::Info } else { Level::Warning },
+                    "registration",
+                    format!(
+                        "trocar registration {}: {:?} m, residual {:.2} mm, {} inliers of {} lines",
+                        if r.accepted { "accepted" } else { "refused" },
+                        r.trocar_m,
+                        r.residual_rms_mm,
+                        r.inliers,
+                        r.lines
+                    ),
+                );
                 self.out.registrations.push(r);
             }
             LogRecord::ModeChange { time_s, from, to } => {
                 note!("mode: t={time_s:.3}s {} → {}", mode_name(from), mode_name(to));
+                self.log_line(
+                    time_s,
+                    Level::Info,
+                    "mode",
+                    format!("mode {} → {}", mode_name(from), mode_name(to)),
+                );
                 self.out.mode_changes.push((time_s, from, to));
             }
         }
@@ -609,9 +552,7 @@ impl Writer {
     /// Finish the MCAP chunk and fsync every file (the periodic sync), timed.
     fn sync(&mut self) {
         let t0 = Instant::now();
-        if let Some(m) = self.mcap.as_mut() {
-            m.sync(&mut self.errors);
-        }
+        self.recording.sync(&mut self.errors);
         self.events.sync(&mut self.errors);
         self.cycles.sync(&mut self.errors);
         if let Some((_, f)) = self.blackbox.as_mut() {
@@ -630,15 +571,14 @@ impl Writer {
         let failing = self.events.failed
             || self.cycles.failed
             || self.blackbox.as_ref().is_some_and(|(_, f)| f.failed)
-            || self.mcap.as_ref().is_some_and(McapLog::failing);
+            || self.recording.failing();
         self.errors.shared.set_failing(failing);
     }
 
     fn finish(mut self) -> WriterOutput {
         self.sync();
-        if let Some(m) = self.mcap.take() {
-            self.errors.report.mcap_segments = m.finish(&mut self.errors);
-        }
+        let recording = std::mem::replace(&mut self.recording, Recording::none());
+        self.errors.report.mcap_segments = recording.finish(&mut self.errors);
         self.publish_health();
         self.out.io = self.errors.report.clone();
         self.out

@@ -16,7 +16,7 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 use trocar_daemon::log::{log_ring, LogRecord};
 use trocar_daemon::stats::TeleopStats;
-use trocar_daemon::writer::Writer;
+use trocar_daemon::writer::{Writer, WriterSetup};
 use trocar_daemon::{DaemonConfig, Robot, SimRobot, Stamped, Tick, TickInput, Wait};
 use trocar_shared::{Command as OperatorCommand, CommandKind, ControllerKind, Mode, ReplyResult};
 use trocar_sim::metrics::Stats;
@@ -285,7 +285,7 @@ fn a_killed_daemon_leaves_an_mcap_readable_to_within_a_second() {
     let stream = mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into()).unwrap();
     let times: Vec<u64> = stream
         .map_while(Result::ok)
-        .filter(|m| m.channel.topic == "/joint_state")
+        .filter(|m| m.channel.topic == "/joint_states")
         .map(|m| m.log_time)
         .collect();
     let span_s = match (times.first(), times.last()) {
@@ -293,12 +293,12 @@ fn a_killed_daemon_leaves_an_mcap_readable_to_within_a_second() {
         _ => 0.0,
     };
     println!(
-        "killed after {last_s:.2} s of cycles on disk: {span_s:.2} s of /joint_state readable ({} messages)",
+        "killed after {last_s:.2} s of cycles on disk: {span_s:.2} s of /joint_states readable ({} messages)",
         times.len()
     );
     assert!(
         span_s >= 1.0,
-        "only {span_s:.2} s of /joint_state readable ({} messages) after {last_s:.2} s of cycles on disk",
+        "only {span_s:.2} s of /joint_states readable ({} messages) after {last_s:.2} s of cycles on disk",
         times.len()
     );
     std::fs::remove_dir_all(&dir).ok();
@@ -429,7 +429,7 @@ fn the_writers_streamed_teleop_stats_equal_the_batch_stats_of_a_run() {
     // The same records through the real writer thread's code.
     let dir = temp_dir("streamed");
     let (mut tx, rx) = log_ring(cycles.len() + 16);
-    let writer = Writer::create(&dir, false, tx.health.clone()).unwrap();
+    let writer = Writer::create(&dir, WriterSetup::mcap_only(false), tx.health.clone()).unwrap();
     for c in &cycles {
         tx.push(LogRecord::Cycle(*c));
     }

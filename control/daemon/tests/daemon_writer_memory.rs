@@ -11,7 +11,7 @@ use std::time::Duration;
 use trocar_daemon::blackbox::CycleRecord;
 use trocar_daemon::log::{log_ring, LogRecord};
 use trocar_daemon::stats::TeleopStats;
-use trocar_daemon::writer::Writer;
+use trocar_daemon::writer::{Writer, WriterSetup};
 use trocar_shared::{Mode, SafetyState};
 
 struct Tracking;
@@ -90,7 +90,7 @@ fn the_writers_memory_does_not_grow_with_the_number_of_cycles() {
     std::fs::create_dir_all(&dir).unwrap();
     let n = 100_000u64;
     let (mut tx, rx) = log_ring(4096);
-    let writer = Writer::create(&dir, true, tx.health.clone()).unwrap();
+    let writer = Writer::create(&dir, WriterSetup::mcap_only(true), tx.health.clone()).unwrap();
     let feeder = std::thread::spawn(move || {
         for k in 0..n {
             while tx.free() == 0 {
