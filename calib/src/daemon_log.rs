@@ -163,7 +163,7 @@ mod tests {
                 log_time: (t * 1e9) as u64,
                 publish_time: (t * 1e9) as u64,
             };
-            let msg = serde_json::json!({"time_s": t, "q": q, "qd": q}).to_string();
+            let msg = serde_json::json!({"time_s": t, "position": q, "velocity": q}).to_string();
             w.write_to_known_channel(&header(joint), msg.as_bytes()).unwrap();
             w.write_to_known_channel(&header(other), b"{\"time_s\": 0}").unwrap();
         }
