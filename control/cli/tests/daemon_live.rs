@@ -9,7 +9,7 @@ use foxglove::Decode;
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 use std::time::{Duration, Instant};
 use tungstenite::client::IntoClientRequest;
 use tungstenite::Message;
@@ -41,13 +41,7 @@ service_prefix = "{prefix}"
         dir.join("run").display()
     );
     std::fs::write(dir.join("daemon.toml"), config).unwrap();
-    let mut child = Command::new(BIN)
-        .args(["daemon", "--config"])
-        .arg(dir.join("daemon.toml"))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::from(std::fs::File::create(dir.join("daemon.err")).unwrap()))
-        .spawn()
-        .unwrap();
+    let mut child = spawn_on_config(dir);
     let stdout = child.stdout.take().unwrap();
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {

@@ -167,27 +167,8 @@ impl Controller for HierarchicalRcm {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::arm::ArmModel;
-    use crate::interface::{SwivelBand, TrocarMotion};
 
-    /// The 001 start pose, its arm state, and inputs that hold it (trocar 10 cm up the shaft).
-    fn at_start() -> (RobotState, ArmState, ControlInputs) {
-        let q = Joints::from_row_slice(&[-1.13, 0.36, 0.0, -1.7, 0.0, 0.91, 0.0]);
-        let arm = ArmModel::new(trocar_model::lwr4plus())
-            .unwrap()
-            .compute(&q, &Joints::zeros());
-        let inputs = ControlInputs {
-            tip_desired: arm.tip,
-            tip_desired_velocity: Vector3::zeros(),
-            trocar: TrocarMotion {
-                position: arm.tip - arm.tool_axis * 0.1,
-                velocity: Vector3::zeros(),
-            },
-            swivel_band: SwivelBand::around(arm.swivel.angle),
-            dt: 1e-3,
-        };
-        (RobotState::at_rest(q), arm, inputs)
-    }
+    use crate::test_fixtures::holding_the_start_pose as at_start;
 
     #[test]
     fn the_compensator_flag_zeroes_both_fuzzy_terms_and_nothing_else() {

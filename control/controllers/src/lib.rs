@@ -35,5 +35,7 @@ pub mod rbf;
 pub mod rcm;
 pub mod registry;
 pub mod swivel_force;
+#[cfg(test)]
+mod test_fixtures;
 
 pub use name::ControllerName;

@@ -44,15 +44,21 @@ pub fn wait_ready(child: &mut Child, what: &str) -> String {
         .unwrap_or_else(|_| panic!("{what} never printed a ready line"))
 }
 
-/// A daemon on its own `dir/daemon.toml` (any backend), once it printed its ready line.
-pub fn start_sim_daemon(dir: &Path) -> Child {
-    let mut daemon = Command::new(BIN)
+/// A daemon on its own `dir/daemon.toml` (any backend), just spawned: stdout piped, stderr to
+/// `dir/daemon.err`.
+pub fn spawn_on_config(dir: &Path) -> Child {
+    Command::new(BIN)
         .args(["daemon", "--config"])
         .arg(dir.join("daemon.toml"))
         .stdout(Stdio::piped())
         .stderr(Stdio::from(std::fs::File::create(dir.join("daemon.err")).unwrap()))
         .spawn()
-        .unwrap();
+        .unwrap()
+}
+
+/// A daemon on its own `dir/daemon.toml` (any backend), once it printed its ready line.
+pub fn start_sim_daemon(dir: &Path) -> Child {
+    let mut daemon = spawn_on_config(dir);
     wait_ready(&mut daemon, "daemon");
     daemon
 }
