@@ -32,9 +32,13 @@ fn run(name: &str, flood: Flood) -> Run {
     let transport = keyed_udp_transport(&dir);
     let ports: toml::Table = toml::from_str(&transport).unwrap();
     let port = |m: &str| ports["udp"]["ports"][m].as_integer().unwrap();
+    // The loop at SCHED_FIFO, as on the control PC (docs/operations.md), where permitted (the
+    // daemon warns and runs normally where not): a CPU hog then cannot preempt the loop, and
+    // what the flood costs is the daemon's own reading and verifying. Under a two-core hog
+    // with normal scheduling the extra CPU time alone cost 67–87 deadlines against 2–9.
     let config = format!(
         "[robot]\nbackend = \"sim\"\nscenario = \"{}\"\n[trocar]\nsource = \"sim\"\n[start]\nmode = \"teleop\"\n\
-         [run]\ndir = \"{}\"\nduration_s = 4.0\n{}",
+         [rt]\nfifo_priority = 20\n[run]\ndir = \"{}\"\nduration_s = 4.0\n{}",
         scenario().display(),
         dir.join("run").display(),
         nested_transport(&transport)
@@ -117,6 +121,8 @@ fn a_bad_tag_flood_at_100k_per_second_is_counted_within_the_hmac_budget_and_tele
 
     let missed = |r: &Run| r.metrics["loop"]["missed_deadlines"].as_u64().unwrap();
     let p99 = |r: &Run| r.metrics["loop"]["compute_us"]["p99_us"].as_f64().unwrap_or(f64::NAN);
+    let fifo = |r: &Run| r.metrics["rt"]["fifo_priority"].as_i64();
+    eprintln!("loop SCHED_FIFO priority: flood {:?}, decoys {:?}", fifo(&flooded), fifo(&quiet));
     eprintln!(
         "flood: {} sent, {bad_tag} hashed (bad_tag), {over_budget} over budget, {overflow} dropped by the kernel, \
          {ticks} ticks; missed deadlines {} \
