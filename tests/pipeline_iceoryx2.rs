@@ -3,18 +3,38 @@
 //! the rendered breathing motion and the true RCM error stays within the controllers issue's
 //! goals; the latency from capture to torque is measured; the daemon's run replays bit for bit.
 
+use std::time::{Duration, Instant};
 use trocar_pipeline::harness::*;
+use trocar_recording::client::LiveClient;
 
 #[test]
 fn vision_over_iceoryx2_tracks_the_breathing_trocar_and_keeps_the_rcm_within_the_goals() {
-    let options = options(
+    let mut options = options(
         env!("CARGO_TARGET_TMPDIR"),
         "pipeline-iceoryx2",
         TransportChoice::Iceoryx2,
         15.0,
     );
+    // The demo's `--live` (free ports here): the daemon's view and vision's.
+    options.live = Some("127.0.0.1:0".parse().unwrap());
     let pipeline_programs = programs!();
     let pipeline = Pipeline::start(&options, pipeline_programs.clone()).expect("start the pipeline");
+    assert_eq!(pipeline.live_urls.len(), 2, "{:?}", pipeline.live_urls);
+    for (url, topic) in pipeline.live_urls.iter().zip(["/tf", "/camera/image"]) {
+        let mut client = LiveClient::connect(url, &[topic], Duration::from_millis(200)).unwrap();
+        let deadline = Instant::now() + Duration::from_secs(20);
+        let first = loop {
+            match client.receive().unwrap() {
+                Some(m) => break Some(m),
+                None if Instant::now() > deadline => break None,
+                None => {}
+            }
+        };
+        assert!(
+            first.is_some_and(|m| m.topic == topic && !m.payload.is_empty()),
+            "nothing on {topic} from {url}"
+        );
+    }
     let folder = pipeline.finish().expect("run the pipeline");
     let run = Finished::read(&folder).expect("read the run");
     let s = &run.summary;
@@ -39,17 +59,25 @@ fn vision_over_iceoryx2_tracks_the_breathing_trocar_and_keeps_the_rcm_within_the
     assert!(path.rmse <= report::GOAL_TIP_RMSE_MM, "{}", run.brief());
 
     // Latency, measured by the daemon for every estimate it used.
-    let n = s.latency_capture_to_torque_us["count"].as_u64().unwrap();
+    let n = s.latency_capture_to_torque_us.count;
     // 30 fps over the teleop window; a loaded machine delivers fewer frames (191 under a
     // two-core CPU hog), so the floor is what shows the latency is measured per estimate.
     assert!(n > 100, "only {n} estimates measured");
-    let p50 = s.latency_capture_to_torque_us["p50_us"].as_f64().unwrap();
-    let hop = s.latency_capture_to_publish_us["p50_us"].as_f64().unwrap();
+    let p50 = s.latency_capture_to_torque_us.p50_us;
+    let hop = s.latency_capture_to_publish_us.p50_us;
     assert!(
         p50 >= hop && p50 < 100_000.0,
         "capture→torque p50 {p50} µs, capture→publish {hop} µs"
     );
     assert!(run.dir.join("report.md").is_file() && run.dir.join("truth.png").is_file());
+    // Vision's recording beside the daemon's (its content: vision/tests/recording.rs).
+    let recorded = s
+        .vision
+        .as_ref()
+        .and_then(|v| v.recording)
+        .expect("vision's recording report");
+    assert!(recorded.images > 0 && recorded.frames > 300, "{recorded:?}");
+    assert!(run.dir.join("vision/vision.mcap").is_file());
 
     // Replay: the daemon recorded every input of its tick (robot samples, vision's estimates
     // and AR paths as they arrived, the clock); re-running the tick on them reproduces every

@@ -27,10 +27,10 @@ fn vision_over_authenticated_udp_tracks_the_breathing_trocar_within_the_goals() 
     let drops = &run.metrics["transport_drops"];
     assert_eq!(drops["trocar_estimate"], serde_json::json!({}), "{drops}");
     assert_eq!(drops["task_path"], serde_json::json!({}), "{drops}");
-    let n = s.latency_capture_to_torque_us["count"].as_u64().unwrap();
+    let n = s.latency_capture_to_torque_us.count;
     assert!(
         n > 200,
-        "only {n} UDP estimates measured: {}",
+        "only {n} UDP estimates measured: {:?}",
         s.latency_capture_to_torque_us
     );
 }

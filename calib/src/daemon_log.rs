@@ -1,6 +1,6 @@
 //! Flange poses from a control-daemon run log instead of a hand-made CSV.
 //!
-//! The daemon's `log.mcap` carries `/joint_states` (JSON `trocar_daemon::channels::JointStates`: `{"time_s", "position": [7], …}`) but no flange
+//! The daemon's `log.mcap` carries `/joint_states` (JSON `trocar_recording::records::JointStates`, read here as that struct: `{"time_s", "position": [7], …}`) but no flange
 //! orientation, so the poses are recomputed here with the daemon's own kinematic model
 //! (`trocar_model::lwr4plus`, the shipped URDF) — the same forward kinematics the
 //! daemon used when the samples were taken. The flange is the origin of `lwr_link_7` (the
@@ -14,6 +14,7 @@ use std::path::Path;
 
 use nalgebra::{Isometry3, Rotation3, SVector, Translation3, UnitQuaternion};
 use trocar_model::{lwr4plus, Data};
+use trocar_recording::records::JointStates;
 
 use crate::poses::FlangePose;
 
@@ -70,16 +71,13 @@ pub fn joint_states(path: &Path) -> Result<Vec<(f64, [f64; 7])>, LogError> {
             index,
             reason,
         };
-        let v: serde_json::Value = serde_json::from_slice(&msg.data).map_err(|e| bad(e.to_string()))?;
-        let t = v["time_s"].as_f64().ok_or_else(|| bad("no numeric `time_s`".into()))?;
-        let q: Vec<f64> = v["position"]
-            .as_array()
-            .ok_or_else(|| bad("no `position` array".into()))?
-            .iter()
-            .map(|x| x.as_f64().filter(|x| x.is_finite()))
-            .collect::<Option<_>>()
-            .ok_or_else(|| bad("`position` holds a non-number".into()))?;
-        let q: [f64; 7] = q
+        let states: JointStates = serde_json::from_slice(&msg.data).map_err(|e| bad(e.to_string()))?;
+        if !states.position.iter().all(|x| x.is_finite()) {
+            return Err(bad("`position` holds a non-finite value".into()));
+        }
+        let t = states.time_s;
+        let q: [f64; 7] = states
+            .position
             .try_into()
             .map_err(|q: Vec<f64>| bad(format!("`position` has {} joints, expected 7", q.len())))?;
         out.push((t, q));
@@ -163,7 +161,18 @@ mod tests {
                 log_time: (t * 1e9) as u64,
                 publish_time: (t * 1e9) as u64,
             };
-            let msg = serde_json::json!({"time_s": t, "position": q, "velocity": q}).to_string();
+            let states = JointStates {
+                timestamp: Default::default(),
+                time_s: *t,
+                name: (1..=7).map(|j| format!("lwr_joint_{j}")).collect(),
+                position: q.to_vec(),
+                velocity: q.to_vec(),
+                effort: vec![0.0; 7],
+                effort_commanded: vec![0.0; 7],
+                effort_sent: vec![0.0; 7],
+                effort_external: vec![0.0; 7],
+            };
+            let msg = serde_json::to_string(&states).unwrap();
             w.write_to_known_channel(&header(joint), msg.as_bytes()).unwrap();
             w.write_to_known_channel(&header(other), b"{\"time_s\": 0}").unwrap();
         }

@@ -1,7 +1,10 @@
 """Read a trocar MCAP recording with the `mcap` Python reader, as Foxglove would, and report
 what a test checks (docs/observability.md): every channel's schema is a Foxglove standard schema
 (protobuf, `foxglove.*`) or a JSON schema; every message decodes; the frame transforms form one
-tree rooted at the base; the URDF is in the file; timestamps are monotonic on one clock.
+tree rooted at the base; the URDF is in the file; timestamps are monotonic on one clock. For
+vision's recording also: every JPEG decodes (OpenCV) to the calibration's size, annotations
+carry an image's timestamp, and each covariance is symmetric positive semi-definite with the
+published standard deviations on its diagonal.
 
 Usage: check_mcap.py FILE.mcap BASE_FRAME  → one JSON object on stdout (the test asserts on it).
 """
@@ -9,6 +12,8 @@ import json
 import sys
 from collections import defaultdict
 
+import cv2
+import numpy as np
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -28,6 +33,12 @@ def main(path, base):
     tf_messages = 0
     robot_description = None
     first, last = None, None
+    image_stamps = set()
+    image_sizes = set()
+    calibration_sizes = set()
+    annotation_stamps = []
+    annotations_with_markers = 0
+    covariance = {"records": 0, "psd": 0, "diagonal_matches_std": 0}
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -70,6 +81,18 @@ def main(path, base):
                         ns = stamp.seconds * 1_000_000_000 + stamp.nanos
                         if ns != message.log_time:
                             stamp_mismatch += 1
+                    if schema.name == "foxglove.CompressedImage":
+                        image = cv2.imdecode(np.frombuffer(decoded.data, np.uint8), cv2.IMREAD_UNCHANGED)
+                        if image is None:
+                            raise ValueError(f"{decoded.format} image does not decode")
+                        image_sizes.add(f"{image.shape[1]}x{image.shape[0]}")
+                        image_stamps.add(message.log_time)
+                    if schema.name == "foxglove.CameraCalibration":
+                        calibration_sizes.add(f"{decoded.width}x{decoded.height}")
+                    if schema.name == "foxglove.ImageAnnotations":
+                        annotation_stamps.append(message.log_time)
+                        if any(p.type == 2 and len(p.points) == 4 for p in decoded.points):
+                            annotations_with_markers += 1
                     if schema.name == "foxglove.FrameTransforms":
                         tf_messages += 1
                         for t in decoded.transforms:
@@ -84,6 +107,14 @@ def main(path, base):
                         raise ValueError(f"missing {missing}")
                     if topic == "/robot_description":
                         robot_description = decoded["data"]
+                    if decoded.get("covariance_m2") is not None:
+                        c = np.array(decoded["covariance_m2"]).reshape(3, 3)
+                        std = np.array(decoded["position_std_m"])
+                        covariance["records"] += 1
+                        if np.allclose(c, c.T) and np.linalg.eigvalsh(c).min() >= -1e-18:
+                            covariance["psd"] += 1
+                        if np.allclose(np.sqrt(np.diag(c)), std, rtol=1e-6, atol=1e-12):
+                            covariance["diagonal_matches_std"] += 1
                     ts = decoded.get("timestamp")
                     if isinstance(ts, dict):
                         ns = ts["sec"] * 1_000_000_000 + ts["nsec"]
@@ -112,6 +143,17 @@ def main(path, base):
         "roots": sorted({p for p in parents.values() if p not in parents}),
     }
     report["urdf_bytes"] = len(robot_description or "")
+    report["images"] = {
+        "count": len(image_stamps),
+        "sizes": sorted(image_sizes),
+        "calibration_sizes": sorted(calibration_sizes),
+    }
+    report["annotations"] = {
+        "count": len(annotation_stamps),
+        "at_an_image_stamp": sum(1 for t in annotation_stamps if t in image_stamps),
+        "with_markers": annotations_with_markers,
+    }
+    report["covariance"] = covariance
     report["stamp_mismatch"] = stamp_mismatch
     report["log_time_span_s"] = (last - first) / 1e9 if first is not None else 0.0
     print(json.dumps(report))

@@ -44,6 +44,12 @@ pub struct DemoArgs {
     /// Exit with status 2 when the report's metrics miss a goal.
     #[arg(long)]
     pub require_goals: bool,
+    /// Serve the run live to Foxglove: the daemon (arm, tool, trocar, plots) on ADDR, vision
+    /// (camera with annotations, trocar estimate) on the next port; without a value
+    /// 127.0.0.1:8765 and :8766. The demo prints both addresses to open. Another interface
+    /// only if told (`--live 0.0.0.0:8765`).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    pub live: Option<std::net::SocketAddr>,
 }
 
 pub fn run(args: DemoArgs) -> Result<()> {
@@ -59,6 +65,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     options.controller = args.controller;
     options.task = args.task;
     options.fifo_priority = args.fifo_priority;
+    options.live = args.live;
     println!(
         "trocar demo: sim-robot + daemon + vision over {:?}, {:.0} s; run folder {}",
         args.transport,
@@ -66,6 +73,16 @@ pub fn run(args: DemoArgs) -> Result<()> {
         args.out.display()
     );
     let pipeline = Pipeline::start(&options, programs)?;
+    for (url, what) in pipeline
+        .live_urls
+        .iter()
+        .zip(["the arm, tool and trocar", "the camera and its annotations"])
+    {
+        println!("  live view ({what}): open Foxglove → Open connection → {url}");
+    }
+    if !pipeline.live_urls.is_empty() {
+        println!("  layout: docs/foxglove-layout.json (Foxglove → Layouts → Import)");
+    }
     println!(
         "  all three processes are up; teleop runs for {:.0} s …",
         args.duration_s
@@ -96,11 +113,10 @@ pub fn run(args: DemoArgs) -> Result<()> {
         report::GOAL_TIP_RMSE_MM,
     );
     line("wall force RMS", s.wall_force_n.rmse, "N", report::GOAL_FORCE_RMS_N);
-    let lat = |v: &serde_json::Value, k: &str| v.get(k).and_then(|x| x.as_f64()).unwrap_or(f64::NAN) / 1e3;
     println!(
         "  capture → torque latency p50 {:.1} ms, p99 {:.1} ms",
-        lat(&s.latency_capture_to_torque_us, "p50_us"),
-        lat(&s.latency_capture_to_torque_us, "p99_us")
+        s.latency_capture_to_torque_us.p50_us / 1e3,
+        s.latency_capture_to_torque_us.p99_us / 1e3
     );
     println!("  report: {}", folder.dir.join("report.md").display());
     if args.require_goals && !s.goals_met {
@@ -151,4 +167,77 @@ fn run_single_process(out: &Path) -> Result<()> {
     line("wall force RMS", m.wall_force_n.rmse, "N", report::GOAL_FORCE_RMS_N);
     println!("  run folder: {}", out.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeSet;
+    use trocar_daemon::channels;
+    use trocar_vision::recording as vision;
+
+    /// Every topic the shipped Foxglove layout opens, and every field its plots read.
+    fn layout() -> serde_json::Value {
+        let text = include_str!("../../docs/foxglove-layout.json");
+        serde_json::from_str(text).expect("docs/foxglove-layout.json is JSON")
+    }
+
+    #[test]
+    fn the_foxglove_layout_names_only_topics_and_fields_the_recordings_write() {
+        let written: BTreeSet<&str> = [
+            channels::TF,
+            channels::ROBOT_DESCRIPTION,
+            channels::JOINT_STATES,
+            channels::TIP,
+            channels::TIP_DESIRED,
+            channels::TROCAR,
+            channels::RCM,
+            channels::SCENE,
+            channels::ERRORS,
+            channels::LOG,
+            vision::IMAGE,
+            vision::CALIBRATION,
+            vision::ANNOTATIONS,
+            vision::TROCAR,
+            vision::SCENE,
+        ]
+        .into();
+        let panels = layout()["configById"].as_object().unwrap().clone();
+        let mut used = BTreeSet::new();
+        let mut fields = Vec::new();
+        for (id, config) in &panels {
+            if let Some(topics) = config["topics"].as_object() {
+                used.extend(topics.keys().cloned());
+            }
+            if let Some(layers) = config["layers"].as_object() {
+                used.extend(layers.values().filter_map(|l| l["topic"].as_str()).map(String::from));
+            }
+            let image = &config["imageMode"];
+            for key in ["imageTopic", "calibrationTopic"] {
+                used.extend(image[key].as_str().map(String::from));
+            }
+            if let Some(a) = image["annotations"].as_object() {
+                used.extend(a.keys().cloned());
+            }
+            used.extend(config["topicToRender"].as_str().map(String::from));
+            for path in config["paths"].as_array().into_iter().flatten() {
+                let value = path["value"].as_str().unwrap();
+                let (topic, field) = value
+                    .split_once('.')
+                    .unwrap_or_else(|| panic!("{id}: plot path {value}"));
+                used.insert(topic.to_string());
+                fields.push((topic.to_string(), field.to_string()));
+            }
+        }
+        let unknown: Vec<&String> = used.iter().filter(|t| !written.contains(t.as_str())).collect();
+        assert!(unknown.is_empty(), "the layout opens topics nobody writes: {unknown:?}");
+        assert!(used.contains(vision::IMAGE) && used.contains(channels::ROBOT_DESCRIPTION));
+        // The plots read fields of the daemon's typed `/errors` record.
+        let schema = serde_json::to_value(schemars::schema_for!(channels::CycleErrors)).unwrap();
+        let properties = schema["properties"].as_object().unwrap();
+        for (topic, field) in &fields {
+            assert_eq!(topic, channels::ERRORS, "plot of {topic}.{field}");
+            assert!(properties.contains_key(field), "`/errors` has no field `{field}`");
+        }
+        assert!(fields.iter().any(|(_, f)| f == "wall_force_estimate_n"));
+    }
 }

@@ -66,6 +66,8 @@ pub struct Pipeline {
     pub sim_robot: NodeProcess,
     pub vision: Option<NodeProcess>,
     vision_starts: u32,
+    /// The live views to open in Foxglove (`ws://…`): the daemon's, then vision's.
+    pub live_urls: Vec<String>,
 }
 
 const READY_TIMEOUT: Duration = Duration::from_secs(60);
@@ -81,6 +83,11 @@ impl Pipeline {
             &["daemon".into(), "--config".into(), path_arg(&folder.daemon_toml)],
             &dir,
         )?;
+        let mut live_urls = Vec::new();
+        if options.live.is_some() {
+            // Printed before the ready line.
+            live_urls.push(live_url(&daemon.wait_for("live view:", READY_TIMEOUT)?)?);
+        }
         let ready = daemon.wait_for("ready fri_port=", READY_TIMEOUT)?;
         let port: u16 = ready
             .split_whitespace()
@@ -96,6 +103,7 @@ impl Pipeline {
             sim_robot,
             vision: None,
             vision_starts: 0,
+            live_urls,
         };
         pipeline.start_vision()?;
         Ok(pipeline)
@@ -114,6 +122,11 @@ impl Pipeline {
             args.extend(["--stats".into(), path_arg(&self.folder.dir.join("vision-stats.json"))]);
         }
         let mut vision = NodeProcess::spawn(&name, &self.programs.vision, &args, &self.folder.dir)?;
+        if self.folder.options.live.is_some() {
+            let url = live_url(&vision.wait_for("live view:", READY_TIMEOUT)?)?;
+            self.live_urls.truncate(1);
+            self.live_urls.push(url);
+        }
         vision.wait_for("ready vision", READY_TIMEOUT)?;
         self.vision = Some(vision);
         Ok(())
@@ -151,6 +164,13 @@ impl Pipeline {
         }
         Ok(self.folder)
     }
+}
+
+/// The `ws://…` address of a `live view: …` line.
+fn live_url(line: &str) -> Result<String> {
+    line.find("ws://")
+        .map(|i| line[i..].trim().to_string())
+        .with_context(|| format!("a live-view line without an address: {line}"))
 }
 
 fn path_arg(p: &Path) -> String {

@@ -168,15 +168,15 @@ pub struct Summary {
     pub trocar_prediction: Option<crate::prediction::Comparison>,
     /// Breathing motion of the true trocar in the window (peak to peak, mm).
     pub trocar_motion_mm: f64,
-    // JSON, as the pipeline tests index them by key.
-    pub latency_capture_to_torque_us: Value,
-    pub latency_capture_to_publish_us: Value,
-    pub latency_publish_to_tick_us: Value,
+    pub latency_capture_to_torque_us: HistogramSummary,
+    pub latency_capture_to_publish_us: HistogramSummary,
+    pub latency_publish_to_tick_us: HistogramSummary,
     pub goals_met: bool,
     /// Safety events by reason.
     pub events: BTreeMap<String, u64>,
-    /// `vision-stats.json`, whose writer is another program (`trocar-vision`).
-    pub vision: Value,
+    /// `vision-stats.json`, read as the struct its writer (`trocar-vision`) wrote; None when
+    /// vision wrote none (killed).
+    pub vision: Option<trocar_vision::stats::RunStats>,
     pub loop_timing: HistogramSummary,
 }
 
@@ -219,7 +219,14 @@ pub fn summarize(folder: &RunFolder, truth: &[TruthRow]) -> Result<Summary> {
     let cycles = read_cycles(&folder.daemon_dir.join("cycles.csv"))?;
     let trocar_estimate_error_mm = mm(&Stats::of(&trocar_errors(&cycles, truth)));
     let latency = &metrics.timing.vision_latency;
-    let vision = read_json(&folder.dir.join("vision-stats.json")).unwrap_or(Value::Null);
+    let vision_stats = folder.dir.join("vision-stats.json");
+    let vision = match vision_stats.exists() {
+        true => Some(
+            serde_json::from_value(read_json(&vision_stats)?)
+                .with_context(|| format!("read {}", vision_stats.display()))?,
+        ),
+        false => None,
+    };
     Ok(Summary {
         controller: metrics.controller.to_string(),
         transport: format!("{:?}", folder.options.transport).to_lowercase(),
@@ -241,9 +248,9 @@ pub fn summarize(folder: &RunFolder, truth: &[TruthRow]) -> Result<Summary> {
         trocar_estimate_error_mm,
         trocar_prediction: crate::prediction::replay_side_by_side(&folder.daemon_dir, truth).ok(),
         trocar_motion_mm: if motion.is_finite() { motion * 1e3 } else { 0.0 },
-        latency_capture_to_torque_us: serde_json::to_value(latency.capture_to_torque_us)?,
-        latency_capture_to_publish_us: serde_json::to_value(latency.capture_to_publish_us)?,
-        latency_publish_to_tick_us: serde_json::to_value(latency.publish_to_tick_us)?,
+        latency_capture_to_torque_us: latency.capture_to_torque_us,
+        latency_capture_to_publish_us: latency.capture_to_publish_us,
+        latency_publish_to_tick_us: latency.publish_to_tick_us,
         goals_met,
         vision,
         loop_timing: metrics.timing.compute_us,
@@ -259,15 +266,14 @@ fn verdict(value: f64, goal: f64) -> &'static str {
     }
 }
 
-fn lat_row(out: &mut String, name: &str, v: &Value) {
-    let g = |k: &str| v.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN) / 1e3;
-    let n = v.get("count").and_then(Value::as_u64).unwrap_or(0);
+fn lat_row(out: &mut String, name: &str, v: &HistogramSummary) {
     let _ = writeln!(
         out,
-        "| {name} | {:.1} | {:.1} | {:.1} | {n} |",
-        g("p50_us"),
-        g("p99_us"),
-        g("max_us")
+        "| {name} | {:.1} | {:.1} | {:.1} | {} |",
+        v.p50_us / 1e3,
+        v.p99_us / 1e3,
+        v.max_us / 1e3,
+        v.count
     );
 }
 
@@ -399,7 +405,6 @@ pub fn write_report(folder: &RunFolder) -> Result<Summary> {
     lat_row(&mut r, "capture → published (vision)", &s.latency_capture_to_publish_us);
     lat_row(&mut r, "published → read by the loop", &s.latency_publish_to_tick_us);
     let c = &s.loop_timing;
-    let num = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
     let events: Vec<String> = s.events.iter().map(|(k, v)| format!("`{k}` × {v}")).collect();
     let _ = writeln!(
         r,
@@ -414,23 +419,13 @@ pub fn write_report(folder: &RunFolder) -> Result<Summary> {
             events.join(", ")
         }
     );
-    let v = &s.vision;
-    if !v.is_null() {
-        let p = &v["processing_ms"];
-        let e = &v["trocar_error_mm"];
+    if let Some(v) = &s.vision {
+        let (p, e) = (&v.processing_ms, v.trocar_error_mm.unwrap_or_default());
         let _ = writeln!(
             r,
             "Vision: {} frames at {:.1} fps, {} tracking, {} lost; capture → published p50 {:.1} ms, p99 {:.1} ms; \
              trocar estimate against the true trocar per frame p50 {:.3} mm, p95 {:.3} mm, max {:.3} mm.\n",
-            v["frames"],
-            num(v, "fps"),
-            v["tracking"],
-            v["lost"],
-            num(p, "p50"),
-            num(p, "p99"),
-            num(e, "p50"),
-            num(e, "p95"),
-            num(e, "max")
+            v.frames, v.fps, v.tracking, v.lost, p.p50, p.p99, e.p50, e.p95, e.max
         );
     }
     let _ = writeln!(

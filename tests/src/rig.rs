@@ -158,6 +158,7 @@ impl Rig {
                 strip_every_s,
                 ..Default::default()
             },
+            recording: Default::default(),
         }
     }
 }

@@ -1,6 +1,7 @@
 //! The pipeline's run folder: every file the three processes read, written before they start,
 //! so a run can be inspected and repeated by hand (`daemon.toml`, `vision/vision.toml`,
-//! `transport.toml`, `scenario.toml`, and for UDP a fresh pre-shared key `psk.hex`).
+//! `transport.toml`, `scenario.toml`, and for UDP a fresh pre-shared key `psk.hex`). Vision
+//! records `vision/vision.mcap` (camera, annotations, estimates) beside the daemon's `log.mcap`.
 
 use super::rig::{PathSpec, Rig, CAMERA_YAML};
 use anyhow::{bail, Context, Result};
@@ -10,6 +11,7 @@ use trocar_controllers::ControllerName;
 use trocar_daemon::config::{Backend, DaemonConfig, OperatorSource, StartMode, TrocarSource};
 use trocar_shared::{MessageKind, TransportKind};
 use trocar_sim::Scenario;
+use trocar_vision::recording::RecordingConfig;
 
 /// The shipped world of the demo (scenarios/pipeline.toml).
 pub const PIPELINE_SCENARIO: &str = include_str!("../../scenarios/pipeline.toml");
@@ -54,6 +56,11 @@ pub struct PipelineOptions {
     /// UDP only: vision sends its trocar estimates to this port instead of the daemon's (a
     /// test's relay in the middle, `tests/pipeline_udp_attacks.rs`).
     pub vision_trocar_port: Option<u16>,
+    /// Serve the run live to Foxglove: the daemon on this address, vision on the next port
+    /// (port 0: both pick a free port). None: off.
+    pub live: Option<std::net::SocketAddr>,
+    /// Camera images per second in vision's recording (`vision/vision.mcap`).
+    pub vision_image_hz: f64,
 }
 
 impl PipelineOptions {
@@ -73,6 +80,8 @@ impl PipelineOptions {
             trocar_stop_age_ms: 500.0,
             vision_trocar_port: None,
             fifo_priority: None,
+            live: None,
+            vision_image_hz: 5.0,
         }
     }
 }
@@ -135,13 +144,23 @@ impl RunFolder {
         };
         let vision_toml = dir.join("vision").join("vision.toml");
         std::fs::write(dir.join("vision").join("camera.yaml"), CAMERA_YAML)?;
-        let vision_config = rig.vision_config(
+        let mut vision_config = rig.vision_config(
             &path_str(&vision_transport),
             &format!("{}-world", options.iox_prefix),
             options.camera_fps,
             &path,
             (options.duration_s / 6.0).max(0.5),
         );
+        vision_config.recording = RecordingConfig {
+            mcap: Some("vision.mcap".into()),
+            live: options.live.map(|a| match a.port() {
+                0 => a,
+                p => std::net::SocketAddr::new(a.ip(), p.wrapping_add(1)),
+            }),
+            image_hz: options.vision_image_hz,
+            base_frame: scenario.spec.robot.base.clone(),
+            ..Default::default()
+        };
         std::fs::write(
             &vision_toml,
             format!(
@@ -271,6 +290,7 @@ fn daemon_config(
     c.rt.fifo_priority = options.fifo_priority;
     c.run.dir = run_dir.to_path_buf();
     c.run.duration_s = Some(options.duration_s);
+    c.run.live = options.live;
     c.transport = transport.clone();
     c.validate().map_err(|e| anyhow::anyhow!("daemon config: {e}"))?;
     Ok(c)

@@ -33,6 +33,15 @@ pub enum Command {
         /// Write the run statistics (JSON) here at exit.
         #[arg(long)]
         stats: Option<PathBuf>,
+        /// Serve the camera, its annotations and the trocar estimate live to Foxglove
+        /// (WebSocket) on ADDR; without a value 127.0.0.1:8766 (the daemon's default is 8765).
+        /// Overrides `recording.live`; another interface only if told (`--live 0.0.0.0:8766`).
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8766")]
+        live: Option<std::net::SocketAddr>,
+        /// Write an MCAP recording (images, calibration, annotations, estimates) to FILE;
+        /// overrides `recording.mcap`.
+        #[arg(long, value_name = "FILE")]
+        record: Option<PathBuf>,
     },
     /// Detect the board in images and print ids, T_cam_board, reprojection error, trocar.
     Detect {
@@ -171,8 +180,19 @@ fn parse_xyz(text: &str) -> Result<[f64; 3], String> {
 /// Runs the CLI; returns the process exit code.
 pub fn main_with(cli: Cli) -> anyhow::Result<i32> {
     match cli.command {
-        Command::Run { config, stats } => {
-            let cfg = crate::config::VisionConfig::load(&config)?;
+        Command::Run {
+            config,
+            stats,
+            live,
+            record,
+        } => {
+            let mut cfg = crate::config::VisionConfig::load(&config)?;
+            if live.is_some() {
+                cfg.recording.live = live;
+            }
+            if record.is_some() {
+                cfg.recording.mcap = record;
+            }
             let tcfg = match &cfg.transport {
                 Some(p) => trocar_shared::Config::load(p)?,
                 None => trocar_shared::Config::default(),

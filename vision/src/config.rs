@@ -33,6 +33,12 @@
 //! strip = "strip.png"
 //! strip_frames = 6
 //! strip_every_s = 5.0
+//! [recording]                         # MCAP file and/or live Foxglove view (recording.rs)
+//! mcap = "vision.mcap"
+//! live = "127.0.0.1:8766"
+//! image_hz = 10.0
+//! jpeg_quality = 85
+//! base_frame = "lwr_base"
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -49,6 +55,7 @@ use crate::filter::FilterConfig;
 use crate::paths::{PathShape, TaskPathSpec};
 use crate::phantom::Breathing;
 use crate::pose::PoseConfig;
+use crate::recording::RecordingConfig;
 use crate::render::Effects;
 use crate::world::WorldConfig;
 
@@ -236,6 +243,8 @@ pub struct VisionConfig {
     pub paths: Vec<TaskPathSpec>,
     #[serde(default)]
     pub overlay: OverlayConfig,
+    #[serde(default)]
+    pub recording: RecordingConfig,
 }
 
 impl VisionConfig {
@@ -279,6 +288,7 @@ impl VisionConfig {
             &mut self.overlay.video,
             &mut self.overlay.png_dir,
             &mut self.overlay.strip,
+            &mut self.recording.mcap,
         ]
         .into_iter()
         .flatten()
@@ -297,6 +307,7 @@ impl VisionConfig {
         self.pose.validate()?;
         self.filter.validate()?;
         self.camera_pose.isometry()?;
+        self.recording.validate()?;
         if let Some(o) = self.trocar.offset_board_m {
             if !o.iter().all(|v| v.is_finite() && v.abs() < 2.0) {
                 return fail("trocar.offset_board_m", "must be finite and within ±2 m");

@@ -14,6 +14,7 @@ use std::sync::Arc;
 use nalgebra::{Isometry3, Point3};
 use opencv::core::Mat;
 use opencv::prelude::*;
+use trocar_recording::RecordingInfo;
 use trocar_shared::{ControlTelemetry, EstimateStatus, PathKind, TaskPath, TrocarEstimate};
 
 use crate::board::Board;
@@ -24,6 +25,7 @@ use crate::intrinsics::Intrinsics;
 use crate::overlay::{DrawPath, Hud, Overlay};
 use crate::paths::PathShape;
 use crate::pose::{estimate_pose, BoardPose, PoseConfig, PoseError};
+use crate::recording::{FrameRecord, SceneSetup, VisionRecorder};
 use crate::respiration::RespiratoryPredictor;
 use crate::source::Frame;
 pub use crate::stats::RunStats;
@@ -307,6 +309,7 @@ pub fn run(cfg: &VisionConfig, outputs: &mut dyn Outputs, stop: &AtomicBool) -> 
     let mut source = crate::source::open(&cfg.source, &pipe.intrinsics, &board, &pipe.chain)?;
     let mut overlay = Overlay::new(pipe.intrinsics.clone(), paths.clone(), cfg.overlay.tip_history);
     let mut sink = OverlaySink::new(cfg, &pipe.intrinsics)?;
+    let mut recorder = start_recording(cfg, &pipe, &board, &paths)?;
     let mut published_pose: Option<Isometry3<f64>> = None;
     let mut stats = StatsRecorder::new(trocar_shared::clock::monotonic_ns());
     let mut telemetry: Option<ControlTelemetry> = None;
@@ -357,9 +360,23 @@ pub fn run(cfg: &VisionConfig, outputs: &mut dyn Outputs, stop: &AtomicBool) -> 
                 published_pose = Some(pose);
             }
         }
+        let mut tip_base = None;
         if let Some(t) = outputs.telemetry()? {
             overlay.push_tip(Point3::from(t.tip_actual_m));
+            tip_base = Some(Point3::from(t.tip_actual_m));
             telemetry = Some(t);
+        }
+        if let Some(r) = recorder.as_mut() {
+            let image = r.image_due(frame.capture_ns).then(|| frame.image.clone());
+            r.offer(FrameRecord {
+                capture_ns: frame.capture_ns,
+                image,
+                detection: res.detection.clone(),
+                t_cam_board: pipe.last_pose,
+                estimate: res.estimate,
+                position_cov: pipe.filter.estimate(frame.capture_ns).map(|e| e.position_cov),
+                tip_base,
+            });
         }
         if sink.active() {
             let mut img = frame.image.clone();
@@ -389,9 +406,55 @@ pub fn run(cfg: &VisionConfig, outputs: &mut dyn Outputs, stop: &AtomicBool) -> 
         }
     }
     sink.finish()?;
-    let stats = stats.finish(trocar_shared::clock::monotonic_ns());
+    let mut stats = stats.finish(trocar_shared::clock::monotonic_ns());
+    stats.recording = recorder.map(VisionRecorder::finish);
     tracing::info!(?stats, "vision service stopped");
     Ok(stats)
+}
+
+/// The recording and live view `[recording]` asks for (None: neither). The live address is
+/// printed before the ready line, for the operator and for supervisors that wait for it.
+fn start_recording(
+    cfg: &VisionConfig,
+    pipe: &FrameProcessor,
+    board: &Board,
+    paths: &[DrawPath],
+) -> anyhow::Result<Option<VisionRecorder>> {
+    if !cfg.recording.enabled() {
+        return Ok(None);
+    }
+    let setup = SceneSetup {
+        intrinsics: pipe.intrinsics.clone(),
+        paths: paths.to_vec(),
+        chain: pipe.chain,
+        axis_length_m: 2.0 * board.marker_length_m(),
+        tip_history: cfg.overlay.tip_history,
+    };
+    let mut metadata = std::collections::BTreeMap::new();
+    metadata.insert(
+        "software".into(),
+        format!("trocar-vision {}", env!("CARGO_PKG_VERSION")),
+    );
+    metadata.insert("board".into(), board.spec().to_toml());
+    metadata.insert("base_frame".into(), cfg.recording.base_frame.clone());
+    let mut attachments = vec![(
+        "vision.toml".to_string(),
+        "application/toml".to_string(),
+        toml::to_string(cfg).unwrap_or_default().into_bytes(),
+    )];
+    if let Ok(bytes) = std::fs::read(&cfg.intrinsics) {
+        attachments.push(("camera_info.yaml".into(), "application/yaml".into(), bytes));
+    }
+    let recorder = VisionRecorder::start(&cfg.recording, setup, RecordingInfo { metadata, attachments })?;
+    if let Some(port) = recorder.live_port() {
+        let ip = cfg
+            .recording
+            .live
+            .map_or("127.0.0.1".to_string(), |a| a.ip().to_string());
+        println!("live view: open Foxglove → Open connection → ws://{ip}:{port}");
+        let _ = std::io::Write::flush(&mut std::io::stdout());
+    }
+    Ok(Some(recorder))
 }
 
 /// Overlay outputs: video file, PNG folder, window, report strip.

@@ -5,13 +5,13 @@
 use std::path::Path;
 
 use nalgebra::Point3;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use trocar_shared::{EstimateStatus, TrocarEstimate};
 
 use crate::dataset::percentile;
 
 /// Processing time capture → publish, ms (0 when no frame was processed).
-#[derive(Debug, Default, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ProcessingMs {
     pub p50: f64,
     pub p99: f64,
@@ -19,7 +19,7 @@ pub struct ProcessingMs {
 }
 
 /// ‖published position − true trocar‖ over the frames published as Tracking, mm.
-#[derive(Debug, Default, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TrocarErrorMm {
     pub p50: f64,
     pub p95: f64,
@@ -27,7 +27,7 @@ pub struct TrocarErrorMm {
     pub n: u64,
 }
 
-#[derive(Debug, Default, Clone, PartialEq, Serialize)]
+#[derive(Debug, Default, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunStats {
     /// Frames the source delivered.
     pub frames: u64,
@@ -42,6 +42,8 @@ pub struct RunStats {
     pub processing_ms: ProcessingMs,
     /// None (null) when no frame carried truth.
     pub trocar_error_mm: Option<TrocarErrorMm>,
+    /// What the recording wrote (None without `[recording]`).
+    pub recording: Option<crate::recording::RecordingReport>,
 }
 
 impl RunStats {

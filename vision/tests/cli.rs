@@ -2,6 +2,8 @@
 //! The `trocar-vision` binary: `detect --json` on rendered images, bad inputs, and the
 //! cross-check against opencv-contrib-python on the same images.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -178,24 +180,12 @@ fn crosscheck_against_opencv_contrib_python_same_ids_and_poses() {
 #[test]
 fn run_writes_stats_json_with_tracking_and_sub_half_millimetre_trocar_error() {
     let dir = tempfile::tempdir().unwrap();
-    let intr = trocar_vision::intrinsics::Intrinsics::pinhole(800, 600, 800.0);
-    std::fs::write(dir.path().join("cam.yaml"), intr.to_ros_yaml("cam")).unwrap();
-    let prefix = format!("trocar-vision-test-{}-stats", std::process::id());
-    std::fs::write(
-        dir.path().join("transport.toml"),
-        format!("[iceoryx2]\nservice_prefix = \"{prefix}\"\n"),
-    )
-    .unwrap();
-    let cfg = dir.path().join("vision.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "intrinsics = \"cam.yaml\"\ntransport = \"transport.toml\"\n[source]\nkind = \"synthetic\"\nframes = 30\n\
-             realtime = false\nsupersample = 2\n[board]\n{}\n[overlay]\nwindow = \"off\"\n",
-            BoardSpec::default_grid().to_toml()
-        ),
-    )
-    .unwrap();
+    let cfg = common::synthetic_run_config(
+        dir.path(),
+        "stats",
+        "frames = 30\nrealtime = false\nsupersample = 2",
+        "",
+    );
     let stats_path = dir.path().join("stats.json");
     let out = Command::new(BIN)
         .args(["run", "--config"])

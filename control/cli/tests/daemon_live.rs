@@ -11,8 +11,8 @@ use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::Child;
 use std::time::{Duration, Instant};
-use tungstenite::client::IntoClientRequest;
-use tungstenite::Message;
+use trocar_recording::client::LiveClient;
+use trocar_recording::records::JointStates;
 
 const SECONDS: f64 = 8.0;
 
@@ -81,79 +81,41 @@ fn a_foxglove_client_receives_decodable_frames_at_the_advertised_rates_while_the
         assert!(!line.starts_with("ready"), "ready before the live address");
     };
     assert!(url.starts_with("ws://127.0.0.1:"), "{url}: loopback by default");
-    let mut request = url.as_str().into_client_request().unwrap();
-    request
-        .headers_mut()
-        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
-    let (mut ws, _) = tungstenite::connect(request).expect("connect to the live server");
-    if let tungstenite::stream::MaybeTlsStream::Plain(s) = ws.get_mut() {
-        s.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
-    }
     // Subscribe to each channel as it is advertised; count and decode what arrives.
     let wanted = ["/joint_states", "/tf", "/tip", "/scene"];
-    let mut subscribed: HashMap<u32, &str> = HashMap::new();
-    let mut received: HashMap<&str, (u32, Option<Instant>, Option<Instant>)> = HashMap::new();
-    let mut next_id = 1u32;
+    let mut ws = LiveClient::connect(&url, &wanted, Duration::from_millis(200)).expect("connect to the live server");
+    let mut received: HashMap<String, (u32, Option<Instant>, Option<Instant>)> = HashMap::new();
     let start = Instant::now();
     while start.elapsed() < Duration::from_secs_f64(SECONDS - 2.0) {
-        let msg = match ws.read() {
-            Ok(m) => m,
-            Err(tungstenite::Error::Io(e))
-                if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) =>
-            {
-                continue
-            }
-            Err(e) => panic!("live connection: {e}"),
+        let Some(m) = ws.receive().expect("live connection") else {
+            continue;
         };
-        match msg {
-            Message::Text(text) => {
-                let v: serde_json::Value = serde_json::from_str(&text).unwrap();
-                if v["op"] != "advertise" {
-                    continue;
-                }
-                for c in v["channels"].as_array().unwrap() {
-                    let topic = c["topic"].as_str().unwrap();
-                    if let Some(t) = wanted.iter().find(|t| **t == topic) {
-                        let sub = serde_json::json!({"op": "subscribe", "subscriptions": [{"id": next_id, "channelId": c["id"]}]});
-                        ws.send(Message::text(sub.to_string())).unwrap();
-                        subscribed.insert(next_id, t);
-                        next_id += 1;
-                    }
-                }
+        let payload = m.payload.as_slice();
+        match m.topic.as_str() {
+            "/joint_states" => {
+                let v: JointStates = serde_json::from_slice(payload).unwrap();
+                assert_eq!(v.name.len(), 7);
+                assert_eq!(v.position.len(), 7);
             }
-            Message::Binary(data) => {
-                assert_eq!(data[0], 1, "message data opcode");
-                let id = u32::from_le_bytes(data[1..5].try_into().unwrap());
-                let payload = &data[13..];
-                let topic = subscribed[&id];
-                match topic {
-                    "/joint_states" => {
-                        let v: serde_json::Value = serde_json::from_slice(payload).unwrap();
-                        assert_eq!(v["name"].as_array().unwrap().len(), 7);
-                        assert_eq!(v["position"].as_array().unwrap().len(), 7);
-                    }
-                    "/tf" => {
-                        let tf = foxglove::messages::FrameTransforms::decode(payload).unwrap();
-                        assert!(tf.transforms.len() >= 9, "{} transforms", tf.transforms.len());
-                    }
-                    "/tip" => {
-                        let p = foxglove::messages::PoseInFrame::decode(payload).unwrap();
-                        let q = p.pose.unwrap().orientation.unwrap();
-                        let norm = (q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w).sqrt();
-                        assert!((norm - 1.0).abs() < 1e-9, "orientation norm {norm}");
-                    }
-                    _ => {
-                        foxglove::messages::SceneUpdate::decode(payload).unwrap();
-                    }
-                }
-                let e = received.entry(topic).or_insert((0, None, None));
-                e.0 += 1;
-                let now = Instant::now();
-                e.1.get_or_insert(now);
-                e.2 = Some(now);
+            "/tf" => {
+                let tf = foxglove::messages::FrameTransforms::decode(payload).unwrap();
+                assert!(tf.transforms.len() >= 9, "{} transforms", tf.transforms.len());
             }
-            _ => {}
+            "/tip" => {
+                let p = foxglove::messages::PoseInFrame::decode(payload).unwrap();
+                let q = p.pose.unwrap().orientation.unwrap();
+                let norm = (q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w).sqrt();
+                assert!((norm - 1.0).abs() < 1e-9, "orientation norm {norm}");
+            }
+            _ => {
+                foxglove::messages::SceneUpdate::decode(payload).unwrap();
+            }
         }
+        let e = received.entry(m.topic).or_insert((0, None, None));
+        e.0 += 1;
+        let now = Instant::now();
+        e.1.get_or_insert(now);
+        e.2 = Some(now);
     }
     drop(ws);
     wait_exit(&mut child, Duration::from_secs_f64(SECONDS + 30.0), "daemon (live on)");

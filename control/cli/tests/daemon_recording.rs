@@ -5,18 +5,6 @@
 mod daemon_common;
 
 use daemon_common::*;
-use std::path::Path;
-use std::process::Command;
-
-fn python() -> std::path::PathBuf {
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
-    assert!(
-        venv.exists(),
-        "the recording check needs the project venv at {} (the README's test command creates it)",
-        venv.display()
-    );
-    venv
-}
 
 #[test]
 fn a_10_s_run_is_a_foxglove_recording_with_the_arm_its_urdf_and_one_clock() {
@@ -27,19 +15,7 @@ fn a_10_s_run_is_a_foxglove_recording_with_the_arm_its_urdf_and_one_clock() {
     let run = std::env::temp_dir()
         .join(format!("trocar-daemon-{}-{name}", std::process::id()))
         .join("run");
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/observability/check_mcap.py");
-    let out = Command::new(python())
-        .arg(&script)
-        .arg(run.join("log.mcap"))
-        .arg(trocar_model::LWR4PLUS_BASE)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "check_mcap.py: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let report = trocar_recording::check::check_mcap(&run.join("log.mcap"), trocar_model::LWR4PLUS_BASE).unwrap();
     eprintln!("{report:#}");
 
     assert_eq!(report["errors"], serde_json::json!([]), "messages that do not decode");

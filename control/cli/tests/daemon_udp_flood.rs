@@ -122,7 +122,11 @@ fn a_bad_tag_flood_at_100k_per_second_is_counted_within_the_hmac_budget_and_tele
     let missed = |r: &Run| r.metrics["loop"]["missed_deadlines"].as_u64().unwrap();
     let p99 = |r: &Run| r.metrics["loop"]["compute_us"]["p99_us"].as_f64().unwrap_or(f64::NAN);
     let fifo = |r: &Run| r.metrics["rt"]["fifo_priority"].as_i64();
-    eprintln!("loop SCHED_FIFO priority: flood {:?}, decoys {:?}", fifo(&flooded), fifo(&quiet));
+    eprintln!(
+        "loop SCHED_FIFO priority: flood {:?}, decoys {:?}",
+        fifo(&flooded),
+        fifo(&quiet)
+    );
     eprintln!(
         "flood: {} sent, {bad_tag} hashed (bad_tag), {over_budget} over budget, {overflow} dropped by the kernel, \
          {ticks} ticks; missed deadlines {} \

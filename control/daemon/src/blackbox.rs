@@ -18,6 +18,8 @@ pub struct CycleRecord {
     pub tau_cmd: [f64; 7],
     pub tau_sent: [f64; 7],
     pub tau_measured: [f64; 7],
+    /// The KRC's estimate of the external joint torque (the environment on the arm).
+    pub tau_ext_nm: [f64; 7],
     pub tip_m: [f64; 3],
     pub tip_desired_m: [f64; 3],
     pub trocar_m: [f64; 3],
@@ -28,6 +30,11 @@ pub struct CycleRecord {
     pub mono_ns: u64,
     /// Distance from the tip to the followed vision path (m; NaN without one).
     pub path_deviation_m: f64,
+    /// 1-σ per axis of the vision estimate behind `trocar_m` (m; zeros for a trocar that is
+    /// not measured by vision).
+    pub trocar_std_m: [f64; 3],
+    /// The swivel band the supervisor holds ψ in, [min, max] (rad).
+    pub swivel_band_rad: [f64; 2],
 }
 
 /// The last N cycles, dumped on every safety stop (libfranka's "last N states" with a reflex).

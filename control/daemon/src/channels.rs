@@ -1,5 +1,6 @@
 //! The daemon recording's channels (docs/observability.md): their topics, and the JSON message
-//! types that have no Foxglove standard schema. These structs are what the writer writes and
+//! types that have no Foxglove standard schema ([`JointStates`] lives in `trocar_recording::records`:
+//! `trocar-calib` reads it). These structs are what the writer writes and
 //! what a reader decodes (their JSON schema is derived from them, `schemars`).
 
 use schemars::JsonSchema;
@@ -33,21 +34,7 @@ pub const BLACKBOX: &str = "/blackbox";
 /// [`crate::log::StatsRecord`]: the loop's statistics, every `run.stats_every_s`.
 pub const STATS: &str = "/stats";
 
-/// A message timestamp as Foxglove's JSON messages write one.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct Time {
-    pub sec: u32,
-    pub nsec: u32,
-}
-
-impl From<foxglove::messages::Timestamp> for Time {
-    fn from(t: foxglove::messages::Timestamp) -> Self {
-        Self {
-            sec: t.sec(),
-            nsec: t.nsec(),
-        }
-    }
-}
+pub use trocar_recording::records::{JointStates, Time};
 
 /// The URDF, as ROS's `std_msgs/String` carries it (Foxglove's URDF layer reads a topic of
 /// this shape).
@@ -55,27 +42,6 @@ impl From<foxglove::messages::Timestamp> for Time {
 #[schemars(rename = "std_msgs/String")]
 pub struct RobotDescription {
     pub data: String,
-}
-
-/// Joint states with names, in the shape of ROS's `sensor_msgs/JointState`, plus the torques
-/// the controller commanded and the daemon sent.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct JointStates {
-    pub timestamp: Time,
-    /// Tick time since the run's start (s): what `trocar-calib` selects samples by.
-    pub time_s: f64,
-    /// Joint names, base to tip (the URDF's).
-    pub name: Vec<String>,
-    /// rad.
-    pub position: Vec<f64>,
-    /// rad/s.
-    pub velocity: Vec<f64>,
-    /// Measured joint torque (Nm).
-    pub effort: Vec<f64>,
-    /// The controller's torque before shaping (Nm).
-    pub effort_commanded: Vec<f64>,
-    /// The torque sent to the robot (Nm).
-    pub effort_sent: Vec<f64>,
 }
 
 /// What one logged cycle's errors were (m, rad), and the mode and safety state.
@@ -88,6 +54,10 @@ pub struct CycleErrors {
     /// NaN (JSON `null`) without a followed vision path.
     pub path_deviation_m: Option<f64>,
     pub swivel_rad: f64,
+    /// The force the abdominal wall applies to the shaft at the RCM point, estimated from the
+    /// robot's external joint torques (least squares through the point's Jacobian, N; `null`
+    /// without the robot's model).
+    pub wall_force_estimate_n: Option<f64>,
     /// `writer::mode_name`.
     pub mode: String,
     /// `writer::safety_name`.

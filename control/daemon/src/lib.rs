@@ -15,7 +15,6 @@
 //! | `stats` | fixed-bucket histograms of compute time and wake-up jitter |
 //! | `log` | `Copy` log records through a bounded lock-free SPSC ring (`rtrb`) |
 //! | `writer` | non-RT writer thread: the recording, events.jsonl, cycles.csv, black-box dumps |
-//! | `recording` | the writer's outlets: `log.mcap` segments (zstd, metadata, attachments) and the live Foxglove server |
 //! | `scene` | the arm's link transforms, poses and scene (shaft, trocar, wall) as Foxglove messages |
 //! | `channels` | the recording's topics and its JSON message types |
 //! | `tick_io` | what one tick reads (`TickInput`: sample, arrivals, clock) and writes (`TickOutput`) |
@@ -33,7 +32,6 @@ pub mod inputs;
 pub mod log;
 pub mod metrics;
 pub mod path_follower;
-pub mod recording;
 pub mod replay;
 pub mod robot;
 pub mod rt;

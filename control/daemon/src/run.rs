@@ -6,7 +6,6 @@ use super::config::{Backend, DaemonConfig};
 use super::inputs::TransportIo;
 use super::log::{log_ring, LogRecord};
 use super::metrics::{ReplayMetrics, RunMetrics, TorqueMetrics};
-use super::recording::RecordingInfo;
 use super::replay::{start_recorder, ReplayProducer};
 use super::robot::{FriRobot, LinkStatus, Robot, SimRobot, Wait};
 use super::scene::RobotScene;
@@ -18,6 +17,7 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+use trocar_recording::RecordingInfo;
 use trocar_shared::clock::monotonic_ns;
 use trocar_sim::{Scenario, World};
 

@@ -16,12 +16,16 @@ use foxglove::messages::{
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 #[cfg(test)]
 use trocar_model::spatial::Transform;
-use trocar_model::{Data, FrameId, Model};
+use trocar_model::{Data, FrameId, Model, SwivelFrames};
 
 /// Radius drawn for the trocar port (m): a 12 mm laparoscopic port.
 const TROCAR_RADIUS_M: f64 = 0.006;
 /// Side of the square drawn for the abdominal wall around the trocar (m).
 const WALL_SIDE_M: f64 = 0.20;
+/// The trocar's uncertainty ellipsoid spans ± this many standard deviations.
+pub const ELLIPSOID_SIGMAS: f64 = 3.0;
+/// Points on the drawn arc of the swivel band.
+const BAND_POINTS: usize = 25;
 
 /// One URDF joint between two links of the model, as a transform to publish.
 #[derive(Clone, Debug)]
@@ -43,6 +47,7 @@ pub struct RobotScene {
     pub base: String,
     edges: Vec<LinkEdge>,
     flange: FrameId,
+    swivel: SwivelFrames,
     /// The abdominal wall's normal: the shaft's direction at the first cycle drawn (pointing
     /// out of the patient, from the tip to the flange).
     wall_normal: Option<Vector3<f64>>,
@@ -57,6 +62,9 @@ pub struct CycleScene {
     pub trocar: PoseInFrame,
     pub rcm: PoseInFrame,
     pub scene: SceneUpdate,
+    /// The force on the shaft at the RCM point that explains the robot's external joint
+    /// torques (least squares, N), None where the Jacobian there is singular.
+    pub wall_force_n: Option<Vector3<f64>>,
 }
 
 impl RobotScene {
@@ -65,7 +73,8 @@ impl RobotScene {
     /// the model.
     pub fn new(model: &Model<7>, urdf: &str, base: &str) -> anyhow::Result<Self> {
         let robot = urdf_rs::read_from_string(urdf).map_err(|e| anyhow::anyhow!("robot URDF: {e}"))?;
-        let flange = model.arm_frames()?.flange;
+        let frames = model.arm_frames()?;
+        let flange = frames.flange;
         // Joints whose parent is in the model's subtree (the base or below it).
         let mut edges = Vec::new();
         for joint in &robot.joints {
@@ -91,6 +100,7 @@ impl RobotScene {
             base: base.to_string(),
             edges,
             flange,
+            swivel: frames.swivel,
             wall_normal: None,
         })
     }
@@ -149,6 +159,12 @@ impl RobotScene {
             }),
         };
         let scene = self.scene_update(stamp, &flange, &tip, &trocar, &rcm, &normal, r);
+        // Jᵀ F = τ_ext at the RCM point, F = (J Jᵀ)⁻¹ J τ_ext.
+        let j = self
+            .model
+            .point_position_jacobian(&self.data, self.model.frame_body(self.flange), &rcm);
+        let tau_ext = nalgebra::SVector::<f64, 7>::from(r.tau_ext_nm);
+        let wall_force_n = (j * j.transpose()).try_inverse().map(|m| m * (j * tau_ext));
         CycleScene {
             transforms,
             tip: pose(&tip, quaternion(&tip_pose.rot)),
@@ -156,6 +172,7 @@ impl RobotScene {
             trocar: pose(&trocar, along_shaft),
             rcm: pose(&rcm, along_shaft),
             scene,
+            wall_force_n,
         }
     }
 
@@ -235,9 +252,79 @@ impl RobotScene {
             }],
             ..entity("abdominal_wall")
         };
+        let mut entities = vec![shaft, port, wall, self.swivel_band(r, &entity)];
+        if r.trocar_std_m.iter().any(|s| *s > 0.0) {
+            // The wire carries the diagonal of vision's covariance: an axis-aligned ellipsoid
+            // in the base frame (vision's own recording draws the full covariance).
+            entities.push(SceneEntity {
+                spheres: vec![SpherePrimitive {
+                    pose: Some(at(trocar, identity())),
+                    size: Some(vector(&(Vector3::from(r.trocar_std_m) * 2.0 * ELLIPSOID_SIGMAS))),
+                    color: Some(rgba(0.2, 0.6, 1.0, 0.3)),
+                }],
+                ..entity("trocar_uncertainty")
+            });
+        }
         SceneUpdate {
             deletions: Vec::new(),
-            entities: vec![shaft, port, wall],
+            entities,
+        }
+    }
+
+    /// The swivel band as the elbow's arc: the elbow circles the shoulder → wrist axis as ψ
+    /// changes (002 Fig. 2), so ψ' ∈ [min, max] puts it at C + R(û, ψ' − ψ)(E − C), C the
+    /// axis point nearest the elbow. Green while ψ is inside the band, red outside; a spoke
+    /// from C to the elbow shows where ψ is. (After `forward_kinematics` for this cycle.)
+    fn swivel_band(&self, r: &CycleRecord, entity: &dyn Fn(&str) -> SceneEntity) -> SceneEntity {
+        let position = |f: FrameId| self.model.frame_position(&self.data, f);
+        let (s, e, w) = (
+            position(self.swivel.shoulder),
+            position(self.swivel.elbow),
+            position(self.swivel.wrist),
+        );
+        let Some(u) = (w - s).try_normalize(1e-9) else {
+            return entity("swivel_band");
+        };
+        let c = s + u * (e - s).dot(&u);
+        let spoke = e - c;
+        let [min, max] = r.swivel_band_rad;
+        let arc: Vec<Point3> = (0..BAND_POINTS)
+            .map(|k| {
+                let psi = min + (max - min) * k as f64 / (BAND_POINTS - 1) as f64;
+                let turn = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_unchecked(u), psi - r.swivel_rad);
+                point(&(c + turn * spoke))
+            })
+            .collect();
+        let inside = (min..=max).contains(&r.swivel_rad);
+        let colour = if inside {
+            rgba(0.2, 0.9, 0.3, 0.9)
+        } else {
+            rgba(1.0, 0.2, 0.2, 0.9)
+        };
+        let origin = Pose {
+            position: Some(vector(&Vector3::zeros())),
+            orientation: Some(identity()),
+        };
+        SceneEntity {
+            lines: vec![
+                LinePrimitive {
+                    r#type: 0,
+                    thickness: 0.004,
+                    points: arc,
+                    color: Some(colour),
+                    pose: Some(origin),
+                    ..Default::default()
+                },
+                LinePrimitive {
+                    r#type: 2,
+                    thickness: 0.002,
+                    points: vec![point(&s), point(&w), point(&c), point(&e)],
+                    color: Some(rgba(0.9, 0.9, 0.9, 0.6)),
+                    pose: Some(origin),
+                    ..Default::default()
+                },
+            ],
+            ..entity("swivel_band")
         }
     }
 }
@@ -303,6 +390,31 @@ mod tests {
         Transform::new(*uq.to_rotation_matrix().matrix(), Vector3::new(tr.x, tr.y, tr.z))
     }
 
+    /// The arm at `q`: its model, a scene, the kinematics, the tip and the flange position.
+    struct Posed {
+        model: trocar_model::Model<7>,
+        scene: RobotScene,
+        data: Data<7>,
+        tip: Vector3<f64>,
+        flange: Vector3<f64>,
+    }
+
+    fn posed(q: [f64; 7]) -> Posed {
+        let model = lwr4plus();
+        let scene = RobotScene::new(&model, LWR4PLUS_URDF, trocar_model::LWR4PLUS_BASE).unwrap();
+        let mut data = Data::new();
+        model.forward_kinematics(&mut data, &q.into());
+        let tip = model.tip_placement(&data).trans;
+        let flange = model.frame_placement(&data, model.arm_frames().unwrap().flange).trans;
+        Posed {
+            model,
+            scene,
+            data,
+            tip,
+            flange,
+        }
+    }
+
     #[test]
     fn the_link_transforms_form_one_tree_whose_chain_reproduces_the_tip_placement() {
         let model = lwr4plus();
@@ -350,13 +462,10 @@ mod tests {
 
     #[test]
     fn the_rcm_point_lies_on_the_shaft_and_the_trocar_pose_points_along_it() {
-        let model = lwr4plus();
-        let mut scene = RobotScene::new(&model, LWR4PLUS_URDF, trocar_model::LWR4PLUS_BASE).unwrap();
         let q = [0.1, 0.6, 0.0, -1.1, 0.0, 0.8, 0.0];
-        let mut data = Data::new();
-        model.forward_kinematics(&mut data, &q.into());
-        let tip = model.tip_placement(&data).trans;
-        let flange = model.frame_placement(&data, model.arm_frames().unwrap().flange).trans;
+        let Posed {
+            mut scene, tip, flange, ..
+        } = posed(q);
         let axis = (tip - flange).normalize();
         // A trocar 5 mm off the shaft, 8 cm up from the tip.
         let off = axis.cross(&Vector3::x()).normalize() * 0.005;
@@ -382,5 +491,79 @@ mod tests {
             (uq * Vector3::z() - axis).norm() < 1e-9,
             "the trocar's z is not the shaft"
         );
+    }
+
+    #[test]
+    fn the_swivel_band_arc_passes_through_the_elbow_at_psi_and_the_ellipsoid_spans_three_sigma() {
+        let q = [0.2, 0.7, 0.3, -1.3, 0.1, 0.6, 0.0];
+        let Posed {
+            model, mut scene, data, ..
+        } = posed(q);
+        let frames = model.arm_frames().unwrap().swivel;
+        let psi = model.swivel(&data, &frames).angle;
+        let elbow = model.frame_position(&data, frames.elbow);
+        let r = CycleRecord {
+            q,
+            swivel_rad: psi,
+            swivel_band_rad: [psi - 0.35, psi + 0.35],
+            trocar_std_m: [0.001, 0.002, 0.0005],
+            ..Default::default()
+        };
+        let out = scene.cycle(&r, Timestamp::new(0, 0));
+        let band = out.scene.entities.iter().find(|e| e.id == "swivel_band").unwrap();
+        let arc = &band.lines[0].points;
+        assert_eq!(arc.len(), BAND_POINTS);
+        let middle = &arc[BAND_POINTS / 2];
+        let d = (Vector3::new(middle.x, middle.y, middle.z) - elbow).norm();
+        assert!(d < 1e-9, "the arc's middle is {d} m from the elbow");
+        // Inside the band: green.
+        assert!(band.lines[0].color.as_ref().unwrap().g > 0.5);
+        let ellipsoid = out
+            .scene
+            .entities
+            .iter()
+            .find(|e| e.id == "trocar_uncertainty")
+            .unwrap();
+        let size = ellipsoid.spheres[0].size.as_ref().unwrap();
+        assert!((size.y - 0.002 * 2.0 * ELLIPSOID_SIGMAS).abs() < 1e-12);
+        // Outside the band: red.
+        let out = scene.cycle(
+            &CycleRecord {
+                swivel_band_rad: [psi + 0.1, psi + 0.4],
+                ..r
+            },
+            Timestamp::new(0, 0),
+        );
+        let band = out.scene.entities.iter().find(|e| e.id == "swivel_band").unwrap();
+        assert!(band.lines[0].color.as_ref().unwrap().r > 0.5);
+    }
+
+    #[test]
+    fn the_wall_force_estimate_recovers_a_force_applied_at_the_rcm_point() {
+        let q = [0.1, 0.6, 0.0, -1.1, 0.0, 0.8, 0.0];
+        let Posed {
+            model,
+            mut scene,
+            data,
+            tip,
+            flange,
+        } = posed(q);
+        let flange_frame = model.arm_frames().unwrap().flange;
+        // The trocar on the shaft, 8 cm up from the tip: the RCM point is the trocar itself.
+        let trocar = tip - (tip - flange).normalize() * 0.08;
+        // 4 N sideways from the wall, across the shaft.
+        let force = (tip - flange).normalize().cross(&Vector3::z()).normalize() * 4.0;
+        let j = model.point_position_jacobian(&data, model.frame_body(flange_frame), &trocar);
+        let tau_ext = j.transpose() * force;
+        let r = CycleRecord {
+            q,
+            tip_m: tip.into(),
+            tip_desired_m: tip.into(),
+            trocar_m: trocar.into(),
+            tau_ext_nm: tau_ext.into(),
+            ..Default::default()
+        };
+        let f = scene.cycle(&r, Timestamp::new(0, 0)).wall_force_n.unwrap();
+        assert!((f - force).norm() < 1e-6, "{f} vs {force}");
     }
 }

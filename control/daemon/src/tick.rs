@@ -942,6 +942,7 @@ impl Tick {
             tau_cmd: (*tau_cmd).into(),
             tau_sent: (*tau).into(),
             tau_measured: state.tau_measured.into(),
+            tau_ext_nm: state.tau_ext_estimate.into(),
             tip_m: obs.kin.tip.into(),
             tip_desired_m: obs.tip_d.into(),
             trocar_m: obs.trocar.into(),
@@ -950,6 +951,14 @@ impl Tick {
             swivel_rad: obs.kin.swivel,
             mono_ns: obs.now_ns,
             path_deviation_m: obs.path_deviation,
+            trocar_std_m: match self.trocar_source {
+                TrocarSource::Transport => self.latest_trocar.get().map_or([0.0; 3], |e| e.position_std_m),
+                _ => [0.0; 3],
+            },
+            swivel_band_rad: {
+                let band = self.swivel_band.unwrap_or(SwivelBand::around(obs.kin.swivel));
+                [band.min, band.max]
+            },
         };
         self.blackbox.push(&record);
         self.last_record = record;

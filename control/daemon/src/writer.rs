@@ -1,6 +1,6 @@
 //! The non-RT writer thread: drains the log ring into the run folder as the records arrive —
 //! `log.mcap` (Foxglove's standard schemas and typed JSON records: `channels`, `scene`,
-//! `recording`; also served live with `run.live`), `events.jsonl`, `blackbox-<n>.jsonl`, `cycles.csv` (the
+//! `trocar_recording`; also served live with `run.live`), `events.jsonl`, `blackbox-<n>.jsonl`, `cycles.csv` (the
 //! logged cycles, streamed) — prints the stats lines, and accumulates what `metrics.json` needs
 //! in constant memory (no per-cycle record is kept).
 //!
@@ -21,7 +21,6 @@ use super::blackbox::CycleRecord;
 use super::channels::{self, CycleErrors, JointStates, RobotDescription};
 use super::log::{LogRecord, RegistrationRecord, StatsRecord, WriteHealth};
 use super::metrics::LoggedEvent;
-use super::recording::{Recording, RecordingInfo, RunClock};
 use super::scene::RobotScene;
 use super::stats::TeleopStats;
 use super::supervisor::Reaction;
@@ -36,6 +35,7 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use trocar_recording::{Recording, RecordingInfo, RunClock};
 
 /// How often the MCAP chunk is finished and the files are fsynced.
 pub const SYNC_EVERY: Duration = Duration::from_secs(1);
@@ -141,6 +141,15 @@ impl WriteErrors {
             );
         }
         self.report.last_error = Some(text);
+    }
+}
+
+impl trocar_recording::ErrorSink for WriteErrors {
+    fn failed(&mut self, path: &Path, error: &dyn Display) {
+        WriteErrors::failed(self, path, error);
+    }
+    fn dropped(&mut self) {
+        self.report.dropped_records += 1;
     }
 }
 
@@ -283,7 +292,13 @@ impl Writer {
         let mut cycles = line_file("cycles.csv")?;
         cycles.line(CYCLES_CSV_HEADER, &mut errors);
         let clock = RunClock::starting_now();
-        let mut recording = Recording::create(dir, setup.mcap, setup.live, setup.info)?;
+        let mcap = dir.join("log.mcap");
+        let mut recording = Recording::create(
+            setup.mcap.then_some(mcap.as_path()),
+            setup.live,
+            "trocar-daemon",
+            setup.info,
+        )?;
         let joint_names = match &setup.scene {
             Some(scene) => {
                 let description = RobotDescription {
@@ -373,6 +388,7 @@ impl Writer {
             effort: r.tau_measured.to_vec(),
             effort_commanded: r.tau_cmd.to_vec(),
             effort_sent: r.tau_sent.to_vec(),
+            effort_external: r.tau_ext_nm.to_vec(),
         }
     }
 
@@ -381,6 +397,7 @@ impl Writer {
         let stamp = self.clock.stamp(r.time_s);
         let joints = self.joint_states(r, stamp);
         self.publish(channels::JOINT_STATES, r.time_s, &joints);
+        let out = self.scene.as_mut().map(|scene| scene.cycle(r, stamp));
         let errors = CycleErrors {
             timestamp: stamp.into(),
             time_s: r.time_s,
@@ -388,15 +405,15 @@ impl Writer {
             rcm_error_m: r.rcm_error_m,
             path_deviation_m: Some(r.path_deviation_m).filter(|d| d.is_finite()),
             swivel_rad: r.swivel_rad,
+            wall_force_estimate_n: out.as_ref().and_then(|o| o.wall_force_n).map(|f| f.norm()),
             mode: mode_name(r.mode).into(),
             safety: safety_name(r.safety).into(),
         };
         self.publish(channels::ERRORS, r.time_s, &errors);
-        let Some(scene) = self.scene.as_mut() else {
+        let Some(out) = out else {
             return;
         };
         let with_scene = r.time_s >= self.next_scene_s;
-        let out = scene.cycle(r, stamp);
         self.publish(channels::TIP, r.time_s, &out.tip);
         self.publish(channels::TIP_DESIRED, r.time_s, &out.tip_desired);
         self.publish(channels::TROCAR, r.time_s, &out.trocar);
