@@ -71,13 +71,51 @@ fn vision_over_iceoryx2_tracks_the_breathing_trocar_and_keeps_the_rcm_within_the
     );
     assert!(run.dir.join("report.md").is_file() && run.dir.join("truth.png").is_file());
     // Vision's recording beside the daemon's (its content: vision/tests/recording.rs).
-    let recorded = s
-        .vision
-        .as_ref()
-        .and_then(|v| v.recording)
-        .expect("vision's recording report");
-    assert!(recorded.images > 0 && recorded.frames > 300, "{recorded:?}");
-    assert!(run.dir.join("vision/vision.mcap").is_file());
+    let vision_stats = s.vision.as_ref().expect("vision's run statistics");
+    let recorded = vision_stats.recording.expect("vision's recording report");
+    // Every frame vision processed is recorded or counted as dropped; the floor is the
+    // latency's (a two-core CPU hog leaves vision under 300 frames in this run).
+    assert_eq!(
+        recorded.frames + recorded.dropped_in_queue,
+        vision_stats.frames,
+        "{recorded:?}"
+    );
+    assert!(recorded.images > 0 && recorded.frames > 100, "{recorded:?}");
+    // Both recordings as Foxglove reads them, on one time base: every message decodes, each
+    // file's transforms are one tree rooted at the scenario's base (the daemon's links; vision's
+    // camera and board), and vision's messages lie within the daemon's log span.
+    let base = trocar_model::LWR4PLUS_BASE;
+    let daemon_log = trocar_recording::check::check_mcap(&folder.daemon_dir.join("log.mcap"), base).unwrap();
+    let vision_log = trocar_recording::check::check_mcap(&run.dir.join("vision/vision.mcap"), base).unwrap();
+    for (name, r) in [("daemon", &daemon_log), ("vision", &vision_log)] {
+        assert_eq!(
+            r["errors"],
+            serde_json::json!([]),
+            "{name}: messages that do not decode"
+        );
+        assert_eq!(r["tf"]["roots"], serde_json::json!([base]), "{name}: {}", r["tf"]);
+        assert_eq!(r["tf"]["unrooted"], serde_json::json!([]), "{name}");
+        assert_eq!(r["stamp_mismatch"], 0, "{name}: a stamp that is not its log time");
+        for (topic, c) in r["channels"].as_object().unwrap() {
+            assert_eq!(c["monotonic"], true, "{name} {topic}: log times go backwards");
+        }
+    }
+    assert!(
+        daemon_log["urdf_bytes"].as_u64().unwrap() > 1000,
+        "the daemon's recording has no URDF"
+    );
+    assert_eq!(vision_log["images"]["count"], recorded.images);
+    let span = |r: &serde_json::Value| {
+        (
+            r["log_time_first_ns"].as_u64().unwrap(),
+            r["log_time_last_ns"].as_u64().unwrap(),
+        )
+    };
+    let ((d0, d1), (v0, v1)) = (span(&daemon_log), span(&vision_log));
+    assert!(
+        d0 <= v0 && v1 <= d1 + 1_000_000_000,
+        "vision's recording [{v0}, {v1}] is not within the daemon's [{d0}, {d1}] (+1 s): two time bases"
+    );
 
     // Replay: the daemon recorded every input of its tick (robot samples, vision's estimates
     // and AR paths as they arrived, the clock); re-running the tick on them reproduces every

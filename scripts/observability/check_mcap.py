@@ -156,6 +156,9 @@ def main(path, base):
     report["covariance"] = covariance
     report["stamp_mismatch"] = stamp_mismatch
     report["log_time_span_s"] = (last - first) / 1e9 if first is not None else 0.0
+    # ns since the epoch: two programs' recordings on one time base overlap.
+    report["log_time_first_ns"] = first
+    report["log_time_last_ns"] = last
     print(json.dumps(report))
 
 

@@ -10,12 +10,15 @@
 //! * [`field_error`] — [`FieldError`], the error of every config loader in the workspace: the
 //!   file, the dotted field and the rule it broke.
 //! * [`staleness`] — the age of the newest sample against a configured limit.
+//! * [`clock_sync`] — the offset and drift between two hosts' monotonic clocks from NTP-style
+//!   exchanges (the estimator; the link does not run the exchange yet, docs/pipeline.md).
 //!
 //! The control daemon receives inside its 1 ms tick, so every receive path here is
 //! non-blocking and allocation-free after setup (proved by `tests/no_alloc_receive.rs`), and
 //! a sample reaches the caller only after it passed [`messages::Message::validate`].
 
 pub mod clock;
+pub mod clock_sync;
 pub mod config;
 pub mod datagram_batch;
 pub mod drops;
