@@ -23,11 +23,27 @@ impl NodeProcess {
     pub fn spawn(name: &str, program: &Path, args: &[String], dir: &Path) -> Result<Self> {
         let stderr_log = dir.join(format!("{name}.stderr.log"));
         let stderr = std::fs::File::create(&stderr_log).with_context(|| format!("create {}", stderr_log.display()))?;
-        let mut child = Command::new(program)
+        let mut command = Command::new(program);
+        command
             .args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
-            .stderr(stderr)
+            .stderr(stderr);
+        // A killed test or demo (SIGKILL, a CI timeout) runs no `Drop`: the kernel then kills
+        // the child, which would otherwise run on (vision with `frames = 0` runs forever) and
+        // load every later test. The signal follows the *thread* that spawned the child, so a
+        // pipeline is started and finished on one thread (the test's, the demo's main).
+        // SAFETY: `prctl` is async-signal-safe and touches no memory of the parent.
+        unsafe {
+            use std::os::unix::process::CommandExt;
+            command.pre_exec(|| {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
+        let mut child = command
             .spawn()
             .with_context(|| format!("{name}: cannot start {}", program.display()))?;
         let stdout = child.stdout.take().ok_or_else(|| anyhow!("{name}: no stdout"))?;
@@ -146,5 +162,66 @@ impl NodeProcess {
 impl Drop for NodeProcess {
     fn drop(&mut self) {
         let _ = self.kill();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Set in the re-invoked test binary: start a child and wait to be killed.
+    const PARENT_ROLE: &str = "TROCAR_TEST_NODE_PARENT_DIR";
+
+    /// Whether `pid` has ended (gone, or a zombie nobody has reaped yet).
+    fn ended(pid: u32) -> bool {
+        match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+            // The state follows the parenthesised command name.
+            Ok(stat) => stat
+                .rsplit(')')
+                .next()
+                .is_some_and(|rest| rest.trim_start().starts_with('Z')),
+            Err(_) => true,
+        }
+    }
+
+    #[test]
+    fn a_killed_parent_takes_its_node_processes_with_it() {
+        if let Ok(dir) = std::env::var(PARENT_ROLE) {
+            // The parent's role: a node that would run for ten minutes, then wait for SIGKILL.
+            let node =
+                NodeProcess::spawn("sleeper", Path::new("/bin/sleep"), &["600".into()], Path::new(&dir)).unwrap();
+            println!("child {}", node.child.as_ref().unwrap().id());
+            loop {
+                std::thread::park();
+            }
+        }
+        let dir = std::env::temp_dir().join(format!("trocar-node-parent-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut parent = Command::new(std::env::current_exe().unwrap())
+            .args([
+                "--exact",
+                "process::tests::a_killed_parent_takes_its_node_processes_with_it",
+                "--nocapture",
+            ])
+            .env(PARENT_ROLE, &dir)
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let stdout = BufReader::new(parent.stdout.take().unwrap());
+        let child: u32 = stdout
+            .lines()
+            .map_while(Result::ok)
+            .find_map(|l| l.strip_prefix("child ").map(|p| p.trim().parse().unwrap()))
+            .expect("the parent printed its child's pid");
+        assert!(!ended(child), "the node is running before its parent dies");
+        parent.kill().unwrap();
+        parent.wait().unwrap();
+        // The kernel delivers the death signal as the parent exits; allow it a moment.
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while !ended(child) && Instant::now() < deadline {
+            std::thread::yield_now();
+        }
+        assert!(ended(child), "the node {child} outlived its SIGKILLed parent");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
