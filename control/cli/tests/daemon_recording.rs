@@ -12,9 +12,7 @@ fn a_10_s_run_is_a_foxglove_recording_with_the_arm_its_urdf_and_one_clock() {
     let name = "recording";
     let outcome = run_pair(name, 10.0, "", &[]);
     assert_eq!(outcome.metrics["final_mode"], "teleop", "{}", outcome.daemon_stderr);
-    let run = std::env::temp_dir()
-        .join(format!("trocar-daemon-{}-{name}", std::process::id()))
-        .join("run");
+    let run = run_dir(name);
     let report = trocar_recording::check::check_mcap(&run.join("log.mcap"), trocar_model::LWR4PLUS_BASE).unwrap();
     eprintln!("{report:#}");
 

@@ -22,7 +22,8 @@ fn ok(cmd: &mut Command) {
 const SWEEP: [&str; 7] = ["--controllers", "ihrcc,secs", "--runs", "4", "--seed", "3", "--quiet"];
 
 fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("trocar-sweep-{}-{name}", std::process::id()));
+    // In target/tmp, emptied per test: the last run's output stays, /tmp does not fill up.
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("sweep-{name}"));
     let _ = std::fs::remove_dir_all(&d);
     d
 }

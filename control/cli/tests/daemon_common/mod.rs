@@ -18,11 +18,23 @@ pub fn scenario() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/001_teleop.toml")
 }
 
+/// The test's folder, `target/tmp/daemon-<name>`: emptied when a test starts, so the last run's
+/// folders stay for a look after a failure and the disk holds one run's worth (a daemon run
+/// folder is up to 15 MB: MCAP, inputs, events).
 pub fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("trocar-daemon-{}-{name}", std::process::id()));
+    let dir = folder(name);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
+}
+
+/// The daemon's run folder of the test `name` (inside [`temp_dir`]).
+pub fn run_dir(name: &str) -> PathBuf {
+    folder(name).join("run")
+}
+
+fn folder(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("daemon-{name}"))
 }
 
 pub fn prefix(name: &str) -> String {
