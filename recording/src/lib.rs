@@ -6,6 +6,7 @@
 //! | module | what |
 //! |---|---|
 //! | [`clock`] | one time base: the wall clock at start plus the monotonic time since |
+//! | [`convert`] | nalgebra vectors, points, rotations and colours as Foxglove messages |
 //! | `mcap_log` | the MCAP file in segments (zstd, metadata, attachments) |
 //! | `live` | the Foxglove WebSocket server |
 //! | [`records`] | JSON records that more than one program writes or reads |
@@ -16,6 +17,7 @@
 //! and talks to sockets).
 
 pub mod clock;
+pub mod convert;
 mod live;
 mod mcap_log;
 pub mod records;
@@ -40,6 +42,21 @@ pub trait ErrorSink {
     fn failed(&mut self, path: &Path, error: &dyn Display);
     /// A message was dropped (not encodable, or no file open).
     fn dropped(&mut self);
+}
+
+/// What a program prints, before its ready line, when its live server is up: the words a user
+/// follows, then the address. The pipeline and the tests read the address back with
+/// [`live_url_in`].
+pub const LIVE_VIEW: &str = "live view: open Foxglove → Open connection → ";
+
+/// The line announcing the live server at `url`.
+pub fn live_announcement(url: &str) -> String {
+    format!("{LIVE_VIEW}{url}")
+}
+
+/// The address of a [`live_announcement`] line; `None` for any other line.
+pub fn live_url_in(line: &str) -> Option<&str> {
+    line.strip_prefix(LIVE_VIEW).map(str::trim)
 }
 
 /// What every MCAP segment carries besides the messages.
@@ -92,9 +109,10 @@ impl Recording {
         self.mcap.is_some() || self.live.is_some()
     }
 
-    /// The live server's port (the one bound, when port 0 was asked for).
-    pub fn live_port(&self) -> Option<u16> {
-        self.live.as_ref().and_then(live::Live::port)
+    /// The live server's address to open in Foxglove (`ws://ip:port`, the port bound when
+    /// port 0 was asked for).
+    pub fn live_url(&self) -> Option<String> {
+        self.live.as_ref().and_then(live::Live::url)
     }
 
     /// Whether the MCAP log is failing now (no open file).

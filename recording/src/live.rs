@@ -13,6 +13,8 @@ use std::sync::Arc;
 const BACKLOG: usize = 8192;
 
 pub(crate) struct Live {
+    /// The address asked for, with the port bound (port 0 asks for a free one).
+    addr: SocketAddr,
     context: Arc<Context>,
     server: Option<WebSocketServerHandle>,
     channels: BTreeMap<&'static str, Arc<RawChannel>>,
@@ -30,14 +32,16 @@ impl Live {
             .start_blocking()
             .with_context(|| format!("start the live Foxglove server on {addr}"))?;
         Ok(Self {
+            addr: SocketAddr::new(addr.ip(), server.port()),
             context,
             server: Some(server),
             channels: BTreeMap::new(),
         })
     }
 
-    pub(crate) fn port(&self) -> Option<u16> {
-        self.server.as_ref().map(|s| s.port())
+    /// `ws://ip:port` while the server runs.
+    pub(crate) fn url(&self) -> Option<String> {
+        self.server.as_ref().map(|_| format!("ws://{}", self.addr))
     }
 
     pub(crate) fn log<M: Encode>(&mut self, topic: &'static str, bytes: &[u8], log_time: u64) {

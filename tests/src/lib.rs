@@ -86,7 +86,7 @@ impl Pipeline {
         let mut live_urls = Vec::new();
         if options.live.is_some() {
             // Printed before the ready line.
-            live_urls.push(live_url(&daemon.wait_for("live view:", READY_TIMEOUT)?)?);
+            live_urls.push(live_url(&daemon.wait_for(trocar_recording::LIVE_VIEW, READY_TIMEOUT)?)?);
         }
         let ready = daemon.wait_for("ready fri_port=", READY_TIMEOUT)?;
         let port: u16 = ready
@@ -123,7 +123,7 @@ impl Pipeline {
         }
         let mut vision = NodeProcess::spawn(&name, &self.programs.vision, &args, &self.folder.dir)?;
         if self.folder.options.live.is_some() {
-            let url = live_url(&vision.wait_for("live view:", READY_TIMEOUT)?)?;
+            let url = live_url(&vision.wait_for(trocar_recording::LIVE_VIEW, READY_TIMEOUT)?)?;
             self.live_urls.truncate(1);
             self.live_urls.push(url);
         }
@@ -166,10 +166,11 @@ impl Pipeline {
     }
 }
 
-/// The `ws://…` address of a `live view: …` line.
+/// The address of a live-view announcement.
 fn live_url(line: &str) -> Result<String> {
-    line.find("ws://")
-        .map(|i| line[i..].trim().to_string())
+    trocar_recording::live_url_in(line)
+        .filter(|url| url.starts_with("ws://"))
+        .map(str::to_string)
         .with_context(|| format!("a live-view line without an address: {line}"))
 }
 

@@ -14,15 +14,15 @@ use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::thread::JoinHandle;
 
 use foxglove::messages::{
-    CameraCalibration, CircleAnnotation, Color, CompressedImage, FrameTransform, FrameTransforms, ImageAnnotations,
-    Point2, PointsAnnotation, Pose, PoseInFrame, Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, TextAnnotation,
-    Timestamp, Vector3 as FxVector3,
+    CameraCalibration, CircleAnnotation, CompressedImage, FrameTransform, FrameTransforms, ImageAnnotations, Point2,
+    PointsAnnotation, PoseInFrame, SceneEntity, SceneUpdate, SpherePrimitive, TextAnnotation, Timestamp,
 };
 use nalgebra::{Isometry3, Matrix3, Point3, UnitQuaternion, Vector3};
 use opencv::core::{Mat, Vector};
 use opencv::prelude::*;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
+use trocar_recording::convert::{pose, quaternion, rgba, vector};
 use trocar_recording::records::Time;
 use trocar_recording::{ErrorSink, Recording, RecordingInfo, RunClock};
 use trocar_shared::field_error::fail;
@@ -187,7 +187,7 @@ pub struct VisionRecorder {
     image_period_ns: u64,
     next_image_ns: u64,
     dropped_in_queue: u64,
-    live_port: Option<u16>,
+    live_url: Option<String>,
 }
 
 impl VisionRecorder {
@@ -195,7 +195,7 @@ impl VisionRecorder {
     /// the writer thread.
     pub fn start(config: &RecordingConfig, setup: SceneSetup, info: RecordingInfo) -> anyhow::Result<Self> {
         let recording = Recording::create(config.mcap.as_deref(), config.live, "trocar-vision", info)?;
-        let live_port = recording.live_port();
+        let live_url = recording.live_url();
         let (tx, rx) = sync_channel(QUEUE);
         let writer = Writer {
             recording,
@@ -216,13 +216,13 @@ impl VisionRecorder {
             image_period_ns: (1e9 / config.image_hz) as u64,
             next_image_ns: 0,
             dropped_in_queue: 0,
-            live_port,
+            live_url,
         })
     }
 
-    /// The live server's port (the one bound, when port 0 was asked for).
-    pub fn live_port(&self) -> Option<u16> {
-        self.live_port
+    /// The live server's address (with the port bound, when port 0 was asked for).
+    pub fn live_url(&self) -> Option<&str> {
+        self.live_url.as_deref()
     }
 
     /// Whether the frame captured at `capture_ns` should carry its image (the configured rate).
@@ -583,30 +583,6 @@ fn jpeg(image: &Mat, quality: i32) -> opencv::Result<Vec<u8>> {
     let params = Vector::<i32>::from_slice(&[opencv::imgcodecs::IMWRITE_JPEG_QUALITY, quality]);
     opencv::imgcodecs::imencode(".jpg", image, &mut out, &params)?;
     Ok(out.to_vec())
-}
-
-fn pose(p: &Vector3<f64>, q: &UnitQuaternion<f64>) -> Pose {
-    Pose {
-        position: Some(vector(p)),
-        orientation: Some(quaternion(q)),
-    }
-}
-
-fn vector(v: &Vector3<f64>) -> FxVector3 {
-    FxVector3 { x: v.x, y: v.y, z: v.z }
-}
-
-fn quaternion(q: &UnitQuaternion<f64>) -> Quaternion {
-    Quaternion {
-        x: q.i,
-        y: q.j,
-        z: q.k,
-        w: q.w,
-    }
-}
-
-fn rgba(r: f64, g: f64, b: f64, a: f64) -> Color {
-    Color { r, g, b, a }
 }
 
 #[cfg(test)]

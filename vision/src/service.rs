@@ -446,12 +446,8 @@ fn start_recording(
         attachments.push(("camera_info.yaml".into(), "application/yaml".into(), bytes));
     }
     let recorder = VisionRecorder::start(&cfg.recording, setup, RecordingInfo { metadata, attachments })?;
-    if let Some(port) = recorder.live_port() {
-        let ip = cfg
-            .recording
-            .live
-            .map_or("127.0.0.1".to_string(), |a| a.ip().to_string());
-        println!("live view: open Foxglove → Open connection → ws://{ip}:{port}");
+    if let Some(url) = recorder.live_url() {
+        println!("{}", trocar_recording::live_announcement(url));
         let _ = std::io::Write::flush(&mut std::io::stdout());
     }
     Ok(Some(recorder))

@@ -58,8 +58,8 @@ fn a_live_client_and_the_mcap_reader_see_the_camera_its_annotations_and_the_esti
         let line = lines
             .recv_timeout(Duration::from_secs(60))
             .expect("no live address printed");
-        if let Some(i) = line.find("ws://") {
-            break line[i..].trim().to_string();
+        if let Some(url) = trocar_recording::live_url_in(&line) {
+            break url.to_string();
         }
         assert!(!line.starts_with("ready"), "ready before the live address");
     };

@@ -75,8 +75,8 @@ fn a_foxglove_client_receives_decodable_frames_at_the_advertised_rates_while_the
         let line = lines
             .recv_timeout(Duration::from_secs(30))
             .expect("no live address printed");
-        if let Some(i) = line.find("ws://") {
-            break line[i..].trim().to_string();
+        if let Some(url) = trocar_recording::live_url_in(&line) {
+            break url.to_string();
         }
         assert!(!line.starts_with("ready"), "ready before the live address");
     };

@@ -195,12 +195,8 @@ pub fn run_daemon(config: &DaemonConfig, on_ready: impl FnOnce(Option<SocketAddr
 
     let (producer, consumer) = log_ring(config.run.log_ring_capacity);
     let writer = Writer::create(&dir, writer_setup(config, &scenario)?, producer.health.clone())?;
-    if let Some(port) = writer.live_port() {
-        let ip = config
-            .run
-            .live
-            .map_or_else(|| "127.0.0.1".into(), |a| a.ip().to_string());
-        println!("live view: open Foxglove → Open connection → ws://{ip}:{port}");
+    if let Some(url) = writer.live_url() {
+        println!("{}", trocar_recording::live_announcement(&url));
     }
     let writer = std::thread::Builder::new()
         .name("trocar-log-writer".into())

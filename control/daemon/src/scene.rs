@@ -10,13 +10,14 @@
 
 use super::blackbox::CycleRecord;
 use foxglove::messages::{
-    Color, CubePrimitive, FrameTransform, FrameTransforms, LinePrimitive, Point3, Pose, PoseInFrame, Quaternion,
-    SceneEntity, SceneUpdate, SpherePrimitive, TextPrimitive, Timestamp, Vector3 as FxVector3,
+    CubePrimitive, FrameTransform, FrameTransforms, LinePrimitive, Point3, Pose, PoseInFrame, Quaternion, SceneEntity,
+    SceneUpdate, SpherePrimitive, TextPrimitive, Timestamp, Vector3 as FxVector3,
 };
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 #[cfg(test)]
 use trocar_model::spatial::Transform;
 use trocar_model::{Data, FrameId, Model, SwivelFrames};
+use trocar_recording::convert::{self, identity, point, rgba, vector};
 
 /// Radius drawn for the trocar port (m): a 12 mm laparoscopic port.
 const TROCAR_RADIUS_M: f64 = 0.006;
@@ -333,43 +334,13 @@ impl RobotScene {
 fn z_towards(axis: &Vector3<f64>) -> Quaternion {
     let q = UnitQuaternion::rotation_between(&Vector3::z(), axis)
         .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
-    to_quaternion(&q)
+    convert::quaternion(&q)
 }
 
 fn quaternion(rot: &Matrix3<f64>) -> Quaternion {
-    to_quaternion(&UnitQuaternion::from_rotation_matrix(
+    convert::quaternion(&UnitQuaternion::from_rotation_matrix(
         &Rotation3::from_matrix_unchecked(*rot),
     ))
-}
-
-fn to_quaternion(q: &UnitQuaternion<f64>) -> Quaternion {
-    Quaternion {
-        x: q.i,
-        y: q.j,
-        z: q.k,
-        w: q.w,
-    }
-}
-
-fn identity() -> Quaternion {
-    Quaternion {
-        x: 0.0,
-        y: 0.0,
-        z: 0.0,
-        w: 1.0,
-    }
-}
-
-fn vector(v: &Vector3<f64>) -> FxVector3 {
-    FxVector3 { x: v.x, y: v.y, z: v.z }
-}
-
-fn point(v: &Vector3<f64>) -> Point3 {
-    Point3 { x: v.x, y: v.y, z: v.z }
-}
-
-fn rgba(r: f64, g: f64, b: f64, a: f64) -> Color {
-    Color { r, g, b, a }
 }
 
 /// A transform's inverse composed with another (used by the tests to chain the tree).

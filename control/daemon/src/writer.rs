@@ -356,9 +356,9 @@ impl Writer {
         self.finish()
     }
 
-    /// The live server's port, if it runs.
-    pub fn live_port(&self) -> Option<u16> {
-        self.recording.live_port()
+    /// The live server's address, if it runs.
+    pub fn live_url(&self) -> Option<String> {
+        self.recording.live_url()
     }
 
     fn publish<M: foxglove::Encode>(&mut self, topic: &'static str, time_s: f64, message: &M) {
