@@ -7,7 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/lib/ensure-packages.sh
-ensure_packages build-essential pkg-config clang libclang-dev libopencv-dev libopencv-contrib-dev python3-venv python3-pip
+ensure_packages build-essential pkg-config clang libclang-dev libopencv-dev libopencv-contrib-dev python3-venv python3-pip iproute2
 
 if [ ! -x .venv/bin/python ] || ! .venv/bin/python -c "import pinocchio, cv2, yaml, mcap, mcap_protobuf" >/dev/null 2>&1; then
   echo "creating .venv with the oracle libraries (scripts/requirements-test.txt)"

@@ -87,7 +87,7 @@ fn forged_and_replayed_udp_datagrams_never_move_the_trocar() {
         TransportChoice::Udp,
         15.0,
     );
-    o.vision_trocar_port = Some(relay.port);
+    o.vision_ports = vec![(trocar_shared::MessageKind::TrocarEstimate, relay.port)];
     let pipeline = Pipeline::start(&o, programs!()).expect("start");
     let daemon_config = pipeline.folder.transport.clone();
     let daemon_port = daemon_config.udp.ports.trocar_estimate;

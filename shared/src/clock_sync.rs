@@ -68,7 +68,7 @@ pub enum Rejected {
 }
 
 /// The filter's limits (`[udp.clock_sync]`).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ClockSyncConfig {
     /// Exchanges with a delay beyond this are dropped (ns). 5 ms: a LAN round trip is < 0.5 ms.
@@ -94,6 +94,29 @@ impl Default for ClockSyncConfig {
             max_bound_ns: 200_000,
             max_age_ns: 2_000_000_000,
         }
+    }
+}
+
+impl ClockSyncConfig {
+    /// Every limit positive, the exchanges within the window, the margin below the delay limit.
+    pub fn validate(&self) -> Result<(), crate::FieldError> {
+        let field = |name: &str, rule: &str| Err(crate::FieldError::new(format!("udp.clock_sync.{name}"), rule));
+        if self.max_delay_ns == 0 || self.max_delay_ns > 1_000_000_000 {
+            return field("max_delay_ns", "must be 1..=1000000000 (1 s)");
+        }
+        if self.delay_margin_ns > self.max_delay_ns {
+            return field("delay_margin_ns", "must be <= max_delay_ns");
+        }
+        if !(1..=WINDOW).contains(&self.min_exchanges) {
+            return field("min_exchanges", "must be 1..=64 (the window)");
+        }
+        if self.max_bound_ns == 0 || self.max_bound_ns > 1_000_000_000 {
+            return field("max_bound_ns", "must be 1..=1000000000 (1 s)");
+        }
+        if self.max_age_ns == 0 {
+            return field("max_age_ns", "must be > 0");
+        }
+        Ok(())
     }
 }
 

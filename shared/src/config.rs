@@ -109,6 +109,9 @@ pub struct UdpConfig {
     pub max_clock_offset_ms: u64,
     /// One port per message type.
     pub ports: PerMessage<u16>,
+    /// The clock exchange's filter (`[udp.clock_sync]`, `crate::clock_sync`): when vision's
+    /// offset to the daemon's clock is usable.
+    pub clock_sync: crate::clock_sync::ClockSyncConfig,
 }
 
 /// `[udp.keys]`: a pre-shared key file per message family ([`Family`]); hex if the file is only
@@ -163,6 +166,7 @@ impl Default for UdpConfig {
             key_file: None,
             keys: KeyFiles::default(),
             max_clock_offset_ms: DEFAULT_MAX_CLOCK_OFFSET_MS,
+            clock_sync: Default::default(),
             ports: PerMessage {
                 trocar_estimate: 47101,
                 task_path: 47102,
@@ -170,6 +174,8 @@ impl Default for UdpConfig {
                 master_state: 47104,
                 command: 47105,
                 reply: 47106,
+                clock_probe: 47107,
+                clock_reply: 47108,
             },
         }
     }
@@ -201,6 +207,10 @@ pub struct PerMessage<T> {
     pub command: T,
     /// For [`crate::Reply`].
     pub reply: T,
+    /// For [`crate::ClockProbe`].
+    pub clock_probe: T,
+    /// For [`crate::ClockReply`].
+    pub clock_reply: T,
 }
 
 impl<T: Copy> PerMessage<T> {
@@ -213,6 +223,8 @@ impl<T: Copy> PerMessage<T> {
             MessageKind::MasterState => self.master_state,
             MessageKind::Command => self.command,
             MessageKind::Reply => self.reply,
+            MessageKind::ClockProbe => self.clock_probe,
+            MessageKind::ClockReply => self.clock_reply,
         }
     }
 
@@ -225,6 +237,8 @@ impl<T: Copy> PerMessage<T> {
             MessageKind::MasterState => &mut self.master_state,
             MessageKind::Command => &mut self.command,
             MessageKind::Reply => &mut self.reply,
+            MessageKind::ClockProbe => &mut self.clock_probe,
+            MessageKind::ClockReply => &mut self.clock_reply,
         };
         *slot = value;
     }
@@ -243,6 +257,9 @@ impl Default for PerMessage<u64> {
             master_state: 30,
             command: 500,
             reply: 1_000,
+            // An exchange is used the moment it arrives; an older reply is a late one.
+            clock_probe: 1_000,
+            clock_reply: 1_000,
         }
     }
 }
@@ -337,6 +354,7 @@ impl Config {
         if !(1..=MAX_AGE_LIMIT_MS).contains(&self.udp.max_clock_offset_ms) {
             return Err(FieldError::new("udp.max_clock_offset_ms", "must be 1..=60000"));
         }
+        self.udp.clock_sync.validate()?;
         self.validate_keys()
     }
 

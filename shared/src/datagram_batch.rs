@@ -42,6 +42,12 @@ pub struct DatagramBatch<const N: usize> {
     overflow_seen: Option<u32>,
 }
 
+// SAFETY: the raw pointers in `headers` and `iovecs` are scratch: `receive` rewrites every one
+// it passes to the kernel, from its own `&mut` arguments, before the call and uses none after
+// it returns. No pointer outlives a call, so the batch may move to another thread (the clock
+// exchange's threads own their subscribers).
+unsafe impl<const N: usize> Send for DatagramBatch<N> {}
+
 impl<const N: usize> std::fmt::Debug for DatagramBatch<N> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("DatagramBatch")

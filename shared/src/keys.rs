@@ -48,8 +48,8 @@ impl Family {
         match kind {
             MessageKind::Command | MessageKind::Reply => Family::Command,
             MessageKind::MasterState => Family::Master,
-            MessageKind::TrocarEstimate | MessageKind::TaskPath => Family::Vision,
-            MessageKind::ControlTelemetry => Family::Telemetry,
+            MessageKind::TrocarEstimate | MessageKind::TaskPath | MessageKind::ClockProbe => Family::Vision,
+            MessageKind::ControlTelemetry | MessageKind::ClockReply => Family::Telemetry,
         }
     }
 

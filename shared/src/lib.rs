@@ -18,6 +18,7 @@
 //! a sample reaches the caller only after it passed [`messages::Message::validate`].
 
 pub mod clock;
+pub mod clock_link;
 pub mod clock_sync;
 pub mod config;
 pub mod datagram_batch;
@@ -40,8 +41,9 @@ pub mod udp;
 pub use config::{Config, TransportKind};
 pub use field_error::FieldError;
 pub use messages::{
-    Command, CommandKind, ControlTelemetry, ControllerKind, EstimateStatus, Header, MasterState, Message, MessageKind,
-    Mode, PathKind, Reply, ReplyResult, SafetyState, TaskPath, TimingStats, TrocarEstimate, ValidationError,
+    CaptureClock, ClockProbe, ClockReply, Command, CommandKind, ControlTelemetry, ControllerKind, EstimateStatus,
+    Header, MasterState, Message, MessageKind, Mode, PathKind, Reply, ReplyResult, SafetyState, TaskPath, TimingStats,
+    TrocarEstimate, ValidationError,
 };
 pub use staleness::{AgeLimit, Freshness, Latest};
 pub use transport::{Publisher, Subscriber, Transport, TransportError};

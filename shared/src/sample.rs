@@ -59,6 +59,14 @@ impl Example for TrocarEstimate {
                 m.sin_m[1] = vec3(n, 14, 0.001);
                 m
             },
+            clock: pick(CaptureClock::ALL, n).code(),
+            // One host carries no offset (validated); another any signed offset.
+            clock_offset_ns: if n.is_multiple_of(3) {
+                0
+            } else {
+                (wobble(n, 15) * 1e11) as i64
+            },
+            clock_bound_ns: if n.is_multiple_of(3) { 0 } else { 1_000 + n % 100_000 },
         }
     }
 }
@@ -116,6 +124,23 @@ impl Example for Command {
     }
 }
 
+impl Example for ClockProbe {
+    fn example(_n: u64) -> Self {
+        ClockProbe::default()
+    }
+}
+
+impl Example for ClockReply {
+    fn example(n: u64) -> Self {
+        // The publisher stamps t₃ at send, after this arrival (and past any example stamp).
+        ClockReply {
+            header: Header::default(),
+            probe_stamp_ns: 1_000 + n,
+            probe_arrival_ns: 1 + n % 1_000,
+        }
+    }
+}
+
 impl Example for Reply {
     fn example(n: u64) -> Self {
         let command = Command::example(n);
@@ -156,6 +181,14 @@ macro_rules! with_message_type {
             }
             $crate::MessageKind::Reply => {
                 type $T = $crate::Reply;
+                $body
+            }
+            $crate::MessageKind::ClockProbe => {
+                type $T = $crate::ClockProbe;
+                $body
+            }
+            $crate::MessageKind::ClockReply => {
+                type $T = $crate::ClockReply;
                 $body
             }
         }

@@ -87,7 +87,7 @@ pub struct Transport {
     config: Config,
     /// Per message type (index `code − 1`): its codec, or why it has none (e.g. no command key
     /// on the vision PC) — an error only when a UDP port of that type is created.
-    codecs: [Result<FrameCodec, FieldError>; 6],
+    codecs: [Result<FrameCodec, FieldError>; MessageKind::ALL.len()],
     iox: OnceCell<IoxNode>,
 }
 
@@ -159,11 +159,23 @@ impl Transport {
     pub fn publisher_on<T: Message>(&self, kind: TransportKind) -> Result<Publisher<T>, TransportError> {
         Ok(match kind {
             TransportKind::Iceoryx2 => Publisher::Iceoryx2(self.iox()?.publisher()?),
-            TransportKind::Udp => Publisher::Udp(UdpPublisher::new(
-                self.config.udp_peer(T::KIND),
-                self.codec(T::KIND)?.clone(),
-            )?),
+            TransportKind::Udp => Publisher::Udp(self.udp_publisher()?),
         })
+    }
+
+    /// A UDP publisher of `T` to `[udp] peer_address` (whatever `transport` says).
+    pub fn udp_publisher<T: Message>(&self) -> Result<UdpPublisher<T>, TransportError> {
+        UdpPublisher::new(self.config.udp_peer(T::KIND), self.codec(T::KIND)?.clone())
+    }
+
+    /// A UDP subscriber of `T` on `[udp] bind_address` (whatever `transport` says).
+    pub fn udp_subscriber<T: Message>(&self) -> Result<UdpSubscriber<T>, TransportError> {
+        UdpSubscriber::bind(
+            self.config.udp_bind(T::KIND),
+            self.codec(T::KIND)?.clone(),
+            self.config.age_limit(T::KIND),
+            self.config.max_clock_offset_us(),
+        )
     }
 
     /// A subscriber of `T` on `kind` (the bridge uses both).
@@ -171,12 +183,7 @@ impl Transport {
         let age_limit = self.config.age_limit(T::KIND);
         Ok(match kind {
             TransportKind::Iceoryx2 => Subscriber::Iceoryx2(self.iox()?.subscriber(age_limit)?),
-            TransportKind::Udp => Subscriber::Udp(UdpSubscriber::bind(
-                self.config.udp_bind(T::KIND),
-                self.codec(T::KIND)?.clone(),
-                age_limit,
-                self.config.max_clock_offset_us(),
-            )?),
+            TransportKind::Udp => Subscriber::Udp(self.udp_subscriber()?),
         })
     }
 }

@@ -498,6 +498,29 @@ impl<T: Message> UdpSubscriber<T> {
         Ok(fresh)
     }
 
+    /// Block until a datagram is waiting or `timeout` passes (whether one is waiting). For the
+    /// clock exchange's own threads, never for the tick: the moment a datagram arrives is what
+    /// they measure, and polling would add the poll period to it.
+    pub fn wait_readable(&self, timeout: std::time::Duration) -> Result<bool, TransportError> {
+        use std::os::fd::AsRawFd;
+        let mut fd = libc::pollfd {
+            fd: self.socket.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ms = timeout.as_millis().min(i32::MAX as u128) as i32;
+        // SAFETY: one valid pollfd for the duration of the call.
+        let ready = unsafe { libc::poll(&mut fd, 1, ms) };
+        if ready < 0 {
+            let e = std::io::Error::last_os_error();
+            return match e.kind() {
+                std::io::ErrorKind::Interrupted => Ok(false),
+                kind => Err(TransportError::UdpReceive(kind)),
+            };
+        }
+        Ok(ready > 0)
+    }
+
     /// Change the token bucket of [`UdpSubscriber::receive`]: `per_ms` verifications earned per
     /// elapsed millisecond, at most `burst` per call (each at least 1; the bucket refills).
     pub fn set_verify_rate(&mut self, per_ms: u32, burst: u32) {

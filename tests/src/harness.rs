@@ -60,6 +60,17 @@ impl Finished {
         })
     }
 
+    /// Starts a pipeline with `options`, runs it to its end and reads what it left.
+    pub fn run(options: &PipelineOptions, programs: Programs) -> anyhow::Result<Self> {
+        let folder = Pipeline::start(options, programs)?.finish()?;
+        Self::read(&folder)
+    }
+
+    /// Vision's clock exchange with the daemon (UDP runs), from its run statistics.
+    pub fn clock_sync(&self) -> Option<trocar_vision::clock_client::ClockReport> {
+        self.summary.vision.as_ref()?.clock_sync.clone()
+    }
+
     /// Events with this reason (`events.jsonl`).
     pub fn events_of(&self, reason: &str) -> Vec<&serde_json::Value> {
         self.events.iter().filter(|e| e["reason"] == reason).collect()

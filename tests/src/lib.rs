@@ -9,6 +9,7 @@
 //! | `rig` | the simulated operating room: board, camera and task path from the scenario |
 //! | `setup` | the run folder: every config the three processes read |
 //! | `report` | ground truth against the goals, plots, `report.md` |
+//! | `two_hosts` | vision on a second "machine": its own network and time namespaces |
 
 pub mod demo;
 pub mod harness;
@@ -17,6 +18,7 @@ pub mod process;
 pub mod report;
 pub mod rig;
 pub mod setup;
+pub mod two_hosts;
 
 use anyhow::{bail, Context, Result};
 use process::NodeProcess;
@@ -121,7 +123,11 @@ impl Pipeline {
         if self.vision_starts == 1 {
             args.extend(["--stats".into(), path_arg(&self.folder.dir.join("vision-stats.json"))]);
         }
-        let mut vision = NodeProcess::spawn(&name, &self.programs.vision, &args, &self.folder.dir)?;
+        let host = match &self.folder.options.vision_host {
+            Some(h) => Some(two_hosts::Entry::new(h)?),
+            None => None,
+        };
+        let mut vision = NodeProcess::spawn_on(&name, &self.programs.vision, &args, &self.folder.dir, host)?;
         if self.folder.options.live.is_some() {
             let url = live_url(&vision.wait_for(trocar_recording::LIVE_VIEW, READY_TIMEOUT)?)?;
             self.live_urls.truncate(1);

@@ -16,7 +16,7 @@ use rand::{Rng, SeedableRng};
 use serde::Serialize;
 use std::path::Path;
 use trocar_daemon::metrics::RunMetrics;
-use trocar_daemon::trocar::{Prediction, TrocarCandidate, TrocarGateConfig, TrocarTracker, VisionQuality};
+use trocar_daemon::trocar::{Prediction, TrocarCandidate, TrocarGateConfig, TrocarTracker};
 use trocar_shared::respiration::{BreathShape, Waveform};
 use trocar_shared::{EstimateStatus, Message, TrocarEstimate};
 use trocar_sim::metrics::Stats;
@@ -31,24 +31,6 @@ pub struct Comparison {
     pub constant_velocity_mm: Stats,
     /// Fraction of the ticks predicted with the respiratory model (the rest fell back).
     pub model_share: f64,
-}
-
-/// The daemon's candidate for an estimate (as `Tick::trocar_candidate` builds it).
-pub fn candidate(e: &TrocarEstimate, arrival_ns: u64) -> TrocarCandidate {
-    TrocarCandidate {
-        position: Vector3::from(e.position_m),
-        velocity: Vector3::from(e.velocity_mps),
-        stamp_ns: arrival_ns,
-        capture_ns: e.capture_ns,
-        published_ns: e.header.stamp_ns,
-        breathing: e.breathing,
-        quality: Some(VisionQuality {
-            status: e.status().unwrap_or(EstimateStatus::Lost),
-            std_max_m: e.position_std_m.iter().copied().fold(0.0, f64::max),
-            markers: e.markers_used,
-            reprojection_px: e.reprojection_error_px,
-        }),
-    }
 }
 
 /// Runs both trackers over `(now_ns, arrival)` ticks, scoring ticks where `truth` is known
@@ -100,7 +82,11 @@ pub fn replay_side_by_side(daemon: &Path, truth: &[TruthRow]) -> Result<Comparis
     let records = trocar_daemon::replay::read_replay_log(&daemon.join(trocar_daemon::replay::REPLAY_FILE))?;
     let config = trocar_daemon::DaemonConfig::load(&daemon.join("config.toml"))?;
     let ticks = records.iter().map(|r| {
-        let c = r.input.arrivals.trocar.map(|s| candidate(&s.value, s.arrival_ns));
+        let c = r
+            .input
+            .arrivals
+            .trocar
+            .map(|s| TrocarCandidate::from_estimate(&s.value, s.arrival_ns));
         (r.input.now_ns, c)
     });
     Ok(compare(
@@ -278,7 +264,7 @@ pub fn simulate(profile: &Profile, stream: &Stream) -> Comparison {
     let ticks = (t0_ns..end).step_by(1_000_000).map(move |now| {
         let mut c = None;
         while next < arrivals.len() && arrivals[next].0 <= now {
-            c = Some(candidate(&arrivals[next].1, arrivals[next].0));
+            c = Some(TrocarCandidate::from_estimate(&arrivals[next].1, arrivals[next].0));
             next += 1;
         }
         (now, c)

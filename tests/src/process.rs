@@ -21,6 +21,18 @@ impl NodeProcess {
     /// Starts `program args…`; stdout goes to `dir/<name>.stdout.log` (and to [`Self::wait_for`]),
     /// stderr to `dir/<name>.stderr.log`.
     pub fn spawn(name: &str, program: &Path, args: &[String], dir: &Path) -> Result<Self> {
+        Self::spawn_on(name, program, args, dir, None)
+    }
+
+    /// [`NodeProcess::spawn`] on another "host" (`two_hosts`: its own network and time
+    /// namespaces), or here with `None`.
+    pub fn spawn_on(
+        name: &str,
+        program: &Path,
+        args: &[String],
+        dir: &Path,
+        host: Option<crate::two_hosts::Entry>,
+    ) -> Result<Self> {
         let stderr_log = dir.join(format!("{name}.stderr.log"));
         let stderr = std::fs::File::create(&stderr_log).with_context(|| format!("create {}", stderr_log.display()))?;
         let mut command = Command::new(program);
@@ -36,11 +48,14 @@ impl NodeProcess {
         // SAFETY: `prctl` is async-signal-safe and touches no memory of the parent.
         unsafe {
             use std::os::unix::process::CommandExt;
-            command.pre_exec(|| {
+            command.pre_exec(move || {
                 if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
                     return Err(std::io::Error::last_os_error());
                 }
-                Ok(())
+                match &host {
+                    Some(entry) => entry.enter(),
+                    None => Ok(()),
+                }
             });
         }
         let mut child = command

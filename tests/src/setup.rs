@@ -53,9 +53,14 @@ pub struct PipelineOptions {
     /// SCHED_FIFO priority for the daemon's loop and the simulated KRC (None: normal
     /// scheduling); warned about, not fatal, where not permitted.
     pub fifo_priority: Option<i32>,
-    /// UDP only: vision sends its trocar estimates to this port instead of the daemon's (a
-    /// test's relay in the middle, `tests/pipeline_udp_attacks.rs`).
-    pub vision_trocar_port: Option<u16>,
+    /// UDP only: vision sends (or binds) these message types on these ports instead of the
+    /// daemon's (a test's relay in the middle, `tests/pipeline_udp_attacks.rs`; a clock probe
+    /// nobody answers, `tests/pipeline_udp_unsynchronised.rs`).
+    #[serde(skip)]
+    pub vision_ports: Vec<(MessageKind, u16)>,
+    /// UDP only: vision on another "host" (`two_hosts`: its own network and time namespaces;
+    /// `tests/pipeline_two_clocks.rs`). None: on this one.
+    pub vision_host: Option<crate::two_hosts::VisionHost>,
     /// Serve the run live to Foxglove: the daemon on this address, vision on the next port
     /// (port 0: both pick a free port). None: off.
     pub live: Option<std::net::SocketAddr>,
@@ -78,7 +83,8 @@ impl PipelineOptions {
             iox_prefix: format!("trocar-demo-{}", std::process::id()),
             trocar_max_age_ms: 100.0,
             trocar_stop_age_ms: 500.0,
-            vision_trocar_port: None,
+            vision_ports: Vec::new(),
+            vision_host: None,
             fifo_priority: None,
             live: None,
             vision_image_hz: 5.0,
@@ -132,15 +138,21 @@ impl RunFolder {
         let tip = scenario.initial_tip();
         let rig = Rig::new(scenario.trocar_position(), tip, 0.5, 15.0);
         let path = options.task;
-        let vision_transport = match options.vision_trocar_port {
-            Some(port) => {
-                let mut t = transport.clone();
-                t.udp.ports.set(MessageKind::TrocarEstimate, port);
-                let p = dir.join("vision").join("transport.toml");
-                std::fs::write(&p, toml::to_string_pretty(&t)?)?;
-                p
+        let vision_transport = if options.vision_ports.is_empty() && options.vision_host.is_none() {
+            transport_toml.clone()
+        } else {
+            let mut t = transport.clone();
+            for (kind, port) in &options.vision_ports {
+                t.udp.ports.set(*kind, *port);
             }
-            None => transport_toml.clone(),
+            if let Some(h) = &options.vision_host {
+                // The mirror image of the daemon's: bind on vision's end, send to the daemon's.
+                t.udp.bind_address = h.vision_ip.to_string();
+                t.udp.peer_address = h.control_ip.to_string();
+            }
+            let p = dir.join("vision").join("transport.toml");
+            std::fs::write(&p, toml::to_string_pretty(&t)?)?;
+            p
         };
         let vision_toml = dir.join("vision").join("vision.toml");
         std::fs::write(dir.join("vision").join("camera.yaml"), CAMERA_YAML)?;
@@ -248,6 +260,11 @@ fn transport_config(options: &PipelineOptions, dir: &Path) -> Result<trocar_shar
             Ok(path)
         };
         t.udp.key_file = Some(write_key("psk.hex")?);
+        if let Some(h) = &options.vision_host {
+            // The daemon's side of the veth pair; vision's config mirrors it (above).
+            t.udp.bind_address = h.control_ip.to_string();
+            t.udp.peer_address = h.vision_ip.to_string();
+        }
         t.udp.keys.command = Some(write_key("command.key")?);
         t.udp.keys.master = Some(write_key("master.key")?);
     }

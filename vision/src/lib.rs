@@ -7,7 +7,8 @@
 //! → [`trocar`] (base ← cam ← board ← trocar) → [`filter`] (CV Kalman, gating) → [`respiration`]
 //! (the breathing cycle learned online, published for the daemon's prediction) → [`overlay`]
 //! (AR drawing; [`strip`], the frame strip for reports) and [`service`] (publishing; [`stats`],
-//! the run statistics; [`recording`], the MCAP recording and live Foxglove view). Around them: [`board`] (board definitions and the 4.6 frame
+//! the run statistics; [`recording`], the MCAP recording and live Foxglove view; [`clock_client`],
+//! the clock exchange with a daemon on another host). Around them: [`board`] (board definitions and the 4.6 frame
 //! convention), [`intrinsics`] (camera model, camera_info / FileStorage YAML), [`paths`] (task
 //! paths in the board frame), [`render`] (exact supersampled synthetic camera), [`phantom`]
 //! (breathing motion), [`world`] (the synthetic camera following a simulated world),
@@ -15,6 +16,7 @@
 
 pub mod board;
 pub mod cli;
+pub mod clock_client;
 pub mod config;
 pub mod dataset;
 pub mod detect;

@@ -18,6 +18,7 @@ use trocar_recording::RecordingInfo;
 use trocar_shared::{ControlTelemetry, EstimateStatus, PathKind, TaskPath, TrocarEstimate};
 
 use crate::board::Board;
+use crate::clock_client::{ClockClient, ClockReport};
 use crate::config::VisionConfig;
 use crate::detect::{Detection, Detector};
 use crate::filter::{TrocarFilter, UpdateOutcome};
@@ -224,6 +225,10 @@ pub trait Outputs {
     fn task_path(&mut self, msg: &TaskPath) -> anyhow::Result<()>;
     /// Newest telemetry, if any arrived.
     fn telemetry(&mut self) -> anyhow::Result<Option<ControlTelemetry>>;
+    /// The clock exchange's statistics (None: one host, no exchange).
+    fn clock_report(&self) -> Option<ClockReport> {
+        None
+    }
 }
 
 /// The trocar-shared transport.
@@ -231,16 +236,24 @@ pub struct TransportOutputs {
     estimates: trocar_shared::Publisher<TrocarEstimate>,
     paths: trocar_shared::Publisher<TaskPath>,
     telemetry: trocar_shared::Subscriber<ControlTelemetry>,
+    /// Over UDP: the clock exchange with the daemon, which says how each estimate's capture
+    /// reads on the daemon's clock (over iceoryx2 the clock is shared).
+    clock: Option<ClockClient>,
     _transport: trocar_shared::Transport,
 }
 
 impl TransportOutputs {
     pub fn new(cfg: &trocar_shared::Config) -> anyhow::Result<Self> {
         let t = trocar_shared::Transport::new(cfg)?;
+        let clock = match cfg.transport {
+            trocar_shared::TransportKind::Udp => Some(ClockClient::start(cfg, cfg.udp.clock_sync)?),
+            trocar_shared::TransportKind::Iceoryx2 => None,
+        };
         Ok(TransportOutputs {
             estimates: t.publisher()?,
             paths: t.publisher()?,
             telemetry: t.subscriber()?,
+            clock,
             _transport: t,
         })
     }
@@ -248,8 +261,20 @@ impl TransportOutputs {
 
 impl Outputs for TransportOutputs {
     fn estimate(&mut self, msg: &TrocarEstimate) -> anyhow::Result<()> {
-        self.estimates.publish(msg)?;
+        match self.clock.as_mut() {
+            Some(clock) => {
+                let mut msg = *msg;
+                clock.stamp(&mut msg);
+                self.estimates.publish(&msg)?;
+            }
+            None => {
+                self.estimates.publish(msg)?;
+            }
+        }
         Ok(())
+    }
+    fn clock_report(&self) -> Option<ClockReport> {
+        self.clock.as_ref().map(ClockClient::report)
     }
     fn task_path(&mut self, msg: &TaskPath) -> anyhow::Result<()> {
         self.paths.publish(msg)?;
@@ -408,6 +433,7 @@ pub fn run(cfg: &VisionConfig, outputs: &mut dyn Outputs, stop: &AtomicBool) -> 
     sink.finish()?;
     let mut stats = stats.finish(trocar_shared::clock::monotonic_ns());
     stats.recording = recorder.map(VisionRecorder::finish);
+    stats.clock_sync = outputs.clock_report();
     tracing::info!(?stats, "vision service stopped");
     Ok(stats)
 }

@@ -44,6 +44,8 @@ pub struct RunStats {
     pub trocar_error_mm: Option<TrocarErrorMm>,
     /// What the recording wrote (None without `[recording]`).
     pub recording: Option<crate::recording::RecordingReport>,
+    /// The clock exchange with the daemon (None over iceoryx2: one host, one clock).
+    pub clock_sync: Option<crate::clock_client::ClockReport>,
 }
 
 impl RunStats {

@@ -135,6 +135,8 @@ fn a_15_mm_trocar_jump_is_refused_then_the_trocar_freezes_and_the_arm_stops() {
 
 #[test]
 fn a_100_ms_clock_skew_between_vision_and_control_hosts_does_not_change_the_prediction() {
+    // Vision says how its stamps read here (the offset its clock exchange measured; exact in
+    // the stub): the horizon then runs on the daemon's clock, transport hop included.
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let trocar: [f64; 3] = trocar_sim::Scenario::from_file(&scenario())
         .unwrap()
@@ -181,8 +183,8 @@ fn a_100_ms_clock_skew_between_vision_and_control_hosts_does_not_change_the_pred
         let lo = horizons.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = horizons.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         // Vision's latency, plus up to one publication period and the loopback hop and a
-        // descheduled tick (5 ms) since arrival. Subtracting the two hosts' clocks would give
-        // 0 (+100 ms: a capture "from the future") or the 100 ms cap (−100 ms).
+        // descheduled tick (5 ms) since arrival. Subtracting the two hosts' clocks untranslated
+        // would give 0 (+100 ms: a capture "from the future") or the 100 ms cap (−100 ms).
         assert!(
             lo >= latency_s - 1e-4 && hi <= latency_s + period_s + 0.005,
             "skew {skew_ms} ms: horizons {lo:.4}..{hi:.4} s, expected {latency_s}..{} s",
@@ -202,6 +204,59 @@ fn a_100_ms_clock_skew_between_vision_and_control_hosts_does_not_change_the_pred
             );
         }
     }
+}
+
+#[test]
+fn estimates_from_a_host_without_a_clock_offset_are_used_unpredicted_and_reported() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let trocar: [f64; 3] = trocar_sim::Scenario::from_file(&scenario())
+        .unwrap()
+        .trocar_position()
+        .into();
+    let dir = temp_dir("vision-unsynchronised");
+    let transport = keyed_udp_transport(&dir);
+    std::fs::write(dir.join("transport.toml"), &transport).unwrap();
+    let prefix = prefix("vision-unsynchronised");
+    // 40 mm/s and 20 ms of latency: predicted, the trocar would be ≥ 0.8 mm above the stub's.
+    let mut vision = vision_stub(
+        &prefix,
+        &[
+            "--transport-config",
+            dir.join("transport.toml").to_str().unwrap(),
+            "--velocity-mps",
+            "0,0,0.04",
+            "--capture-age-ms",
+            "20",
+            "--clock-offset-ms",
+            "100",
+            "--unsynchronised",
+        ],
+    );
+    let mut daemon = start_daemon(&dir, &prefix, 3.0, "", &nested_transport(&transport));
+    let mut robot = start_robot(&dir, daemon.port, &prefix, 30.0, &[]);
+    wait_exit(&mut daemon.child, Duration::from_secs(40), "daemon");
+    terminate(&mut robot, "sim-robot");
+    terminate(&mut vision, "vision-stub");
+
+    let metrics = read_json(&daemon.dir.join("metrics.json"));
+    // A warning, not a stop: the trocar is still measured.
+    assert_eq!(metrics["final_mode"], "teleop", "{}", metrics["events"]);
+    let rows = cycles(&daemon.dir);
+    let teleop: Vec<_> = rows.iter().filter(|r| r.mode == "teleop").collect();
+    assert!(teleop.len() > 200, "{} teleop cycles", teleop.len());
+    // cycles.csv keeps 0.1 µm; a predicted trocar would be ≥ 800 µm off.
+    for r in &teleop {
+        assert!(dist(r.trocar, trocar) < 1e-6, "predicted: {:?} vs {trocar:?}", r.trocar);
+    }
+    let said: Vec<_> = events(&daemon.dir)
+        .into_iter()
+        .filter(|e| e["reason"] == "clock_unsynchronised")
+        .collect();
+    assert_eq!(said.len(), 1, "one event for the episode: {said:?}");
+    assert_eq!(said[0]["reaction"], "warn", "{said:?}");
+    let lat = &metrics["loop"]["vision_latency"];
+    assert_eq!(lat["capture_to_torque_us"]["count"], 0, "{lat}");
+    assert!(lat["unsynchronised"].as_u64().unwrap() > 100, "{lat}");
 }
 
 #[test]

@@ -83,8 +83,12 @@ pub struct VisionLatencyMetrics {
     pub capture_to_torque_us: HistogramSummary,
     pub capture_to_publish_us: HistogramSummary,
     pub publish_to_tick_us: HistogramSummary,
-    /// Estimates stamped ahead of this clock (another clock domain): not counted above.
+    /// Estimates stamped ahead of this clock (a wrong clock offset): not counted above.
     pub future_stamps: u64,
+    /// Estimates used in teleop whose stamps vision could not translate to this clock (no
+    /// usable clock offset): not counted above, and not predicted.
+    #[serde(default)]
+    pub unsynchronised: u64,
 }
 
 /// `torque`: what the torque shaper saw.
@@ -254,6 +258,7 @@ mod tests {
                     capture_to_publish_us: histogram(301),
                     publish_to_tick_us: histogram(302),
                     future_stamps: 1,
+                    unsynchronised: 303,
                 },
             },
             torque: TorqueMetrics {

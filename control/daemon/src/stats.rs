@@ -131,8 +131,9 @@ pub struct LoopStats {
     pub vision: VisionLatency,
 }
 
-/// The end-to-end latency of the vision path, split into its hops (all `CLOCK_MONOTONIC`, so
-/// valid when vision and control share a clock: one machine, or PTP-synchronised machines).
+/// The end-to-end latency of the vision path, split into its hops, on this host's
+/// `CLOCK_MONOTONIC`: vision's stamps as it translated them (one host: as they are; another
+/// host: with the offset of its clock exchange with this daemon).
 #[derive(Clone, Debug, Default)]
 pub struct VisionLatency {
     /// Frame capture → the torque that first used the estimate left for the robot.
@@ -141,8 +142,11 @@ pub struct VisionLatency {
     pub capture_to_publish: Histogram,
     /// Published → the tick that read it (transport and waiting for the next cycle).
     pub publish_to_tick: Histogram,
-    /// Capture stamps ahead of this machine's clock (another clock domain): not counted.
+    /// Capture stamps ahead of this machine's clock (a wrong offset): not counted.
     pub future_stamps: u64,
+    /// Estimates whose stamps vision could not translate to this clock (no usable offset yet):
+    /// not counted.
+    pub unsynchronised: u64,
 }
 
 impl VisionLatency {
@@ -163,6 +167,7 @@ impl VisionLatency {
             capture_to_publish_us: self.capture_to_publish.summary(),
             publish_to_tick_us: self.publish_to_tick.summary(),
             future_stamps: self.future_stamps,
+            unsynchronised: self.unsynchronised,
         }
     }
 }

@@ -10,6 +10,7 @@
 //! | trocar estimate older than `trocar.max_age_ms` or lost | `FreezeTrocar` (last good value) | on the edge |
 //! | trocar older than `trocar.stop_age_ms`, or none at all in teleop | `SafeStop` | on the edge |
 //! | a vision estimate refused: its σ, markers or reprojection error (`trocar_quality_low`), or faster / farther than a trocar moves (`trocar_jump`) | `Warn` (not used; the last good one is, then the two rows above) | at most 1/s |
+//! | vision on another host without a usable clock offset (`clock_unsynchronised`): its trocar is used as seen, not predicted | `Warn` | on the edge |
 //! | X_d asked to move faster than `operator.max_tip_speed_mps` (path or master jump) | `Warn` (X_d slews at the limit) | at most 1/s |
 //! | master older than `operator.master_max_age_ms` | `HoldPose` (X_d frozen) | on the edge |
 //! | joint position near a limit (also at start-up), joint velocity limit | `SafeStop` | on the edge |
@@ -62,6 +63,7 @@ pub enum Reason {
     TrocarTimeout,
     TrocarQualityLow,
     TrocarJump,
+    ClockUnsynchronised,
     DesiredSpeedLimited,
     MasterStale,
     NonFiniteState,
@@ -150,6 +152,9 @@ impl Reason {
             // Refused estimates are not used: the last good one is, and the stale / timeout
             // rows above take over if nothing good follows.
             Reason::TrocarQualityLow | Reason::TrocarJump => rule(Warn, Throttled),
+            // The trocar is still measured, only not predicted: a few tenths of a millimetre
+            // of lag, which the RCM controller absorbs. Said once per episode.
+            Reason::ClockUnsynchronised => rule(Warn, Edge),
             // The slew limit has already bounded X_d.
             Reason::DesiredSpeedLimited => rule(Warn, Throttled),
             Reason::MasterStale => rule(HoldPose, Edge),

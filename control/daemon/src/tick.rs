@@ -28,7 +28,7 @@ use super::stats::LoopStats;
 use super::supervisor::{Events, Finding, Findings, Reaction, Reason, Supervisor};
 use super::tick_io::{Stamped, TickInput, TickOutput};
 use super::torque::{TorqueLimits, TorqueShaper};
-use super::trocar::{Rejection, TrocarCandidate, TrocarStatus, TrocarTracker, TrocarUpdate, VisionQuality};
+use super::trocar::{Rejection, TrocarCandidate, TrocarStatus, TrocarTracker, TrocarUpdate};
 use anyhow::{Context, Result};
 use nalgebra::Vector3;
 use trocar_controllers::arm::{ArmModel, ArmState};
@@ -114,6 +114,8 @@ struct Observation {
     trocar_status: TrocarStatus,
     /// A vision estimate the gate refused this tick.
     trocar_rejected: Option<Rejection>,
+    /// The trocar is vision's, unpredicted: its stamps are on a clock we cannot read.
+    trocar_unsynchronised: bool,
     /// A fresh master sample (master operator only).
     master: Option<MasterState>,
     master_age_ns: Option<u64>,
@@ -201,6 +203,8 @@ pub struct Tick {
     time_s: f64,
     /// A new vision sample used this tick: (capture, publish stamp, tick start), ns.
     pending_latency: Option<(u64, u64, u64)>,
+    /// The tracker's count of unsynchronised samples at the last tick (a new one: counted).
+    unsynchronised_seen: u64,
     /// The trocar was fresh last tick (gates the automatic teleop start).
     trocar_fresh: bool,
     /// Ramping down for shutdown (the hand-over to zero has started).
@@ -335,6 +339,7 @@ impl Tick {
             last_record: CycleRecord::default(),
             time_s: 0.0,
             pending_latency: None,
+            unsynchronised_seen: 0,
             trocar_fresh: false,
             shutting_down: false,
             log_failing: false,
@@ -436,6 +441,7 @@ impl Tick {
             velocity: trocar_velocity,
             status: trocar_status,
             rejected: trocar_rejected,
+            unsynchronised: trocar_unsynchronised,
         } = self.trocar.update(candidate, now_ns);
         match trocar_rejected {
             Some(Rejection::Quality { .. }) => self.counters.trocar_rejected_quality += 1,
@@ -493,6 +499,7 @@ impl Tick {
             trocar_velocity,
             trocar_status,
             trocar_rejected,
+            trocar_unsynchronised,
             master,
             master_age_ns,
             tip_d,
@@ -504,36 +511,17 @@ impl Tick {
     }
 
     fn trocar_candidate(&self, sample: &Sample, now_ns: u64) -> Option<TrocarCandidate> {
-        let at_now = |position, velocity| TrocarCandidate {
-            position,
-            velocity,
-            stamp_ns: now_ns,
-            capture_ns: now_ns,
-            published_ns: now_ns,
-            quality: None,
-            breathing: Default::default(),
-        };
         match self.trocar_source {
-            TrocarSource::Transport => {
-                let e = self.latest_trocar.get()?;
-                Some(TrocarCandidate {
-                    position: Vector3::from(e.position_m),
-                    velocity: Vector3::from(e.velocity_mps),
-                    stamp_ns: self.latest_trocar.stamp_ns()?,
-                    capture_ns: e.capture_ns,
-                    published_ns: e.header.stamp_ns,
-                    breathing: e.breathing,
-                    quality: Some(VisionQuality {
-                        // A validated message's code decodes; a bad one counts as lost.
-                        status: e.status().unwrap_or(trocar_shared::EstimateStatus::Lost),
-                        std_max_m: e.position_std_m.iter().copied().fold(0.0, f64::max),
-                        markers: e.markers_used,
-                        reprojection_px: e.reprojection_error_px,
-                    }),
-                })
+            TrocarSource::Transport => Some(TrocarCandidate::from_estimate(
+                self.latest_trocar.get()?,
+                self.latest_trocar.stamp_ns()?,
+            )),
+            TrocarSource::Sim => sample
+                .sim_trocar
+                .map(|t| TrocarCandidate::at(t.position, t.velocity, now_ns)),
+            TrocarSource::Fixed | TrocarSource::Registered => {
+                Some(TrocarCandidate::at(self.fixed_trocar, Vector3::zeros(), now_ns))
             }
-            TrocarSource::Sim => sample.sim_trocar.map(|t| at_now(t.position, t.velocity)),
-            TrocarSource::Fixed | TrocarSource::Registered => Some(at_now(self.fixed_trocar, Vector3::zeros())),
         }
     }
 
@@ -670,6 +658,13 @@ impl Tick {
         };
         f.set_or_clear(Reason::TrocarQualityLow, quality);
         f.set_or_clear(Reason::TrocarJump, motion);
+        // Vision on another host without a usable clock offset: its trocar is used as the
+        // camera saw it, never predicted (value 1: the condition holds).
+        f.set_if(
+            teleop && obs.trocar_unsynchronised,
+            Reason::ClockUnsynchronised,
+            Finding::new(1.0, 0.0, -1),
+        );
         // X_d held to its speed limit (a path or master jump).
         f.set_or_clear(
             Reason::DesiredSpeedLimited,
@@ -914,11 +909,17 @@ impl Tick {
         let teleop = self.mode == Mode::Teleop;
         // Capture-to-torque latency of a vision sample, measured when a torque that used it
         // leaves (`torque_written`).
+        let measured = teleop && obs.link.commanding && self.trocar_source == TrocarSource::Transport;
         if let Some((capture_ns, published_ns)) = self.trocar.new_sample.take() {
-            if teleop && obs.link.commanding && self.trocar_source == TrocarSource::Transport {
+            if measured {
                 self.pending_latency = Some((capture_ns, published_ns, obs.now_ns));
             }
         }
+        let unsynchronised = self.trocar.unsynchronised_samples;
+        if measured && unsynchronised > self.unsynchronised_seen {
+            self.stats.vision.unsynchronised += 1;
+        }
+        self.unsynchronised_seen = unsynchronised;
         let frozen = obs.frozen_age_s().is_some();
         self.safety = match self.mode {
             Mode::SafeStop if self.stop_style == StopStyle::Gravity => SafetyState::GravityHold,

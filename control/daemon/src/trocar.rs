@@ -3,10 +3,13 @@
 //! one is kept and frozen when the input goes stale, and a fresh one is predicted to the tick
 //! over a horizon measured on one clock at a time (docs/safety.md, "Vision input").
 //!
-//! The horizon of a vision sample is `(published − capture)`, both stamped by the vision host,
-//! plus `(now − arrival)`, both stamped by this host: never a difference of two hosts' clocks.
-//! What it leaves out is the transport hop itself (publish → arrival, 0.5 ms p50 on iceoryx2 in
-//! the demo); the Breathing issue's clock offset estimate will add it.
+//! The horizon of a vision sample is `now − capture` on this host's clock. Vision says on which
+//! clock its capture stamp can be read here (`TrocarEstimate::clock`, the Breathing issue's "one
+//! clock across PCs"): on one host it is ours; from another host vision adds the offset its clock
+//! exchange with this daemon measured (`trocar_shared::clock_link`), within a bound of 0.2 ms;
+//! without a usable offset the stamp is on a clock we cannot read, and the sample is **not
+//! predicted at all** (the trocar is where the camera saw it) and the tick says so
+//! (`clock_unsynchronised`). Never a difference of two hosts' clocks.
 //!
 //! Prediction over that horizon: with vision's respiratory motion model
 //! ([`trocar_shared::respiration`], a Fourier series on the breathing phase learned online,
@@ -19,7 +22,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use trocar_shared::messages::BreathingModel;
 use trocar_shared::respiration;
-use trocar_shared::EstimateStatus;
+use trocar_shared::{EstimateStatus, TrocarEstimate};
 
 /// The gate's limits (`[trocar.gate]`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -107,16 +110,65 @@ pub struct TrocarCandidate {
     pub velocity: Vector3<f64>,
     /// When it arrived, on this host's clock (its age counts from here).
     pub stamp_ns: u64,
-    /// When the position was true (a camera frame's capture, on the sender's clock;
-    /// `stamp_ns` for other sources).
+    /// When the position was true (a camera frame's capture; `stamp_ns` for other sources), on
+    /// our clock if `synchronised`, else on the sender's.
     pub capture_ns: u64,
-    /// When the sender published it (its header stamp, sender's clock; `stamp_ns` for others).
+    /// When the sender published it (its header stamp; `stamp_ns` for others), on the same clock
+    /// as `capture_ns`.
     pub published_ns: u64,
+    /// `capture_ns` and `published_ns` are on this host's clock (one host, or vision translated
+    /// them with a usable offset). False: the sender's clock, which we cannot read.
+    pub synchronised: bool,
     /// Vision's own quality report (`None`: a trusted source — the simulator, a registration).
     pub quality: Option<VisionQuality>,
     /// Vision's respiratory motion model, time origin `capture_ns` (the constant-velocity kind
     /// for other sources).
     pub breathing: BreathingModel,
+}
+
+impl TrocarCandidate {
+    /// The candidate of a vision estimate that arrived at `arrival_ns` (our clock): its stamps
+    /// translated to our clock where vision says they can be.
+    pub fn from_estimate(e: &TrocarEstimate, arrival_ns: u64) -> Self {
+        let capture_ours = e.capture_on_receiver_ns();
+        let (capture_ns, published_ns) = match capture_ours {
+            Some(capture) => (
+                capture,
+                capture.saturating_add(e.header.stamp_ns.saturating_sub(e.capture_ns)),
+            ),
+            None => (e.capture_ns, e.header.stamp_ns),
+        };
+        TrocarCandidate {
+            position: Vector3::from(e.position_m),
+            velocity: Vector3::from(e.velocity_mps),
+            stamp_ns: arrival_ns,
+            capture_ns,
+            published_ns,
+            synchronised: capture_ours.is_some(),
+            breathing: e.breathing,
+            quality: Some(VisionQuality {
+                // A validated message's code decodes; a bad one counts as lost.
+                status: e.status().unwrap_or(EstimateStatus::Lost),
+                std_max_m: e.position_std_m.iter().copied().fold(0.0, f64::max),
+                markers: e.markers_used,
+                reprojection_px: e.reprojection_error_px,
+            }),
+        }
+    }
+
+    /// A trusted sample known now (the simulator, a fixed or registered trocar).
+    pub fn at(position: Vector3<f64>, velocity: Vector3<f64>, now_ns: u64) -> Self {
+        TrocarCandidate {
+            position,
+            velocity,
+            stamp_ns: now_ns,
+            capture_ns: now_ns,
+            published_ns: now_ns,
+            synchronised: true,
+            quality: None,
+            breathing: BreathingModel::default(),
+        }
+    }
 }
 
 /// The last good trocar sample.
@@ -127,6 +179,7 @@ struct Good {
     stamp_ns: u64,
     capture_ns: u64,
     published_ns: u64,
+    synchronised: bool,
     breathing: BreathingModel,
 }
 
@@ -149,6 +202,9 @@ pub struct TrocarUpdate {
     pub status: TrocarStatus,
     /// A new candidate was refused this tick, and why.
     pub rejected: Option<Rejection>,
+    /// The trocar in use is fresh but its capture is on a clock this host cannot read (vision
+    /// on another host without a usable offset): it is not predicted.
+    pub unsynchronised: bool,
 }
 
 /// Keeps the last good trocar and freezes at it when the input goes stale; optionally
@@ -169,9 +225,11 @@ pub struct TrocarTracker {
     /// (further than `gate.max_step_m` from the constant-velocity one).
     pub model_ticks: u64,
     pub model_refused: u64,
-    /// Set when an update accepted a new sample: (capture_ns, published_ns), taken by the loop
-    /// to measure the capture-to-torque latency.
+    /// Set when an update accepted a new sample whose stamps are on our clock: (capture_ns,
+    /// published_ns), taken by the loop to measure the capture-to-torque latency.
     pub new_sample: Option<(u64, u64)>,
+    /// Samples accepted whose stamps were on a clock we cannot read (no latency for them).
+    pub unsynchronised_samples: u64,
 }
 
 impl TrocarTracker {
@@ -191,6 +249,7 @@ impl TrocarTracker {
             model_ticks: 0,
             model_refused: 0,
             new_sample: None,
+            unsynchronised_samples: 0,
         }
     }
 
@@ -211,6 +270,7 @@ impl TrocarTracker {
             stamp_ns: now_ns,
             capture_ns: now_ns,
             published_ns: now_ns,
+            synchronised: true,
             breathing: BreathingModel::default(),
         });
     }
@@ -256,13 +316,14 @@ impl TrocarTracker {
             });
         }
         let last = self.good.filter(|_| self.step_anchor)?;
-        // Both captures are on the sender's clock. A gap longer than max_age (or a capture
-        // older than the last) is a re-acquisition: bounded by a breath's excursion, not
-        // extrapolated with a velocity that old.
+        // Both captures on one clock (either ours, or the sender's). A gap longer than max_age,
+        // a capture older than the last, or a change of clock (vision's offset became usable
+        // or was lost) is a re-acquisition: bounded by a breath's excursion, not extrapolated
+        // with a velocity that old.
         let dt_ns = c
             .capture_ns
             .checked_sub(last.capture_ns)
-            .filter(|&d| d <= self.max_age_ns);
+            .filter(|&d| d <= self.max_age_ns && c.synchronised == last.synchronised);
         let (expected, allowed) = match dt_ns {
             Some(d) => {
                 let dt = d as f64 * 1e-9;
@@ -297,18 +358,24 @@ impl TrocarTracker {
                         stamp_ns: c.stamp_ns,
                         capture_ns: c.capture_ns,
                         published_ns: c.published_ns,
+                        synchronised: c.synchronised,
                         breathing: c.breathing,
                     });
-                    self.new_sample = Some((c.capture_ns, c.published_ns));
+                    if c.synchronised {
+                        self.new_sample = Some((c.capture_ns, c.published_ns));
+                    } else {
+                        self.unsynchronised_samples += 1;
+                    }
                     self.step_anchor = true;
                 }
             }
         }
-        let done = |position, velocity, status| TrocarUpdate {
+        let done = |position, velocity, status, unsynchronised| TrocarUpdate {
             position,
             velocity,
             status,
             rejected,
+            unsynchronised,
         };
         let Some(g) = self.good else {
             let status = if non_finite {
@@ -316,7 +383,7 @@ impl TrocarTracker {
             } else {
                 TrocarStatus::Missing
             };
-            return done(Vector3::zeros(), Vector3::zeros(), status);
+            return done(Vector3::zeros(), Vector3::zeros(), status, false);
         };
         let age = now_ns.saturating_sub(g.stamp_ns);
         let age_s = age as f64 * 1e-9;
@@ -331,59 +398,69 @@ impl TrocarTracker {
         };
         // A frozen trocar does not move: its last velocity would extrapolate it away.
         if status != TrocarStatus::Fresh {
-            return done(g.position, Vector3::zeros(), status);
+            return done(g.position, Vector3::zeros(), status, false);
         }
-        // Where the trocar is now, not where the camera saw it; each difference on one clock
-        // (module doc), and no further than max_age in all.
-        if self.prediction == Prediction::Off {
-            return done(g.position, g.velocity, status);
+        // Where the trocar is now, not where the camera saw it: on our clock (module doc), and
+        // no further than max_age. A capture on a clock we cannot read is not predicted.
+        let unsynchronised = !g.synchronised;
+        if self.prediction == Prediction::Off || unsynchronised {
+            return done(g.position, g.velocity, status, unsynchronised);
         }
-        let on_sender = g.published_ns.saturating_sub(g.capture_ns);
-        let horizon = (on_sender + age).min(self.max_age_ns) as f64 * 1e-9;
+        let horizon = now_ns.saturating_sub(g.capture_ns).min(self.max_age_ns) as f64 * 1e-9;
         let constant_velocity = g.position + g.velocity * horizon;
         if self.prediction == Prediction::Breathing && g.breathing.is_periodic() {
             let (p, v, _) = respiration::evaluate(&g.breathing, horizon);
             let (p, v) = (Vector3::from(p), Vector3::from(v));
             if (p - constant_velocity).norm() <= self.gate.max_step_m {
                 self.model_ticks += 1;
-                return done(p, v, status);
+                return done(p, v, status, false);
             }
             self.model_refused += 1;
         }
-        done(constant_velocity, g.velocity, status)
+        done(constant_velocity, g.velocity, status, false)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use trocar_shared::CaptureClock;
 
     const MS: u64 = 1_000_000;
     /// The vision host's clock runs 100 s ahead of ours (another PC).
     const SKEW_NS: u64 = 100_000 * MS;
 
-    fn quality() -> VisionQuality {
-        VisionQuality {
-            status: EstimateStatus::Tracking,
-            std_max_m: 0.0005,
-            markers: 4,
-            reprojection_px: 0.3,
+    /// A vision estimate captured at `t_ms` of ours on a host whose clock runs `SKEW_NS` ahead,
+    /// published 20 ms later, with `clock` as vision reports it (offset −skew when synchronised).
+    fn estimate(t_ms: f64, position: Vector3<f64>, velocity: Vector3<f64>, clock: CaptureClock) -> TrocarEstimate {
+        let capture = (t_ms * 1e6) as u64 + SKEW_NS;
+        TrocarEstimate {
+            header: trocar_shared::Header {
+                seq: 1,
+                stamp_ns: capture + 20 * MS,
+            },
+            capture_ns: capture,
+            position_m: position.into(),
+            velocity_mps: velocity.into(),
+            position_std_m: [0.0005; 3],
+            reprojection_error_px: 0.3,
+            markers_used: 4,
+            status: EstimateStatus::Tracking.code(),
+            clock: clock.code(),
+            clock_offset_ns: if clock == CaptureClock::Synchronised {
+                -(SKEW_NS as i64)
+            } else {
+                0
+            },
+            clock_bound_ns: 50_000,
+            ..Default::default()
         }
     }
 
-    /// A vision sample captured at `t_ms` (sender clock = ours + skew), published 20 ms later,
-    /// arriving 0.5 ms after that on our clock.
+    /// That estimate, synchronised, arriving 0.5 ms after its publication on our clock.
     fn sample(t_ms: f64, position: Vector3<f64>, velocity: Vector3<f64>) -> TrocarCandidate {
-        let capture = (t_ms * 1e6) as u64 + SKEW_NS;
-        TrocarCandidate {
-            position,
-            velocity,
-            stamp_ns: (t_ms * 1e6) as u64 + 20 * MS + MS / 2,
-            capture_ns: capture,
-            published_ns: capture + 20 * MS,
-            quality: Some(quality()),
-            breathing: BreathingModel::default(),
-        }
+        let e = estimate(t_ms, position, velocity, CaptureClock::Synchronised);
+        TrocarCandidate::from_estimate(&e, (t_ms * 1e6) as u64 + 20 * MS + MS / 2)
     }
 
     fn tracker() -> TrocarTracker {
@@ -507,18 +584,45 @@ mod tests {
     }
 
     #[test]
-    fn the_prediction_horizon_never_subtracts_two_hosts_clocks() {
-        // Sender's clock 100 s ahead: (now − capture) would be negative (clamped to 0) or, the
-        // other way round, 100 s (clamped to max_age). The horizon is 20 ms on the sender's
-        // clock plus the time since arrival on ours.
+    fn the_horizon_runs_from_the_capture_translated_to_our_clock_hop_included() {
+        // Sender's clock 100 s ahead: untranslated, (now − capture) would be clamped to 0 or to
+        // max_age. Translated, it is 20 ms in vision + 0.5 ms on the link + 2 ms since arrival.
         let mut t = tracker();
         let p = Vector3::new(0.1, 0.2, 0.3);
         let v = Vector3::new(0.0, 0.0, 0.01);
         let c = sample(1000.0, p, v);
+        assert!(c.synchronised);
+        assert_eq!(c.capture_ns, 1000 * MS);
         let now = c.stamp_ns + 2 * MS;
         let u = t.update(Some(c), now);
-        let expected = p + v * 0.022;
+        let expected = p + v * 0.0225;
         assert!((u.position - expected).norm() < 1e-12, "{} vs {}", u.position, expected);
+        assert!(!u.unsynchronised);
+        // The latency sample is on our clock: capture → published is vision's 20 ms.
+        assert_eq!(t.new_sample, Some((1000 * MS, 1020 * MS)));
+    }
+
+    #[test]
+    fn without_a_usable_offset_nothing_is_predicted_and_the_update_says_so() {
+        let mut t = tracker();
+        let p = Vector3::new(0.1, 0.2, 0.3);
+        let v = Vector3::new(0.0, 0.0, 0.01);
+        let e = estimate(1000.0, p, v, CaptureClock::Unsynchronised);
+        let c = TrocarCandidate::from_estimate(&e, 1020 * MS + MS / 2);
+        assert!(!c.synchronised);
+        let u = t.update(Some(c), c.stamp_ns + 2 * MS);
+        assert_eq!(u.status, TrocarStatus::Fresh);
+        // Where the camera saw it: no horizon can be measured across the two clocks.
+        assert_eq!(u.position, p);
+        assert!(u.unsynchronised);
+        assert_eq!((t.new_sample, t.unsynchronised_samples), (None, 1));
+        // Once vision's offset is usable, the next frame (captured 33 ms later) is predicted
+        // again, its step checked as a re-acquisition (the clocks changed).
+        let c = sample(1033.0, p + v * 0.033, v);
+        let u = t.update(Some(c), c.stamp_ns + 2 * MS);
+        assert_eq!(u.rejected, None);
+        assert!(!u.unsynchronised);
+        assert!((u.position - (p + v * (0.033 + 0.0225))).norm() < 1e-12);
     }
 
     /// A model of the demo's Lujan breathing as vision would publish it at capture time
@@ -545,7 +649,7 @@ mod tests {
 
     #[test]
     fn with_a_breathing_model_the_sharp_inhale_is_predicted_where_constant_velocity_overshoots() {
-        // Capture at 1.5 s (the inhale's steepest curvature), horizon 22 ms. Vision's
+        // Capture at 1.5 s (the inhale's steepest curvature), horizon 22.5 ms. Vision's
         // constant-velocity Kalman filter lags on the curve: its position and velocity are
         // about those of 60 ms earlier (the model does not use them).
         let t_ms = 1500.0;
@@ -553,7 +657,7 @@ mod tests {
         let mut c = sample(t_ms, p, v);
         c.breathing = lujan_model(t_ms * 1e-3);
         let now = c.stamp_ns + 2 * MS;
-        let (truth, _) = breathing(t_ms * 1e-3 + 0.022);
+        let (truth, _) = breathing(t_ms * 1e-3 + 0.0225);
         let mut model = tracker();
         let mut cv = tracker().with_prediction(Prediction::ConstantVelocity);
         let um = model.update(Some(c), now);

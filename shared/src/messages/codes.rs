@@ -52,6 +52,21 @@ wire_enum! {
 }
 
 wire_enum! {
+    /// On which clock a [`TrocarEstimate`](super::TrocarEstimate)'s `capture_ns` can be read by
+    /// its receiver (the Breathing issue, "one clock across PCs").
+    CaptureClock {
+        /// Sender and receiver share one host's `CLOCK_MONOTONIC` (iceoryx2): offset 0.
+        SameHost = 1,
+        /// Another host whose offset is known: `capture_ns + clock_offset_ns` is the capture on
+        /// the receiver's clock, within `clock_bound_ns`.
+        Synchronised = 2,
+        /// Another host with no usable offset (not yet, or lost): the receiver must not compare
+        /// `capture_ns` with its own clock, so it predicts nothing.
+        Unsynchronised = 3,
+    }
+}
+
+wire_enum! {
     /// Shape of a [`TaskPath`](super::TaskPath) (the papers' teleop and tracking tasks).
     PathKind {
         /// Straight line (000, Table I).

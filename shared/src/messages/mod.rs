@@ -17,6 +17,7 @@
 mod big_array;
 pub mod breathing_model;
 mod check;
+mod clock_exchange;
 pub mod codes;
 mod command;
 mod control_telemetry;
@@ -30,7 +31,8 @@ use iceoryx2::prelude::ZeroCopySend;
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
 
 pub use breathing_model::BreathingModel;
-pub use codes::{CommandKind, ControllerKind, EstimateStatus, Mode, PathKind, ReplyResult, SafetyState};
+pub use clock_exchange::{ClockProbe, ClockReply};
+pub use codes::{CaptureClock, CommandKind, ControllerKind, EstimateStatus, Mode, PathKind, ReplyResult, SafetyState};
 pub use command::{Command, Reply};
 pub use control_telemetry::{ControlTelemetry, TimingStats};
 pub use master_state::{MasterState, MASTER_BUTTONS_MASK};
@@ -100,6 +102,10 @@ codes::wire_enum! {
         Command = 5,
         /// [`Reply`], control → operator UI.
         Reply = 6,
+        /// [`ClockProbe`], vision → control (UDP only: one clock across PCs).
+        ClockProbe = 7,
+        /// [`ClockReply`], control → vision (UDP only).
+        ClockReply = 8,
     }
 }
 
@@ -114,6 +120,8 @@ impl MessageKind {
             MessageKind::MasterState => "master_state",
             MessageKind::Command => "command",
             MessageKind::Reply => "reply",
+            MessageKind::ClockProbe => "clock_probe",
+            MessageKind::ClockReply => "clock_reply",
         }
     }
 

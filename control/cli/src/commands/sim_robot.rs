@@ -236,8 +236,14 @@ pub struct VisionStubArgs {
     pub capture_age_ms: f64,
     /// Stamp capture and publication on a clock this far from ours (ms, signed): a vision PC
     /// whose CLOCK_MONOTONIC is not the daemon's.
+    /// The estimates then say `Synchronised` with the exact offset (as a perfect clock
+    /// exchange would), unless `--unsynchronised`.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub clock_offset_ms: f64,
+    /// Say the capture stamps cannot be read on the daemon's clock (another host without a
+    /// usable clock offset): the daemon must not predict them.
+    #[arg(long)]
+    pub unsynchronised: bool,
     /// From this many seconds after start, move the published trocar by `--jump-m`.
     #[arg(long)]
     pub jump_at_s: Option<f64>,
@@ -303,6 +309,12 @@ pub fn run_vision_stub(args: VisionStubArgs) -> Result<()> {
         };
         let mut e = estimate(p, args.velocity_mps);
         e.capture_ns = theirs.saturating_sub(age_ns).max(1);
+        if args.unsynchronised {
+            e.clock = trocar_shared::CaptureClock::Unsynchronised.code();
+        } else if offset_ns != 0 {
+            e.clock = trocar_shared::CaptureClock::Synchronised.code();
+            e.clock_offset_ns = -offset_ns;
+        }
         publisher.publish_at(&e, theirs)?;
         if let (Some(paths), true) = (paths.as_mut(), k.is_multiple_of(path_every)) {
             let since_s = (now - start) as f64 * 1e-9;
