@@ -66,6 +66,45 @@ fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
     (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt()
 }
 
+/// The scenario's trocar (where the vision stub publishes it).
+fn scenario_trocar() -> [f64; 3] {
+    trocar_sim::Scenario::from_file(&scenario())
+        .unwrap()
+        .trocar_position()
+        .into()
+}
+
+/// Runs a 3 s daemon against the vision stub over keyed UDP, the stub's clock `skew_ms` from
+/// ours, reporting 40 mm/s upward with `latency_s` of capture latency, plus `extra` arguments;
+/// returns the daemon's run folder.
+fn run_against_skewed_stub(name: &str, skew_ms: &str, latency_s: f64, extra: &[&str]) -> std::path::PathBuf {
+    let dir = temp_dir(name);
+    // Over UDP (iceoryx2 is one host by construction), each family with its own key.
+    let transport = keyed_udp_transport(&dir);
+    std::fs::write(dir.join("transport.toml"), &transport).unwrap();
+    let prefix = prefix(name);
+    let config = dir.join("transport.toml");
+    let latency_ms = (latency_s * 1e3).to_string();
+    let mut args = vec![
+        "--transport-config",
+        config.to_str().unwrap(),
+        "--velocity-mps",
+        "0,0,0.04",
+        "--capture-age-ms",
+        &latency_ms,
+        "--clock-offset-ms",
+        skew_ms,
+    ];
+    args.extend_from_slice(extra);
+    let mut vision = vision_stub(&prefix, &args);
+    let mut daemon = start_daemon(&dir, &prefix, 3.0, "", &nested_transport(&transport));
+    let mut robot = start_robot(&dir, daemon.port, &prefix, 30.0, &[]);
+    wait_exit(&mut daemon.child, Duration::from_secs(40), "daemon");
+    terminate(&mut robot, "sim-robot");
+    terminate(&mut vision, "vision-stub");
+    daemon.dir.clone()
+}
+
 #[test]
 fn a_15_mm_trocar_jump_is_refused_then_the_trocar_freezes_and_the_arm_stops() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -138,44 +177,19 @@ fn a_100_ms_clock_skew_between_vision_and_control_hosts_does_not_change_the_pred
     // Vision says how its stamps read here (the offset its clock exchange measured; exact in
     // the stub): the horizon then runs on the daemon's clock, transport hop included.
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let trocar: [f64; 3] = trocar_sim::Scenario::from_file(&scenario())
-        .unwrap()
-        .trocar_position()
-        .into();
+    let trocar = scenario_trocar();
     // Vision reports 40 mm/s upward (within the gate's 50 mm/s) with a 20 ms capture latency.
     let (v, latency_s, period_s) = (0.04, 0.020, 0.010);
     for skew_ms in ["100", "-100"] {
-        let dir = temp_dir(&format!("vision-skew{skew_ms}"));
-        // Over UDP (iceoryx2 is one host by construction), each family with its own key.
-        let transport = keyed_udp_transport(&dir);
-        std::fs::write(dir.join("transport.toml"), &transport).unwrap();
-        let prefix = prefix(&format!("vision-skew{skew_ms}"));
-        let mut vision = vision_stub(
-            &prefix,
-            &[
-                "--transport-config",
-                dir.join("transport.toml").to_str().unwrap(),
-                "--velocity-mps",
-                &format!("0,0,{v}"),
-                "--capture-age-ms",
-                &(latency_s * 1e3).to_string(),
-                "--clock-offset-ms",
-                skew_ms,
-            ],
-        );
-        let mut daemon = start_daemon(&dir, &prefix, 3.0, "", &nested_transport(&transport));
-        let mut robot = start_robot(&dir, daemon.port, &prefix, 30.0, &[]);
-        wait_exit(&mut daemon.child, Duration::from_secs(40), "daemon");
-        terminate(&mut robot, "sim-robot");
-        terminate(&mut vision, "vision-stub");
+        let daemon_dir = run_against_skewed_stub(&format!("vision-skew{skew_ms}"), skew_ms, latency_s, &[]);
 
-        let metrics = read_json(&daemon.dir.join("metrics.json"));
+        let metrics = read_json(&daemon_dir.join("metrics.json"));
         assert_eq!(
             metrics["final_mode"], "teleop",
             "skew {skew_ms} ms: {}",
             metrics["events"]
         );
-        let rows = cycles(&daemon.dir);
+        let rows = cycles(&daemon_dir);
         let teleop: Vec<_> = rows.iter().filter(|r| r.mode == "teleop").collect();
         assert!(teleop.len() > 200, "skew {skew_ms} ms: {} teleop cycles", teleop.len());
         // How far each cycle's trocar was predicted, in seconds of the reported velocity.
@@ -209,46 +223,20 @@ fn a_100_ms_clock_skew_between_vision_and_control_hosts_does_not_change_the_pred
 #[test]
 fn estimates_from_a_host_without_a_clock_offset_are_used_unpredicted_and_reported() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let trocar: [f64; 3] = trocar_sim::Scenario::from_file(&scenario())
-        .unwrap()
-        .trocar_position()
-        .into();
-    let dir = temp_dir("vision-unsynchronised");
-    let transport = keyed_udp_transport(&dir);
-    std::fs::write(dir.join("transport.toml"), &transport).unwrap();
-    let prefix = prefix("vision-unsynchronised");
+    let trocar = scenario_trocar();
     // 40 mm/s and 20 ms of latency: predicted, the trocar would be ≥ 0.8 mm above the stub's.
-    let mut vision = vision_stub(
-        &prefix,
-        &[
-            "--transport-config",
-            dir.join("transport.toml").to_str().unwrap(),
-            "--velocity-mps",
-            "0,0,0.04",
-            "--capture-age-ms",
-            "20",
-            "--clock-offset-ms",
-            "100",
-            "--unsynchronised",
-        ],
-    );
-    let mut daemon = start_daemon(&dir, &prefix, 3.0, "", &nested_transport(&transport));
-    let mut robot = start_robot(&dir, daemon.port, &prefix, 30.0, &[]);
-    wait_exit(&mut daemon.child, Duration::from_secs(40), "daemon");
-    terminate(&mut robot, "sim-robot");
-    terminate(&mut vision, "vision-stub");
-
-    let metrics = read_json(&daemon.dir.join("metrics.json"));
+    let daemon_dir = run_against_skewed_stub("vision-unsynchronised", "100", 0.020, &["--unsynchronised"]);
+    let metrics = read_json(&daemon_dir.join("metrics.json"));
     // A warning, not a stop: the trocar is still measured.
     assert_eq!(metrics["final_mode"], "teleop", "{}", metrics["events"]);
-    let rows = cycles(&daemon.dir);
+    let rows = cycles(&daemon_dir);
     let teleop: Vec<_> = rows.iter().filter(|r| r.mode == "teleop").collect();
     assert!(teleop.len() > 200, "{} teleop cycles", teleop.len());
     // cycles.csv keeps 0.1 µm; a predicted trocar would be ≥ 800 µm off.
     for r in &teleop {
         assert!(dist(r.trocar, trocar) < 1e-6, "predicted: {:?} vs {trocar:?}", r.trocar);
     }
-    let said: Vec<_> = events(&daemon.dir)
+    let said: Vec<_> = events(&daemon_dir)
         .into_iter()
         .filter(|e| e["reason"] == "clock_unsynchronised")
         .collect();
