@@ -10,7 +10,7 @@
 //! the run statistics; [`recording`], the MCAP recording and live Foxglove view). Around them: [`board`] (board definitions and the 4.6 frame
 //! convention), [`intrinsics`] (camera model, camera_info / FileStorage YAML), [`paths`] (task
 //! paths in the board frame), [`render`] (exact supersampled synthetic camera), [`phantom`]
-//! (breathing motion), [`world`] (the synthetic camera following a simulated world),
+//! (breathing motion), [`occlusion`] and [`robustness`] (occluder shapes and the robustness sweep's conditions), [`world`] (the synthetic camera following a simulated world),
 //! [`dataset`] (rendered image sets with ground truth), [`config`] (TOML), [`cli`].
 
 pub mod board;
@@ -20,6 +20,7 @@ pub mod dataset;
 pub mod detect;
 pub mod filter;
 pub mod intrinsics;
+pub mod occlusion;
 pub mod overlay;
 pub mod paths;
 pub mod phantom;
@@ -27,6 +28,7 @@ pub mod pose;
 pub mod recording;
 pub mod render;
 pub mod respiration;
+pub mod robustness;
 pub mod service;
 pub mod source;
 pub mod stats;

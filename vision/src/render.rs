@@ -13,7 +13,10 @@
 //!   — this is where the sub-pixel-true edges come from.
 //!
 //! Effects, applied after the exact image (in this order): lighting (gain, offset, linear
-//! gradient), occluders (filled polygons), Gaussian blur, Gaussian noise, 8-bit quantisation.
+//! gradient), specular highlights (glare of a lamp on the glossy board: a saturated ellipse
+//! with a soft halo), occluders (filled polygons, above the board so they hide its glare),
+//! the optics (linear motion blur, defocus disk, Gaussian blur), Gaussian noise, 8-bit
+//! quantisation.
 
 use nalgebra::{Isometry3, Matrix3, Point2};
 use opencv::core::{Mat, Scalar, CV_32F, CV_8U};
@@ -102,6 +105,28 @@ pub struct Occluder {
     pub value: u8,
 }
 
+/// A specular highlight: inside the ellipse (normalised radius r ≤ 1) the image is `value`
+/// (saturated), outside it is pulled towards `value` by exp(−((r − 1)/`halo`)²).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Highlight {
+    pub centre_px: [f64; 2],
+    pub semi_axes_px: [f64; 2],
+    /// Angle of the first semi-axis from +u, rad.
+    pub angle_rad: f64,
+    /// Grey level of the core (255 = saturated).
+    pub value: f64,
+    /// Halo width relative to the semi-axes.
+    pub halo: f64,
+}
+
+/// Linear motion blur: the image averaged along a segment of `length_px` at `angle_rad` from
+/// +u (the image moving during the exposure, e.g. with breathing).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MotionBlur {
+    pub length_px: f64,
+    pub angle_rad: f64,
+}
+
 /// Image degradations; the default is a perfect image.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -112,7 +137,11 @@ pub struct Effects {
     pub offset: f64,
     /// Relative brightness change per image width along u and per image height along v.
     pub gradient: [f64; 2],
+    pub highlights: Vec<Highlight>,
     pub occluders: Vec<Occluder>,
+    pub motion_blur: Option<MotionBlur>,
+    /// Defocus: a uniform disk (pillbox) of this radius, px (0 = none).
+    pub defocus_radius_px: f64,
     /// Gaussian blur σ, px (0 = none).
     pub blur_sigma_px: f64,
     /// Gaussian noise σ, grey levels.
@@ -126,7 +155,10 @@ impl Default for Effects {
             gain: 1.0,
             offset: 0.0,
             gradient: [0.0, 0.0],
+            highlights: Vec::new(),
             occluders: Vec::new(),
+            motion_blur: None,
+            defocus_radius_px: 0.0,
             blur_sigma_px: 0.0,
             noise_sigma: 0.0,
             seed: 1,
@@ -233,7 +265,13 @@ impl Renderer {
 
     /// The rendered 8-bit grey image with `effects`.
     pub fn render(&self, t_cam_board: &Isometry3<f64>, effects: &Effects) -> opencv::Result<Mat> {
-        let mut img = self.render_exact(t_cam_board)?;
+        self.degrade(self.render_exact(t_cam_board)?, effects)
+    }
+
+    /// `exact` (from [`Renderer::render_exact`]) with `effects`, as 8-bit grey: one exact render
+    /// serves many effect levels.
+    pub fn degrade(&self, exact: Mat, effects: &Effects) -> opencv::Result<Mat> {
+        let mut img = exact;
         apply_effects(&mut img, &self.intrinsics, effects)?;
         let mut out = Mat::default();
         img.convert_to(&mut out, CV_8U, 1.0, 0.0)?; // saturating, rounds to nearest
@@ -261,6 +299,9 @@ fn apply_effects(img: &mut Mat, intr: &Intrinsics, e: &Effects) -> opencv::Resul
             }
         }
     }
+    for hl in &e.highlights {
+        draw_highlight(img, w, h, hl)?;
+    }
     for occ in &e.occluders {
         let pts: opencv::core::Vector<opencv::core::Point> = occ
             .polygon_px
@@ -269,6 +310,12 @@ fn apply_effects(img: &mut Mat, intr: &Intrinsics, e: &Effects) -> opencv::Resul
             .collect();
         let polys = opencv::core::Vector::<opencv::core::Vector<opencv::core::Point>>::from_iter([pts]);
         opencv::imgproc::fill_poly_def(img, &polys, Scalar::all(occ.value as f64))?;
+    }
+    if let Some(mb) = e.motion_blur.filter(|m| m.length_px > 0.0) {
+        convolve(img, &line_kernel(mb.length_px, mb.angle_rad)?)?;
+    }
+    if e.defocus_radius_px > 0.0 {
+        convolve(img, &disk_kernel(e.defocus_radius_px)?)?;
     }
     if e.blur_sigma_px > 0.0 {
         let mut blurred = Mat::default();
@@ -283,6 +330,102 @@ fn apply_effects(img: &mut Mat, intr: &Intrinsics, e: &Effects) -> opencv::Resul
             *v += (e.noise_sigma * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32;
         }
     }
+    Ok(())
+}
+
+fn draw_highlight(img: &mut Mat, w: usize, h: usize, hl: &Highlight) -> opencv::Result<()> {
+    let [a, b] = hl.semi_axes_px.map(|v| v.max(1e-6));
+    let halo = hl.halo.max(1e-6);
+    // Beyond r = 1 + 3·halo the pull is < 1.3e-4 of the gap: the box stops there.
+    let reach = a.max(b) * (1.0 + 3.0 * halo);
+    let (c, s) = (hl.angle_rad.cos(), hl.angle_rad.sin());
+    let (u0, u1) = (
+        (hl.centre_px[0] - reach).floor().max(0.0) as usize,
+        (hl.centre_px[0] + reach).ceil().clamp(0.0, w as f64) as usize,
+    );
+    let (v0, v1) = (
+        (hl.centre_px[1] - reach).floor().max(0.0) as usize,
+        (hl.centre_px[1] + reach).ceil().clamp(0.0, h as f64) as usize,
+    );
+    let data = img.data_typed_mut::<f32>()?;
+    for j in v0..v1 {
+        for i in u0..u1 {
+            let (du, dv) = (i as f64 - hl.centre_px[0], j as f64 - hl.centre_px[1]);
+            let r = ((c * du + s * dv) / a).hypot((-s * du + c * dv) / b);
+            let pull = if r <= 1.0 {
+                1.0
+            } else {
+                (-((r - 1.0) / halo).powi(2)).exp()
+            };
+            let v = &mut data[j * w + i];
+            *v += ((hl.value - *v as f64) * pull) as f32;
+        }
+    }
+    Ok(())
+}
+
+/// A normalised kernel averaging along a centred segment (each of 64 samples per pixel of
+/// length splats bilinearly, so sub-pixel lengths and any angle are exact to first order).
+fn line_kernel(length_px: f64, angle_rad: f64) -> opencv::Result<Mat> {
+    let half = (length_px / 2.0).ceil() as i32 + 1;
+    let n = 2 * half + 1;
+    let mut k = Mat::new_rows_cols_with_default(n, n, CV_32F, Scalar::all(0.0))?;
+    let samples = (64.0 * length_px).ceil().max(1.0) as usize;
+    let (c, s) = (angle_rad.cos(), angle_rad.sin());
+    for q in 0..samples {
+        let t = ((q as f64 + 0.5) / samples as f64 - 0.5) * length_px;
+        let (x, y) = (half as f64 + t * c, half as f64 + t * s);
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = (x - x0, y - y0);
+        for (dx, dy, wgt) in [
+            (0, 0, (1.0 - fx) * (1.0 - fy)),
+            (1, 0, fx * (1.0 - fy)),
+            (0, 1, (1.0 - fx) * fy),
+            (1, 1, fx * fy),
+        ] {
+            *k.at_2d_mut::<f32>(y0 as i32 + dy, x0 as i32 + dx)? += (wgt / samples as f64) as f32;
+        }
+    }
+    Ok(k)
+}
+
+/// A normalised pillbox of `radius_px` (each tap weighted by its pixel's area inside the
+/// disk, 8 × 8 samples).
+fn disk_kernel(radius_px: f64) -> opencv::Result<Mat> {
+    let half = radius_px.ceil() as i32;
+    let n = 2 * half + 1;
+    let mut k = Mat::new_rows_cols_with_default(n, n, CV_32F, Scalar::all(0.0))?;
+    let mut total = 0.0;
+    for j in 0..n {
+        for i in 0..n {
+            let mut inside = 0;
+            for q in 0..64 {
+                let x = (i - half) as f64 + ((q % 8) as f64 + 0.5) / 8.0 - 0.5;
+                let y = (j - half) as f64 + ((q / 8) as f64 + 0.5) / 8.0 - 0.5;
+                inside += usize::from(x.hypot(y) <= radius_px);
+            }
+            let wgt = inside as f64 / 64.0;
+            *k.at_2d_mut::<f32>(j, i)? = wgt as f32;
+            total += wgt;
+        }
+    }
+    let mut out = Mat::default();
+    k.convert_to(&mut out, CV_32F, 1.0 / total, 0.0)?;
+    Ok(out)
+}
+
+fn convolve(img: &mut Mat, kernel: &Mat) -> opencv::Result<()> {
+    let mut out = Mat::default();
+    opencv::imgproc::filter_2d(
+        img,
+        &mut out,
+        -1,
+        kernel,
+        opencv::core::Point::new(-1, -1),
+        0.0,
+        opencv::core::BORDER_REPLICATE,
+    )?;
+    *img = out;
     Ok(())
 }
 
@@ -341,5 +484,73 @@ mod tests {
         assert_eq!(row[2], 0.0);
         assert!((row[3] - 127.5).abs() < 1e-3, "{row:?}");
         assert_eq!(row[4], 255.0);
+    }
+
+    fn effect_on(img: &Mat, e: &Effects) -> Mat {
+        let mut f = Mat::default();
+        img.convert_to(&mut f, CV_32F, 1.0, 0.0).unwrap();
+        let intr = Intrinsics::pinhole(f.cols() as u32, f.rows() as u32, 100.0);
+        apply_effects(&mut f, &intr, e).unwrap();
+        f
+    }
+
+    #[test]
+    fn motion_blur_smears_along_its_direction_only_and_defocus_keeps_the_light() {
+        // One bright pixel on black: blurred along u by 8 px it becomes a 1-px-high streak
+        // of ~8 px (total light kept); the disk of radius 3 spreads it over ≈ π·3² px.
+        let mut img = Mat::new_rows_cols_with_default(21, 21, CV_32F, Scalar::all(0.0)).unwrap();
+        *img.at_2d_mut::<f32>(10, 10).unwrap() = 1000.0;
+        let blurred = effect_on(
+            &img,
+            &Effects {
+                motion_blur: Some(MotionBlur {
+                    length_px: 8.0,
+                    angle_rad: 0.0,
+                }),
+                ..Effects::default()
+            },
+        );
+        let at = |m: &Mat, r, c| *m.at_2d::<f32>(r, c).unwrap() as f64;
+        let sum = |m: &Mat| opencv::core::sum_elems(m).unwrap()[0];
+        assert!((sum(&blurred) - 1000.0).abs() < 0.1, "light kept");
+        let row: f64 = (0..21).map(|c| at(&blurred, 10, c)).sum();
+        assert!(row > 999.0, "streak stays on its row: {row}");
+        let lit = (0..21).filter(|&c| at(&blurred, 10, c) > 50.0).count();
+        assert!((8..=9).contains(&lit), "streak length {lit}");
+        let disk = effect_on(
+            &img,
+            &Effects {
+                defocus_radius_px: 3.0,
+                ..Effects::default()
+            },
+        );
+        assert!((sum(&disk) - 1000.0).abs() < 0.1);
+        // Pixels more than half inside the disk: ≈ its area.
+        let peak = at(&disk, 10, 10);
+        let lit = (0..21 * 21).filter(|&k| at(&disk, k / 21, k % 21) > 0.5 * peak).count() as f64;
+        assert!((lit - std::f64::consts::PI * 9.0).abs() < 5.0, "disk area {lit}");
+    }
+
+    #[test]
+    fn a_highlight_saturates_its_core_and_fades_outside() {
+        let img = Mat::new_rows_cols_with_default(40, 40, CV_32F, Scalar::all(50.0)).unwrap();
+        let out = effect_on(
+            &img,
+            &Effects {
+                highlights: vec![Highlight {
+                    centre_px: [20.0, 20.0],
+                    semi_axes_px: [8.0, 3.0],
+                    angle_rad: 0.0,
+                    value: 255.0,
+                    halo: 0.5,
+                }],
+                ..Effects::default()
+            },
+        );
+        let at = |r, c| *out.at_2d::<f32>(r, c).unwrap();
+        assert_eq!(at(20, 27), 255.0, "inside the long semi-axis");
+        assert!(at(20, 33) < 255.0 && at(20, 33) > 50.0, "halo");
+        assert!(at(26, 20) < 100.0, "outside the short semi-axis: {}", at(26, 20));
+        assert_eq!(at(0, 0), 50.0, "far pixel untouched");
     }
 }

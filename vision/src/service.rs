@@ -93,13 +93,15 @@ impl FrameProcessor {
                 };
             }
         };
-        let pose = estimate_pose(&detection, self.detector.board(), &self.intrinsics, &self.pose_config);
+        let pose =
+            estimate_pose(&detection, self.detector.board(), &self.intrinsics, &self.pose_config).and_then(|p| {
+                let cov = p.checked_point_covariance(&self.chain.trocar_in_board, &self.pose_config)?;
+                Ok((p, cov))
+            });
         let (outcome, markers, reproj) = match &pose {
-            Ok(p) => {
+            Ok((p, cov_cam)) => {
                 let z = self.chain.trocar_in_base(&p.t_cam_board).coords;
-                let r = self
-                    .chain
-                    .cov_cam_to_base(&p.point_covariance(&self.chain.trocar_in_board));
+                let r = self.chain.cov_cam_to_base(cov_cam);
                 let cv = self.filter.predicted_position(capture_ns);
                 let outcome = self.filter.update(capture_ns, &z, &r);
                 self.learn(outcome, capture_ns, &z, cv);
@@ -118,7 +120,8 @@ impl FrameProcessor {
             outcome,
             Some(UpdateOutcome::Accepted { .. } | UpdateOutcome::Initialized)
         );
-        self.last_pose = pose.as_ref().ok().filter(|_| accepted).map(|p| p.t_cam_board);
+        self.last_pose = pose.as_ref().ok().filter(|_| accepted).map(|(p, _)| p.t_cam_board);
+        let pose = pose.map(|(p, _)| p);
         let estimate = self.message(capture_ns, frame_seq, outcome, markers, reproj);
         FrameResult {
             detection: Some(detection),
