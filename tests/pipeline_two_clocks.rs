@@ -13,7 +13,7 @@ const OFFSET_S: i64 = 300;
 
 #[test]
 fn vision_on_a_host_with_another_clock_is_translated_to_the_daemons_within_0_2_ms() {
-    let hosts = TwoHosts::create(OFFSET_S).expect("two hosts on one (run as root, with iproute2)");
+    let hosts = TwoHosts::create(OFFSET_S * 1_000_000_000).expect("two hosts on one (run as root, with iproute2)");
     let mut options = options(
         env!("CARGO_TARGET_TMPDIR"),
         "pipeline-two-clocks",

@@ -41,6 +41,15 @@ pub struct DemoArgs {
     /// The in-process simulator demo instead (no vision, no transport): scenarios/demo.toml.
     #[arg(long)]
     pub single_process: bool,
+    /// The simulated patient's breathing: the scenario's regular Lujan breath, or one that is
+    /// not a sine (the profiles of docs/pipeline.md, "Breathing prediction").
+    #[arg(long, value_enum, default_value_t = BreathingChoice::Lujan)]
+    pub breathing: BreathingChoice,
+    /// With `--transport udp`: vision runs as a second machine — its own network namespace
+    /// (a veth pair to the daemon's) and time namespace, its CLOCK_MONOTONIC this many ms ahead
+    /// of the daemon's (negative: behind). Needs root and iproute2 (`ip`).
+    #[arg(long, allow_negative_numbers = true)]
+    pub vision_clock_offset_ms: Option<f64>,
     /// Exit with status 2 when the report's metrics miss a goal.
     #[arg(long)]
     pub require_goals: bool,
@@ -52,6 +61,43 @@ pub struct DemoArgs {
     pub live: Option<std::net::SocketAddr>,
 }
 
+/// `--breathing`: the profiles of `crate::prediction::profiles`, in that order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum BreathingChoice {
+    /// Regular Lujan, 10 mm, 4 s (the scenario's own).
+    Lujan,
+    /// Volume-controlled ventilation, 5 s, I:E 1:2, square flow.
+    Ventilated,
+    /// Free breathing: period and amplitude CV 15 %, sighs, baseline drift.
+    Free,
+    /// Free breathing with a period CV of 25 %.
+    Irregular,
+    /// Lujan with a 10 s breath hold at 40 s of simulated time.
+    Hold,
+}
+
+/// The pipeline scenario with its `[breathing]` replaced by `choice`'s waveform.
+fn scenario_with_breathing(choice: BreathingChoice) -> Result<String> {
+    let text = crate::setup::PIPELINE_SCENARIO;
+    if choice == BreathingChoice::Lujan {
+        return Ok(text.to_string());
+    }
+    let profile = crate::prediction::profiles()[choice as usize];
+    let mut scenario: toml::Table = text.parse()?;
+    let breathing = scenario
+        .get_mut("breathing")
+        .and_then(toml::Value::as_table_mut)
+        .ok_or_else(|| anyhow::anyhow!("the pipeline scenario has no [breathing] table"))?;
+    breathing.insert("profile".into(), "waveform".into());
+    breathing.insert("amplitude_m".into(), profile.amplitude_m.into());
+    breathing.insert("waveform".into(), toml::Value::try_from(profile.waveform)?);
+    Ok(format!(
+        "# scenarios/pipeline.toml with the breathing of `--breathing {choice:?}`: {}\n{}",
+        profile.name,
+        toml::to_string(&scenario)?
+    ))
+}
+
 pub fn run(args: DemoArgs) -> Result<()> {
     if args.single_process {
         return run_single_process(&args.out);
@@ -59,6 +105,16 @@ pub fn run(args: DemoArgs) -> Result<()> {
     if !(args.duration_s >= 5.0 && args.duration_s <= 3600.0) {
         bail!("--duration-s: must be in [5, 3600] s (got {})", args.duration_s);
     }
+    if args.vision_clock_offset_ms.is_some() && args.transport != TransportChoice::Udp {
+        bail!("--vision-clock-offset-ms: needs --transport udp (over iceoryx2 vision shares the daemon's host)");
+    }
+    let hosts = match args.vision_clock_offset_ms {
+        Some(ms) if ms.is_finite() && ms.abs() <= 3.6e6 => {
+            Some(crate::two_hosts::TwoHosts::create((ms * 1e6).round() as i64)?)
+        }
+        Some(ms) => bail!("--vision-clock-offset-ms: must be finite and within an hour (got {ms})"),
+        None => None,
+    };
     let programs = Programs::beside_current_exe(args.vision_bin.clone())?;
     let mut options = PipelineOptions::new(args.out.clone(), args.transport);
     options.duration_s = args.duration_s;
@@ -66,6 +122,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
     options.task = args.task;
     options.fifo_priority = args.fifo_priority;
     options.live = args.live;
+    options.scenario_toml = scenario_with_breathing(args.breathing)?;
+    options.vision_host = hosts.as_ref().map(|h| h.host.clone());
     println!(
         "trocar demo: sim-robot + daemon + vision over {:?}, {:.0} s; run folder {}",
         args.transport,
@@ -118,6 +176,18 @@ pub fn run(args: DemoArgs) -> Result<()> {
         s.latency_capture_to_torque_us.p50_us / 1e3,
         s.latency_capture_to_torque_us.p99_us / 1e3
     );
+    if let Some(p) = &s.trocar_prediction {
+        println!(
+            "  trocar used vs true, RMS / p95 / max: respiratory model {:.3} / {:.3} / {:.3} mm, constant velocity {:.3} / {:.3} / {:.3} mm ({:.0} % of ticks on the model)",
+            p.model_mm.rmse,
+            p.model_mm.p95,
+            p.model_mm.max,
+            p.constant_velocity_mm.rmse,
+            p.constant_velocity_mm.p95,
+            p.constant_velocity_mm.max,
+            p.model_share * 100.0
+        );
+    }
     println!("  report: {}", folder.dir.join("report.md").display());
     if args.require_goals && !s.goals_met {
         eprintln!("demo: a goal was not met (see the report)");
@@ -171,6 +241,8 @@ fn run_single_process(out: &Path) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+    use clap::ValueEnum;
     use std::collections::BTreeSet;
     use trocar_daemon::channels;
     use trocar_vision::recording as vision;
@@ -239,5 +311,22 @@ mod tests {
             assert!(properties.contains_key(field), "`/errors` has no field `{field}`");
         }
         assert!(fields.iter().any(|(_, f)| f == "wall_force_estimate_n"));
+    }
+
+    #[test]
+    fn every_breathing_choice_gives_a_pipeline_scenario_with_that_waveform() {
+        for choice in BreathingChoice::value_variants() {
+            let text = scenario_with_breathing(*choice).unwrap();
+            let scenario = Scenario::from_toml_str(&text, Path::new(".")).unwrap();
+            let spec = &scenario.spec.breathing;
+            match choice {
+                BreathingChoice::Lujan => assert_eq!(spec.profile, "lujan"),
+                other => {
+                    assert_eq!(spec.profile, "waveform", "{other:?}");
+                    let expected = crate::prediction::profiles()[*other as usize].waveform;
+                    assert_eq!(spec.waveform, Some(expected), "{other:?}");
+                }
+            }
+        }
     }
 }

@@ -17,8 +17,8 @@ pub struct VisionHost {
     /// Vision's address (inside the namespace) and the daemon's (our end of the veth pair).
     pub vision_ip: IpAddr,
     pub control_ip: IpAddr,
-    /// Vision's `CLOCK_MONOTONIC` − ours (s), exact: the time namespace's offset.
-    pub monotonic_offset_s: i64,
+    /// Vision's `CLOCK_MONOTONIC` − ours (ns), exact: the time namespace's offset.
+    pub monotonic_offset_ns: i64,
 }
 
 /// The namespace and veth pair, removed on drop.
@@ -43,8 +43,8 @@ fn ip(args: &[&str]) -> Result<()> {
 
 impl TwoHosts {
     /// A namespace `trocar-<pid>` with vision at 10.211.N.2 and us at 10.211.N.1 (/30), its
-    /// clock `monotonic_offset_s` ahead.
-    pub fn create(monotonic_offset_s: i64) -> Result<Self> {
+    /// clock `monotonic_offset_ns` ahead (negative: behind).
+    pub fn create(monotonic_offset_ns: i64) -> Result<Self> {
         let pid = std::process::id();
         let netns = format!("trocar-{pid}");
         let n = pid % 250 + 1;
@@ -53,7 +53,7 @@ impl TwoHosts {
             netns: netns.clone(),
             vision_ip: format!("10.211.{n}.2").parse()?,
             control_ip: format!("10.211.{n}.1").parse()?,
-            monotonic_offset_s,
+            monotonic_offset_ns,
         };
         let hosts = TwoHosts { host };
         // A namespace left by a killed earlier run of this pid is replaced.
@@ -92,7 +92,13 @@ impl Entry {
         Ok(Entry {
             netns: std::fs::File::open(&path).with_context(|| format!("open {path}"))?,
             offsets_path: CString::new("/proc/self/timens_offsets")?,
-            offsets: format!("monotonic {} 0\n", host.monotonic_offset_s).into_bytes(),
+            // "<clock> <seconds> <nanoseconds>", nanoseconds in 0..1e9 (seconds may be negative).
+            offsets: format!(
+                "monotonic {} {}\n",
+                host.monotonic_offset_ns.div_euclid(1_000_000_000),
+                host.monotonic_offset_ns.rem_euclid(1_000_000_000)
+            )
+            .into_bytes(),
         })
     }
 

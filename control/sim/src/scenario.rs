@@ -288,7 +288,7 @@ impl Default for WallSpec {
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct BreathingSpec {
-    /// `none`, `sine`, `lujan` or `harmonics`.
+    /// `none`, `sine`, `lujan`, `harmonics` or `waveform`.
     pub profile: String,
     pub amplitude_m: f64,
     pub frequency_hz: f64,
@@ -297,6 +297,10 @@ pub struct BreathingSpec {
     pub axis: [f64; 3],
     /// `[[amplitude_m, phase_rad], …]` of harmonics 1, 2, … (profile `harmonics`).
     pub harmonics: Vec<[f64; 2]>,
+    /// Breathing that is not a sine (profile `waveform`, `[breathing.waveform]`): period and
+    /// amplitude variability, sighs, drift, a hold, a ventilator's shape
+    /// (`trocar_shared::respiration::Waveform`; `amplitude_m` is its nominal excursion).
+    pub waveform: Option<trocar_shared::respiration::Waveform>,
 }
 
 impl Default for BreathingSpec {
@@ -309,6 +313,7 @@ impl Default for BreathingSpec {
             exponent: 2,
             axis: [0.0, 0.0, 1.0],
             harmonics: Vec::new(),
+            waveform: None,
         }
     }
 }
@@ -900,10 +905,24 @@ fn build_breathing(b: &BreathingSpec) -> Result<Breathing, FieldError> {
                 phase,
             }
         }
+        "waveform" => {
+            non_negative("breathing.amplitude_m", b.amplitude_m)?;
+            let Some(waveform) = b.waveform else {
+                return fail(
+                    "breathing.waveform",
+                    "profile `waveform` needs a [breathing.waveform] table",
+                );
+            };
+            waveform.validate("breathing.waveform")?;
+            BreathingProfile::Waveform {
+                amplitude: b.amplitude_m,
+                waveform,
+            }
+        }
         other => {
             return fail(
                 "breathing.profile",
-                format!("unknown profile '{other}' (none, sine, lujan, harmonics)"),
+                format!("unknown profile '{other}' (none, sine, lujan, harmonics, waveform)"),
             )
         }
     };

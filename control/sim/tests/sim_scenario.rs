@@ -146,6 +146,17 @@ fn each_bad_field_is_refused_with_its_name() {
             "breathing.axis",
         ),
         (set("breathing", "exponent = 9"), "breathing.exponent"),
+        (
+            d.replace("profile = \"lujan\"", "profile = \"waveform\""),
+            "breathing.waveform",
+        ),
+        (
+            d.replace(
+                "profile = \"lujan\"",
+                "profile = \"waveform\"\nwaveform = { period_cv = 0.9 }",
+            ),
+            "breathing.waveform.period_cv",
+        ),
         (d.replace("force_n = 15.0", "force_n = -15.0"), "nurse[0].force_n"),
         (d.replace("ramp_s = 1.0", "ramp_s = 0.0"), "nurse[0].ramp_s"),
         (
@@ -215,6 +226,29 @@ fn each_bad_field_is_refused_with_its_name() {
         "breathing.amplitude_m",
     );
     assert!(m.contains("must be ≥ 0"), "{m}");
+}
+
+#[test]
+fn breathing_that_is_not_a_sine_moves_the_trocar_off_the_regular_cycle() {
+    let regular = Scenario::from_toml_str(&demo(), Path::new(".")).unwrap();
+    let irregular = demo().replace(
+        "profile = \"lujan\"",
+        "profile = \"waveform\"\nwaveform = { period_s = 4.0, period_cv = 0.2, amplitude_cv = 0.2, seed = 7 }",
+    );
+    let irregular = Scenario::from_toml_str(&irregular, Path::new(".")).unwrap();
+    // Same rest position at t = 0; later breaths differ in period and depth (20 % CV each).
+    let travel = |s: &Scenario| {
+        (0..4000)
+            .map(|k| s.breathing.displacement(k as f64 * 0.01).0)
+            .collect::<Vec<f64>>()
+    };
+    let (a, b) = (travel(&regular), travel(&irregular));
+    let largest = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    assert!(
+        largest > 1e-3,
+        "the waveform profile was not used: differs by {largest} m at most"
+    );
+    assert!(b.iter().all(|x| x.abs() < 0.03), "an excursion beyond 3 cm");
 }
 
 #[test]
