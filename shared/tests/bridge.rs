@@ -42,12 +42,21 @@ fn bridge_forwards_trocar_estimate_to_udp_and_telemetry_from_udp_with_hmac() {
     let mut n = 0;
     let estimate = poll_until("estimate through the bridge to UDP", || {
         n += 1;
-        iox_estimates.publish(&TrocarEstimate::example(n)).unwrap();
+        // Every third example is a local (`SameHost`) one: send those.
+        iox_estimates.publish(&TrocarEstimate::example(3 * n)).unwrap();
         udp_estimates.receive().unwrap().copied()
     });
+    assert_eq!(
+        TrocarEstimate::example(estimate.frame_seq).clock(),
+        Some(trocar_shared::CaptureClock::SameHost)
+    );
     let mut expected = TrocarEstimate::example(estimate.frame_seq);
     *expected.header_mut() = *estimate.header();
-    assert_eq!(estimate, expected, "payload unchanged across iceoryx2 → UDP");
+    // The payload is unchanged except that a capture stamped on this host's clock is marked as
+    // unreadable on the far side (the daemon then predicts nothing and says so).
+    expected.leaving_host();
+    assert_eq!(estimate, expected, "payload across iceoryx2 → UDP");
+    assert_eq!(estimate.clock(), Some(trocar_shared::CaptureClock::Unsynchronised));
 
     let mut m = 0;
     let telemetry = poll_until("telemetry from UDP through the bridge", || {

@@ -56,15 +56,23 @@ struct Forward<T: Message> {
     from: Subscriber<T>,
     to: Publisher<T>,
     direction: &'static str,
+    /// iceoryx2 → UDP: what is forwarded leaves this host (`TrocarEstimate::leaving_host`).
+    to_udp: bool,
     forwarded: u64,
     send_failures: u64,
 }
 
 impl<T: Message> Pipe for Forward<T> {
     fn pump(&mut self) -> Result<bool> {
-        let Some(msg) = self.from.receive()?.copied() else {
+        let Some(mut msg) = self.from.receive()?.copied() else {
             return Ok(false);
         };
+        if self.to_udp {
+            // A local estimate's capture is on this host's clock: say so to the far side.
+            if let Some(e) = (&mut msg as &mut dyn std::any::Any).downcast_mut::<trocar_shared::TrocarEstimate>() {
+                e.leaving_host();
+            }
+        }
         match self.to.publish(&msg) {
             Ok(_) => self.forwarded += 1,
             // A full socket buffer or a vanished subscriber loses this sample, not the bridge.
@@ -119,6 +127,7 @@ fn pipe<T: Message>(transport: &Transport, to_udp: bool) -> Result<Box<dyn Pipe>
             .publisher_on(to)
             .with_context(|| format!("{} publisher", T::KIND.name()))?,
         direction,
+        to_udp,
         forwarded: 0,
         send_failures: 0,
     }))

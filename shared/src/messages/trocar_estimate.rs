@@ -96,6 +96,16 @@ impl TrocarEstimate {
         CaptureClock::from_code(self.clock)
     }
 
+    /// This estimate is leaving its host for another (a bridge forwarding iceoryx2 → UDP): a
+    /// `SameHost` capture was stamped on this host's clock, which the far side cannot read, so
+    /// it becomes `Unsynchronised` (the receiver then predicts nothing and says so). A
+    /// `Synchronised` one already names the far side's clock and is left as it is.
+    pub fn leaving_host(&mut self) {
+        if self.clock() == Some(CaptureClock::SameHost) {
+            self.clock = CaptureClock::Unsynchronised.code();
+        }
+    }
+
     /// The capture on the receiver's clock, if it can be read there (`None`: unsynchronised, a
     /// bad code, or a translation below zero).
     pub fn capture_on_receiver_ns(&self) -> Option<u64> {
