@@ -10,16 +10,42 @@
 //! every other message (`ClockProbe` on the vision key, `ClockReply` on the telemetry key).
 
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 use crate::clock::monotonic_ns;
-use crate::clock_sync::{ClockEstimate, ClockSync, ClockSyncConfig, Exchange, Rejected};
+use crate::clock_sync::{ClockSync, ClockSyncConfig, Exchange, Rejected};
 use crate::messages::{ClockProbe, ClockReply};
 use crate::transport::{Transport, TransportError};
 use crate::udp::{UdpPublisher, UdpSubscriber};
 
 /// How long the threads block before they look at their stop flag.
 const STOP_CHECK: Duration = Duration::from_millis(100);
+
+/// A thread of the clock exchange, told to stop when this is dropped (within [`STOP_CHECK`] for
+/// the responder, one probe period for a prober).
+pub struct ClockThread {
+    stop: Arc<AtomicBool>,
+}
+
+impl ClockThread {
+    /// Runs `body` in a thread named `name` until the stop flag it is given is set. Its ports
+    /// are opened by the caller, so their errors are the caller's.
+    pub fn spawn(name: &str, body: impl FnOnce(&AtomicBool) + Send + 'static) -> std::io::Result<Self> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        std::thread::Builder::new()
+            .name(name.into())
+            .spawn(move || body(&flag))?;
+        Ok(ClockThread { stop })
+    }
+}
+
+impl Drop for ClockThread {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+}
 
 /// Answers every authenticated probe at once (control host).
 pub struct ClockResponder {
@@ -65,11 +91,6 @@ impl ClockResponder {
                 tracing::debug!("clock responder: {e}");
             }
         }
-        self.answered
-    }
-
-    /// Probes answered so far.
-    pub fn answered(&self) -> u64 {
         self.answered
     }
 }
@@ -163,16 +184,6 @@ impl ClockProber {
         }
     }
 
-    /// The filter's estimate if it may be used now.
-    pub fn usable(&self, now_ns: u64) -> Option<ClockEstimate> {
-        self.sync.usable(now_ns)
-    }
-
-    /// The filter's estimate, usable or not.
-    pub fn estimate(&self) -> Option<ClockEstimate> {
-        self.sync.estimate()
-    }
-
     /// Counters so far.
     pub fn counts(&self) -> ProbeCounts {
         self.counts
@@ -219,6 +230,7 @@ mod tests {
         });
         // One host: the true offset is 0, so the estimate must be within its own bound of it.
         let e = prober
+            .sync()
             .usable(monotonic_ns())
             .expect("a usable offset after 20 exchanges");
         assert!(e.offset_ns.abs() <= e.bound_ns, "{e:?}");
@@ -236,7 +248,7 @@ mod tests {
                 ProbeOutcome::NoReply
             );
         }
-        assert_eq!(prober.usable(monotonic_ns()), None);
+        assert_eq!(prober.sync().usable(monotonic_ns()), None);
         assert_eq!(prober.counts().unanswered, 3);
     }
 }

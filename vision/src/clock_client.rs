@@ -15,7 +15,7 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 use trocar_shared::clock::monotonic_ns;
-use trocar_shared::clock_link::{ClockProber, ProbeCounts};
+use trocar_shared::clock_link::{ClockProber, ClockThread, ProbeCounts};
 use trocar_shared::clock_sync::{ClockSync, ClockSyncConfig};
 use trocar_shared::{CaptureClock, TrocarEstimate};
 
@@ -36,7 +36,7 @@ struct Shared {
 /// The clock exchange with the daemon, run in its own thread while this lives.
 pub struct ClockClient {
     shared: Arc<Mutex<Shared>>,
-    stop: Arc<AtomicBool>,
+    _thread: ClockThread,
     report: ClockReport,
 }
 
@@ -64,34 +64,18 @@ pub struct ClockReport {
 impl ClockClient {
     /// Starts the prober thread on `transport`'s UDP ports (`clock_probe` to the daemon,
     /// `clock_reply` bound here).
-    pub fn start(transport: &trocar_shared::Config, config: ClockSyncConfig) -> anyhow::Result<Self> {
+    pub fn start(transport: &trocar_shared::Transport, config: ClockSyncConfig) -> anyhow::Result<Self> {
+        let prober = ClockProber::new(transport, config)
+            .map_err(|e| anyhow::anyhow!("clock_reply port (the clock exchange with the daemon): {e}"))?;
         let shared = Arc::new(Mutex::new(Shared {
-            sync: ClockSync::new(config),
-            counts: ProbeCounts::default(),
+            sync: prober.sync().clone(),
+            counts: prober.counts(),
         }));
-        let stop = Arc::new(AtomicBool::new(false));
-        let (transport, thread_shared, thread_stop) = (transport.clone(), shared.clone(), stop.clone());
-        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-        std::thread::Builder::new().name("vision-clock".into()).spawn(move || {
-            let prober = trocar_shared::Transport::new(&transport)
-                .and_then(|t| ClockProber::new(&t, config))
-                .map_err(|e| anyhow::anyhow!("clock_reply port (the clock exchange with the daemon): {e}"));
-            match prober {
-                Ok(p) => {
-                    let _ = ready_tx.send(Ok(()));
-                    probe_until(p, &thread_shared, &thread_stop);
-                }
-                Err(e) => {
-                    let _ = ready_tx.send(Err(e));
-                }
-            }
-        })?;
-        ready_rx
-            .recv()
-            .map_err(|_| anyhow::anyhow!("the clock thread ended before it started"))??;
+        let thread_shared = shared.clone();
+        let thread = ClockThread::spawn("vision-clock", move |stop| probe_until(prober, &thread_shared, stop))?;
         Ok(ClockClient {
             shared,
-            stop,
+            _thread: thread,
             report: ClockReport::default(),
         })
     }
@@ -134,12 +118,6 @@ impl ClockClient {
             }
         }
         r
-    }
-}
-
-impl Drop for ClockClient {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
     }
 }
 

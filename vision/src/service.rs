@@ -249,7 +249,7 @@ impl TransportOutputs {
     pub fn new(cfg: &trocar_shared::Config) -> anyhow::Result<Self> {
         let t = trocar_shared::Transport::new(cfg)?;
         let clock = match cfg.transport {
-            trocar_shared::TransportKind::Udp => Some(ClockClient::start(cfg, cfg.udp.clock_sync)?),
+            trocar_shared::TransportKind::Udp => Some(ClockClient::start(&t, cfg.udp.clock_sync)?),
             trocar_shared::TransportKind::Iceoryx2 => None,
         };
         Ok(TransportOutputs {

@@ -7,10 +7,11 @@ use super::path_follower::PathFollower;
 use super::tick_io::{Arrivals, Stamped, TickOutput};
 use anyhow::{Context, Result};
 use nalgebra::{Matrix3, Vector3};
+use trocar_shared::clock_link::{ClockResponder, ClockThread};
 use trocar_shared::udp::VerifyBudget;
 use trocar_shared::{
     Command, ControlTelemetry, MasterState, Publisher, Reply, Subscriber, TaskPath as PublishedPath, Transport,
-    TrocarEstimate,
+    TransportKind, TrocarEstimate,
 };
 use trocar_sim::teleoperator::{TaskPath, Teleoperator};
 
@@ -39,46 +40,11 @@ pub struct TransportIo {
     outbox: rtrb::Producer<Outgoing>,
     /// Messages dropped because the outbox was full.
     pub outbox_dropped: u64,
-    /// Set to end the clock responder thread (UDP only).
-    clock_stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    /// Over UDP vision may be on another host: its clock probes are answered in a thread of
+    /// their own (`trocar_shared::clock_link`; not in the tick, whose inputs are what replay
+    /// records). Ends with this.
+    _clock_responder: Option<ClockThread>,
     _transport: Transport,
-}
-
-impl Drop for TransportIo {
-    fn drop(&mut self) {
-        if let Some(stop) = &self.clock_stop {
-            stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        }
-    }
-}
-
-/// Over UDP vision may be on another host: answer its clock probes in a thread of their own
-/// (`trocar_shared::clock_link`; not in the tick, whose inputs are what replay records).
-fn start_clock_responder(
-    config: &trocar_shared::Config,
-) -> Result<Option<std::sync::Arc<std::sync::atomic::AtomicBool>>> {
-    if config.transport != trocar_shared::TransportKind::Udp {
-        return Ok(None);
-    }
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let (config, flag) = (config.clone(), stop.clone());
-    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-    std::thread::Builder::new().name("trocar-clock".into()).spawn(move || {
-        let responder = Transport::new(&config)
-            .and_then(|t| trocar_shared::clock_link::ClockResponder::new(&t))
-            .context("clock_probe port (the clock exchange with vision)");
-        match responder {
-            Ok(r) => {
-                let _ = ready_tx.send(Ok(()));
-                r.run(&flag);
-            }
-            Err(e) => {
-                let _ = ready_tx.send(Err(e));
-            }
-        }
-    })?;
-    ready_rx.recv().context("clock responder thread")??;
-    Ok(Some(stop))
 }
 
 impl TransportIo {
@@ -91,7 +57,16 @@ impl TransportIo {
             .name("trocar-publisher".into())
             .spawn(move || publisher_thread(publisher_config, rx, ready_tx))?;
         ready_rx.recv().context("publisher thread")??;
-        let clock_stop = start_clock_responder(config)?;
+        let clock_responder = match config.transport {
+            TransportKind::Udp => {
+                let responder =
+                    ClockResponder::new(&transport).context("clock_probe port (the clock exchange with vision)")?;
+                Some(ClockThread::spawn("trocar-clock", move |stop| {
+                    responder.run(stop);
+                })?)
+            }
+            TransportKind::Iceoryx2 => None,
+        };
         Ok(Self {
             trocar: transport.subscriber().context("trocar_estimate subscriber")?,
             master: transport.subscriber().context("master_state subscriber")?,
@@ -99,7 +74,7 @@ impl TransportIo {
             paths: transport.subscriber().context("task_path subscriber")?,
             outbox,
             outbox_dropped: 0,
-            clock_stop,
+            _clock_responder: clock_responder,
             _transport: transport,
         })
     }
