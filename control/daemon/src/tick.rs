@@ -28,7 +28,7 @@ use super::stats::LoopStats;
 use super::supervisor::{Events, Finding, Findings, Reaction, Reason, Supervisor};
 use super::tick_io::{Stamped, TickInput, TickOutput};
 use super::torque::{TorqueLimits, TorqueShaper};
-use super::trocar::{Rejection, TrocarCandidate, TrocarStatus, TrocarTracker, TrocarUpdate};
+use super::trocar::{NewSample, Rejection, TrocarCandidate, TrocarStatus, TrocarTracker, TrocarUpdate};
 use anyhow::{Context, Result};
 use nalgebra::Vector3;
 use trocar_controllers::arm::{ArmModel, ArmState};
@@ -203,8 +203,6 @@ pub struct Tick {
     time_s: f64,
     /// A new vision sample used this tick: (capture, publish stamp, tick start), ns.
     pending_latency: Option<(u64, u64, u64)>,
-    /// The tracker's count of unsynchronised samples at the last tick (a new one: counted).
-    unsynchronised_seen: u64,
     /// The trocar was fresh last tick (gates the automatic teleop start).
     trocar_fresh: bool,
     /// Ramping down for shutdown (the hand-over to zero has started).
@@ -339,7 +337,6 @@ impl Tick {
             last_record: CycleRecord::default(),
             time_s: 0.0,
             pending_latency: None,
-            unsynchronised_seen: 0,
             trocar_fresh: false,
             shutting_down: false,
             log_failing: false,
@@ -910,16 +907,14 @@ impl Tick {
         // Capture-to-torque latency of a vision sample, measured when a torque that used it
         // leaves (`torque_written`).
         let measured = teleop && obs.link.commanding && self.trocar_source == TrocarSource::Transport;
-        if let Some((capture_ns, published_ns)) = self.trocar.new_sample.take() {
-            if measured {
-                self.pending_latency = Some((capture_ns, published_ns, obs.now_ns));
-            }
+        match self.trocar.new_sample.take() {
+            Some(NewSample::OnOurClock {
+                capture_ns,
+                published_ns,
+            }) if measured => self.pending_latency = Some((capture_ns, published_ns, obs.now_ns)),
+            Some(NewSample::Unsynchronised) if measured => self.stats.vision.unsynchronised += 1,
+            _ => {}
         }
-        let unsynchronised = self.trocar.unsynchronised_samples;
-        if measured && unsynchronised > self.unsynchronised_seen {
-            self.stats.vision.unsynchronised += 1;
-        }
-        self.unsynchronised_seen = unsynchronised;
         let frozen = obs.frozen_age_s().is_some();
         self.safety = match self.mode {
             Mode::SafeStop if self.stop_style == StopStyle::Gravity => SafetyState::GravityHold,

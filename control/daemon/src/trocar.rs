@@ -225,11 +225,18 @@ pub struct TrocarTracker {
     /// (further than `gate.max_step_m` from the constant-velocity one).
     pub model_ticks: u64,
     pub model_refused: u64,
-    /// Set when an update accepted a new sample whose stamps are on our clock: (capture_ns,
-    /// published_ns), taken by the loop to measure the capture-to-torque latency.
-    pub new_sample: Option<(u64, u64)>,
-    /// Samples accepted whose stamps were on a clock we cannot read (no latency for them).
-    pub unsynchronised_samples: u64,
+    /// Set when an update accepted a new sample, taken by the loop to measure the
+    /// capture-to-torque latency.
+    pub new_sample: Option<NewSample>,
+}
+
+/// A sample an update accepted, as the loop's latency measurement sees it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NewSample {
+    /// Its stamps are on our clock.
+    OnOurClock { capture_ns: u64, published_ns: u64 },
+    /// Its stamps are on a clock we cannot read: no latency for it.
+    Unsynchronised,
 }
 
 impl TrocarTracker {
@@ -249,7 +256,6 @@ impl TrocarTracker {
             model_ticks: 0,
             model_refused: 0,
             new_sample: None,
-            unsynchronised_samples: 0,
         }
     }
 
@@ -361,11 +367,14 @@ impl TrocarTracker {
                         synchronised: c.synchronised,
                         breathing: c.breathing,
                     });
-                    if c.synchronised {
-                        self.new_sample = Some((c.capture_ns, c.published_ns));
+                    self.new_sample = Some(if c.synchronised {
+                        NewSample::OnOurClock {
+                            capture_ns: c.capture_ns,
+                            published_ns: c.published_ns,
+                        }
                     } else {
-                        self.unsynchronised_samples += 1;
-                    }
+                        NewSample::Unsynchronised
+                    });
                     self.step_anchor = true;
                 }
             }
@@ -599,7 +608,13 @@ mod tests {
         assert!((u.position - expected).norm() < 1e-12, "{} vs {}", u.position, expected);
         assert!(!u.unsynchronised);
         // The latency sample is on our clock: capture → published is vision's 20 ms.
-        assert_eq!(t.new_sample, Some((1000 * MS, 1020 * MS)));
+        assert_eq!(
+            t.new_sample,
+            Some(NewSample::OnOurClock {
+                capture_ns: 1000 * MS,
+                published_ns: 1020 * MS
+            })
+        );
     }
 
     #[test]
@@ -615,7 +630,7 @@ mod tests {
         // Where the camera saw it: no horizon can be measured across the two clocks.
         assert_eq!(u.position, p);
         assert!(u.unsynchronised);
-        assert_eq!((t.new_sample, t.unsynchronised_samples), (None, 1));
+        assert_eq!(t.new_sample, Some(NewSample::Unsynchronised));
         // Once vision's offset is usable, the next frame (captured 33 ms later) is predicted
         // again, its step checked as a re-acquisition (the clocks changed).
         let c = sample(1033.0, p + v * 0.033, v);
