@@ -176,6 +176,21 @@ impl BoardPose {
     }
 }
 
+/// The pose the service acts on: [`estimate_pose`], then the covariance of `p_board` (the
+/// trocar) checked by [`BoardPose::checked_point_covariance`]. The robustness sweep measures
+/// this same acceptance.
+pub fn estimate_checked_pose(
+    det: &Detection,
+    board: &Board,
+    intr: &Intrinsics,
+    cfg: &PoseConfig,
+    p_board: &Point3<f64>,
+) -> Result<(BoardPose, Matrix3<f64>), PoseError> {
+    let pose = estimate_pose(det, board, intr, cfg)?;
+    let cov = pose.checked_point_covariance(p_board, cfg)?;
+    Ok((pose, cov))
+}
+
 /// Pose from rvec/tvec (OpenCV's Rodrigues vector = nalgebra's scaled axis).
 pub fn isometry_from_rvec_tvec(rvec: &Vector3<f64>, tvec: &Vector3<f64>) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::from(*tvec), UnitQuaternion::from_scaled_axis(*rvec))

@@ -16,7 +16,7 @@ use crate::dataset::percentile;
 use crate::detect::Detector;
 use crate::intrinsics::Intrinsics;
 use crate::occlusion::{random_scene, OccluderKind};
-use crate::pose::{estimate_pose, PoseConfig};
+use crate::pose::{estimate_checked_pose, PoseConfig};
 use crate::render::{Effects, Highlight, MotionBlur};
 
 /// A found pose whose trocar is further than this from the truth is an outlier, mm.
@@ -201,10 +201,8 @@ pub fn evaluate(
         Ok(d) => d,
         Err(e) => return Outcome::NotFound(e.to_string()),
     };
-    match estimate_pose(&det, detector.board(), intr, cfg)
-        .and_then(|p| p.checked_point_covariance(trocar_in_board, cfg).map(|_| p))
-    {
-        Ok(p) => Outcome::Found {
+    match estimate_checked_pose(&det, detector.board(), intr, cfg, trocar_in_board) {
+        Ok((p, _)) => Outcome::Found {
             error_mm: ((truth * trocar_in_board) - (p.t_cam_board * trocar_in_board)).norm() * 1e3,
             markers: p.markers_used,
         },

@@ -25,7 +25,7 @@ use crate::filter::{TrocarFilter, UpdateOutcome};
 use crate::intrinsics::Intrinsics;
 use crate::overlay::{DrawPath, Hud, Overlay};
 use crate::paths::PathShape;
-use crate::pose::{estimate_pose, BoardPose, PoseConfig, PoseError};
+use crate::pose::{estimate_checked_pose, BoardPose, PoseConfig, PoseError};
 use crate::recording::{FrameRecord, SceneSetup, VisionRecorder};
 use crate::respiration::RespiratoryPredictor;
 use crate::source::Frame;
@@ -94,11 +94,13 @@ impl FrameProcessor {
                 };
             }
         };
-        let pose =
-            estimate_pose(&detection, self.detector.board(), &self.intrinsics, &self.pose_config).and_then(|p| {
-                let cov = p.checked_point_covariance(&self.chain.trocar_in_board, &self.pose_config)?;
-                Ok((p, cov))
-            });
+        let pose = estimate_checked_pose(
+            &detection,
+            self.detector.board(),
+            &self.intrinsics,
+            &self.pose_config,
+            &self.chain.trocar_in_board,
+        );
         let (outcome, markers, reproj) = match &pose {
             Ok((p, cov_cam)) => {
                 let z = self.chain.trocar_in_base(&p.t_cam_board).coords;
