@@ -22,7 +22,7 @@ use crate::udp::{UdpPublisher, UdpSubscriber};
 /// How long the threads block before they look at their stop flag.
 const STOP_CHECK: Duration = Duration::from_millis(100);
 
-/// A thread of the clock exchange, told to stop when this is dropped (within [`STOP_CHECK`] for
+/// A thread of the clock exchange, told to stop when this is dropped (within 100 ms for
 /// the responder, one probe period for a prober).
 pub struct ClockThread {
     stop: Arc<AtomicBool>,
