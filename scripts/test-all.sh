@@ -22,6 +22,9 @@ if ! .venv/bin/python -c "import ray" >/dev/null 2>&1; then
   .venv/bin/pip install -q "ray==2.61.0"
 fi
 
+# A clean clone gains nothing from incremental compilation; its caches doubled the target's size.
+export CARGO_INCREMENTAL="${CARGO_INCREMENTAL:-0}"
+
 # The habits CI keeps: formatted, clippy-clean (warnings are errors, missing docs of model,
 # controllers and shared included), docs that build without broken links.
 cargo fmt --all -- --check
