@@ -110,8 +110,9 @@ const HUMAN_ROBOT: &[Variant] = &[
     },
 ];
 const SAFETY: &[Variant] = &[paper("ccc"), paper("secs")];
-/// Every controller with the papers' gains and the two best with gains tuned on this scenario
-/// (a stiffer swivel spring, a larger fuzzy bound); docs/results.md says which goals they meet.
+/// Every controller with the papers' gains, `ihrcc` with a stiffer RCM task and swivel spring,
+/// and [`SECS_GOALS`], the gain set that meets the goals; docs/results.md says which goals each
+/// meets.
 /// `ihrcc (stiff)` ([`IHRCC_STIFF`]) was removed: in the hardware envelope it saturates the
 /// torque in 95 % of the cycles (tip error 60 mm; control/cli/tests/envelope_gains.rs), and so
 /// does the same structure at the KRC's 5 000 N/m.
@@ -128,11 +129,64 @@ const GOALS: &[Variant] = &[
         gains: "rcm_stiffness = [3000.0, 3000.0, 3000.0]\nrcm_damping = [30.0, 30.0, 30.0]\nfuzzy.bound = [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n",
     },
     Variant {
-        label: "secs (tuned)",
+        label: SECS_GOALS_LABEL,
         name: "secs",
-        gains: "swivel.k_psi = 600.0\nswivel.d_psi = 20.0\nfuzzy.bound = [5.0, 5.0, 5.0, 0.5, 0.5, 0.5]\n",
+        gains: SECS_GOALS,
     },
 ];
+
+/// Which of the controllers issue's goals a run of `scenarios/goals.toml` meets (accuracy only;
+/// the report also requires the run to be stable): RCM RMSE ≤ 1 mm and max ≤ 3 mm, tip RMSE
+/// ≤ 1 mm, wall force RMS ≤ 1 N.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GoalsMet {
+    /// RCM error RMSE ≤ [`GoalsMet::RCM_RMSE_M`].
+    pub rcm_rmse: bool,
+    /// RCM error max ≤ [`GoalsMet::RCM_MAX_M`].
+    pub rcm_max: bool,
+    /// Tip error RMSE ≤ [`GoalsMet::TIP_RMSE_M`].
+    pub tip_rmse: bool,
+    /// Wall force RMS ≤ [`GoalsMet::FORCE_RMS_N`].
+    pub force_rms: bool,
+}
+
+impl GoalsMet {
+    /// RCM RMSE goal (m).
+    pub const RCM_RMSE_M: f64 = 1e-3;
+    /// RCM max goal (m).
+    pub const RCM_MAX_M: f64 = 3e-3;
+    /// Tip RMSE goal (m).
+    pub const TIP_RMSE_M: f64 = 1e-3;
+    /// Wall force RMS goal (N).
+    pub const FORCE_RMS_N: f64 = 1.0;
+
+    /// The goals `m` meets.
+    pub fn of(m: &Metrics) -> Self {
+        Self {
+            rcm_rmse: m.rcm_error_m.rmse <= Self::RCM_RMSE_M,
+            rcm_max: m.rcm_error_m.max <= Self::RCM_MAX_M,
+            tip_rmse: m.tip_error_m.rmse <= Self::TIP_RMSE_M,
+            force_rms: m.wall_force_n.rmse <= Self::FORCE_RMS_N,
+        }
+    }
+
+    /// Every goal met.
+    pub fn all(&self) -> bool {
+        self.rcm_rmse && self.rcm_max && self.tip_rmse && self.force_rms
+    }
+}
+
+/// Label of [`SECS_GOALS`] in docs/results.md.
+pub const SECS_GOALS_LABEL: &str = "secs (fast adaptation)";
+
+/// The gain set that meets `scenarios/goals.toml`: `secs` with 002 Table I's K_x, D_x, P and the
+/// derived M_Θ, and two changes (docs/controllers.md, "The goals: SECS with a faster
+/// compensator"): the fuzzy rates γ 6.7× (position) and 10× (orientation) the paper's, so the
+/// compensator's integral time constant is ≈ 0.45 s / 0.3 s instead of ≈ 3 s and it follows the
+/// drive friction and the gravity error along the path; and 001's stiffer swivel spring (k_ψ 600,
+/// d_ψ 20) so the 20 N nurse does not push ψ out of the band. Stable in the hardware envelope
+/// with 2× margin on γ (control/cli/tests/goals.rs).
+pub const SECS_GOALS: &str = "fuzzy.rate = [2.0, 2.0, 2.0, 0.3, 0.3, 0.3]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n";
 
 /// `ihrcc` with stiff tip and RCM tasks, critically damped for ≈ 2 kg / 1 kg: the gains of the
 /// pipeline demo (scenarios/pipeline.toml, docs/pipeline.md, tests/src/setup.rs). Not a shipped
@@ -382,6 +436,7 @@ pub fn render(
             for r in runs {
                 let m = &r.metrics;
                 let why = unstable(m);
+                let met = GoalsMet::of(m);
                 let ok = |b: bool| match (&why, b) {
                     (Some(_), _) => "**not met (unstable)**",
                     (None, true) => "met",
@@ -391,10 +446,10 @@ pub fn render(
                     s,
                     "- `{}`: RCM RMSE {}, RCM max {}, tip RMSE {}, force RMS {}{}",
                     r.controller,
-                    ok(m.rcm_error_m.rmse <= 1e-3),
-                    ok(m.rcm_error_m.max <= 3e-3),
-                    ok(m.tip_error_m.rmse <= 1e-3),
-                    ok(m.wall_force_n.rmse <= 1.0),
+                    ok(met.rcm_rmse),
+                    ok(met.rcm_max),
+                    ok(met.tip_rmse),
+                    ok(met.force_rms),
                     why.map_or(String::new(), |w| format!(" — unstable: {w}"))
                 );
             }

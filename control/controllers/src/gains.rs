@@ -1,7 +1,7 @@
 //! Gains of every controller, with the papers' tables as defaults, read from a scenario's
 //! `[controller.gains]` table (TOML) and validated with errors that name the field.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// Why a scenario's `[controller]` table was refused; [`GainsError::field`] and
@@ -73,17 +73,40 @@ fn non_negative(field: &str, values: &[f64]) -> Result<(), GainsError> {
 }
 
 /// Parse a gains table (`None`: all defaults) into `T`, then validate it.
-pub fn parse_gains<T: for<'de> Deserialize<'de> + Default + Validate>(
+///
+/// The table is laid over `T::default()` key by key, nested tables included: a user who writes
+/// only `fuzzy.rate` for `secs` keeps `secs`' own M_Θ. (serde's `default` would fill the missing
+/// keys of a nested table from *its* type's `Default`, e.g. 001's M_Θ = 0.5, silently switching
+/// the compensator off.) Unknown keys survive the overlay and are refused by
+/// `deny_unknown_fields`.
+pub fn parse_gains<T: for<'de> Deserialize<'de> + Serialize + Default + Validate>(
     table: Option<&toml::Table>,
 ) -> Result<T, GainsError> {
     let gains: T = match table {
         None => T::default(),
-        Some(t) => toml::Value::Table(t.clone())
-            .try_into()
-            .map_err(|e: toml::de::Error| GainsError::Parse(e.message().to_string()))?,
+        Some(t) => {
+            let mut merged = toml::Table::try_from(T::default())
+                .map_err(|e| GainsError::Parse(format!("the defaults do not serialise: {e}")))?;
+            overlay(&mut merged, t);
+            toml::Value::Table(merged)
+                .try_into()
+                .map_err(|e: toml::de::Error| GainsError::Parse(e.message().to_string()))?
+        }
     };
     gains.validate()?;
     Ok(gains)
+}
+
+/// Lay `top` over `base`: nested tables merge, every other value of `top` replaces `base`'s.
+fn overlay(base: &mut toml::Table, top: &toml::Table) {
+    for (key, value) in top {
+        match (base.get_mut(key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => overlay(b, t),
+            _ => {
+                base.insert(key.clone(), value.clone());
+            }
+        }
+    }
 }
 
 /// The rules a gains struct must satisfy once parsed (signs, finiteness, ranges).
@@ -99,7 +122,7 @@ pub trait Validate {
 pub const DEFAULT_NULL_DAMPING: [f64; 7] = [2.0, 2.0, 1.0, 1.0, 0.3, 0.1, 0.02];
 
 /// Swivel safety force (002 eq. 6; 001/002 Table I: k_ψ 150, d_ψ 5, ρ 0.06).
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct SwivelGains {
     /// k_ψ: stiffness of the swivel spring (N of elbow force per rad of ψ); ≥ 0.
@@ -123,7 +146,7 @@ impl Default for SwivelGains {
 /// Adaptive fuzzy compensator (001/002 Table I: γ = diag[0.3 ×3, 0.03 ×3], P = (14, 2),
 /// M_Θ = 0.5). The papers' γ, P and M_Θ only make sense with errors in millimetres (in metres
 /// the adaptation would take minutes), so errors enter in mm and outputs are N.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct FuzzyConfig {
     /// γ per output row; rows 0–2 compensate the tip position, rows 3–5 the RCM task (`ihrcc`)
@@ -165,7 +188,7 @@ impl Default for FuzzyConfig {
 }
 
 /// `decoupled` (000's baseline, ref. \[10\]) and `neural-admittance` (000 eqs. 32–33).
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct DecoupledGains {
     /// K₁, D₁ (000 Sec. 3: 3000 N/m, 30 N·s/m).
@@ -254,7 +277,7 @@ impl Validate for DecoupledGains {
 }
 
 /// `dcac` (Sandoval et al., 001's baseline) and `ihrcc` (001), 001 Table I.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct HierarchicalGains {
     /// K_X, D_X: 3000, 30.
@@ -341,7 +364,7 @@ impl Validate for HierarchicalGains {
 
 /// `ccc` and `secs` (002 Table I; docs/controllers.md, "SECS and CCC", says how each value was
 /// chosen).
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct PoseGains {
     /// K_x = diag[3000 ×3, 300 ×3], D_x = diag[30 ×3, 3.5 ×3].
@@ -407,5 +430,41 @@ impl Validate for PoseGains {
         validate_fuzzy(&self.fuzzy)?;
         positive("external_torque_cutoff_hz", &[self.external_torque_cutoff_hz])?;
         non_negative("null_damping", &self.null_damping)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse<T: for<'de> Deserialize<'de> + Serialize + Default + Validate>(text: &str) -> Result<T, GainsError> {
+        parse_gains(Some(&text.parse::<toml::Table>().unwrap()))
+    }
+
+    #[test]
+    fn a_nested_table_given_in_part_keeps_the_controllers_own_defaults_for_the_rest() {
+        let g: PoseGains = parse("fuzzy.rate = [1.0, 1.0, 1.0, 0.1, 0.1, 0.1]\nswivel.k_psi = 600.0").unwrap();
+        assert_eq!(g.fuzzy.rate, [1.0, 1.0, 1.0, 0.1, 0.1, 0.1]);
+        // `secs`' M_Θ, not FuzzyConfig's (001's 0.5): the bug this overlay fixes.
+        assert_eq!(g.fuzzy.bound, SECS_FUZZY_BOUND);
+        assert_eq!(g.fuzzy.p, PoseGains::default().fuzzy.p);
+        assert_eq!(g.swivel.k_psi, 600.0);
+        assert_eq!(g.swivel.rho, SwivelGains::default().rho);
+        let h: HierarchicalGains = parse("fuzzy.p = [10.0, 1.0]").unwrap();
+        assert_eq!(h.fuzzy.bound, IHRCC_FUZZY_BOUND);
+        // Everything not written is the default, top level included.
+        assert_eq!(parse::<PoseGains>("").unwrap(), PoseGains::default());
+    }
+
+    #[test]
+    fn unknown_and_mistyped_keys_are_still_refused_at_any_depth() {
+        let e = parse::<PoseGains>("fuzzy.rates = [1.0, 1.0, 1.0, 0.1, 0.1, 0.1]").unwrap_err();
+        assert!(matches!(&e, GainsError::Parse(m) if m.contains("rates")), "{e}");
+        let e = parse::<PoseGains>("stifness = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]").unwrap_err();
+        assert!(matches!(&e, GainsError::Parse(m) if m.contains("stifness")), "{e}");
+        let e = parse::<PoseGains>("fuzzy = 3").unwrap_err();
+        assert!(matches!(e, GainsError::Parse(_)), "{e}");
+        let e = parse::<PoseGains>("stiffness = [1.0, -1.0, 1.0, 1.0, 1.0, 1.0]").unwrap_err();
+        assert_eq!(e.field(), "gains.stiffness");
     }
 }

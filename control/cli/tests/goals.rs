@@ -1,0 +1,147 @@
+//! The controllers issue's goals (`scenarios/goals.toml`: 10 mm Luján breathing, a 20 N nurse
+//! push on the elbow, a heavier instrument and 5 % heavier links, 002's half ellipse) are met by
+//! a paper controller at gains the hardware envelope accepts: `secs` with
+//! [`SECS_GOALS`] (002 Table I's K_x and D_x, the fuzzy rates γ raised so the compensator follows
+//! the model error along the path; docs/controllers.md, "The goals").
+//!
+//! Claims, over seeds 0–4, on the default plant:
+//! - every goal met with a 15 % margin (each metric ≤ 0.85 × its goal), and stable: no
+//!   divergence, no saturation, velocity-limit, end-stop or chatter cycle, ψ in its band;
+//! - precondition: the same controller with the paper's γ misses the tip and force goals on every
+//!   seed, so what meets them is the faster compensator, not an easy scenario.
+//!
+//! And in the hardware envelope (two cycles of command delay, soft joints, +20 % payload, twice
+//! the friction): stable with these gains and with γ doubled (the margin).
+
+use std::path::PathBuf;
+use trocar_control::reproduce::{GoalsMet, SECS_GOALS};
+use trocar_controllers::registry;
+use trocar_sim::metrics::Metrics;
+use trocar_sim::runner::run_with_controller;
+use trocar_sim::scenario::Envelope;
+use trocar_sim::sweep::divergence;
+use trocar_sim::{RunOptions, Scenario};
+
+const SEEDS: [u64; 5] = [0, 1, 2, 3, 4];
+/// Each metric must be at most this fraction of its goal.
+const MARGIN: f64 = 0.85;
+/// `SECS_GOALS` with the paper's γ (002 Table I: 0.3 ×3, 0.03 ×3): the ablation.
+const PAPER_RATES: &str = "fuzzy.rate = [0.3, 0.3, 0.3, 0.03, 0.03, 0.03]";
+/// `SECS_GOALS` with γ doubled: the stability margin.
+const DOUBLED_RATES: &str = "fuzzy.rate = [4.0, 4.0, 4.0, 0.6, 0.6, 0.6]";
+
+fn scenario(envelope: Envelope) -> Scenario {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/goals.toml");
+    let s = Scenario::from_file(&path).unwrap();
+    let mut spec = s.spec.clone();
+    spec.envelope = envelope;
+    Scenario::from_spec(spec, s.source.clone(), &s.base_dir).unwrap()
+}
+
+/// `secs` with `SECS_GOALS`, its `fuzzy.rate` line replaced by `rates` if given, on every seed
+/// (two threads).
+fn runs(envelope: Envelope, rates: Option<&str>) -> Vec<Metrics> {
+    let scenario = scenario(envelope);
+    let gains: String = SECS_GOALS
+        .lines()
+        .map(|line| match rates {
+            Some(r) if line.starts_with("fuzzy.rate") => r.to_string(),
+            _ => line.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    assert!(
+        rates.is_none_or(|r| gains.contains(r)),
+        "SECS_GOALS has no fuzzy.rate line"
+    );
+    let table: toml::Table = gains.parse().unwrap();
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = SEEDS
+            .chunks(SEEDS.len().div_ceil(2))
+            .map(|seeds| {
+                let (scenario, table) = (&scenario, &table);
+                scope.spawn(move || {
+                    seeds
+                        .iter()
+                        .map(|&seed| {
+                            let mut c = registry::build("secs", Some(table), scenario.nominal.clone()).unwrap();
+                            let options = RunOptions {
+                                seed: Some(seed),
+                                ..RunOptions::default()
+                            };
+                            run_with_controller(scenario, c.as_mut(), &options).unwrap().metrics
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles.into_iter().flat_map(|h| h.join().unwrap()).collect()
+    })
+}
+
+fn summary(m: &Metrics) -> String {
+    format!(
+        "seed {}: tip RMSE {:.3} mm, RCM RMSE {:.3} / max {:.3} mm, wall force RMS {:.3} N, {:.2} s outside the band",
+        m.seed,
+        m.tip_error_m.rmse * 1e3,
+        m.rcm_error_m.rmse * 1e3,
+        m.rcm_error_m.max * 1e3,
+        m.wall_force_n.rmse,
+        m.swivel_rad.time_outside_band_s
+    )
+}
+
+#[test]
+fn secs_with_a_faster_compensator_meets_every_goal_with_margin_and_the_papers_rates_do_not() {
+    let fast = runs(Envelope::None, None);
+    let paper = runs(Envelope::None, Some(PAPER_RATES));
+    for (m, p) in fast.iter().zip(&paper) {
+        eprintln!("fast γ  {}", summary(m));
+        eprintln!("paper γ {}", summary(p));
+    }
+    for m in &fast {
+        let s = summary(m);
+        assert!(divergence(m).is_empty(), "{s}: divergent {:?}", divergence(m));
+        for event in [
+            "torque_saturation",
+            "joint_velocity_limit",
+            "joint_end_stop",
+            "krc_torque_step",
+        ] {
+            assert_eq!(m.event_cycles(event), 0, "{s}: {event}");
+        }
+        assert_eq!(m.torque.chatter_cycles, 0, "{s}: chatter");
+        assert!(m.swivel_rad.time_outside_band_s <= 0.05, "{s}: ψ left the band");
+        assert!(m.tip_error_m.rmse <= MARGIN * GoalsMet::TIP_RMSE_M, "{s}: tip RMSE");
+        assert!(m.rcm_error_m.rmse <= MARGIN * GoalsMet::RCM_RMSE_M, "{s}: RCM RMSE");
+        assert!(m.rcm_error_m.max <= MARGIN * GoalsMet::RCM_MAX_M, "{s}: RCM max");
+        assert!(m.wall_force_n.rmse <= MARGIN * GoalsMet::FORCE_RMS_N, "{s}: force RMS");
+        assert!(GoalsMet::of(m).all());
+    }
+    // Precondition: with the paper's γ the scenario is not met, on any seed.
+    for p in &paper {
+        let met = GoalsMet::of(p);
+        assert!(!met.tip_rmse && !met.force_rms, "paper γ {}", summary(p));
+    }
+}
+
+#[test]
+fn the_goal_gains_stay_stable_in_the_hardware_envelope_with_the_rates_doubled() {
+    for (label, rates) in [("γ as shipped", None), ("γ doubled", Some(DOUBLED_RATES))] {
+        for m in runs(Envelope::Hardware, rates) {
+            let s = summary(&m);
+            eprintln!("envelope, {label}: {s}");
+            assert!(
+                divergence(&m).is_empty(),
+                "{label}, {s}: divergent {:?}",
+                divergence(&m)
+            );
+            assert_eq!(m.torque.chatter_cycles, 0, "{label}, {s}: chatter");
+            assert_eq!(
+                m.event_cycles("joint_velocity_limit"),
+                0,
+                "{label}, {s}: velocity limit"
+            );
+        }
+    }
+}
