@@ -15,6 +15,7 @@ use std::time::Duration;
 
 use crate::clock::monotonic_ns;
 use crate::clock_sync::{ClockSync, ClockSyncConfig, Exchange, Rejected};
+use crate::drops::DropCounters;
 use crate::messages::{ClockProbe, ClockReply};
 use crate::transport::{Transport, TransportError};
 use crate::udp::{UdpPublisher, UdpSubscriber};
@@ -81,6 +82,16 @@ impl ClockResponder {
         self.replies.publish(&reply)?;
         self.answered += 1;
         Ok(true)
+    }
+
+    /// Probes answered so far.
+    pub fn answered(&self) -> u64 {
+        self.answered
+    }
+
+    /// Why datagrams on the `clock_probe` port were dropped (forged, replayed, flooded).
+    pub fn drops(&self) -> &DropCounters {
+        self.probes.drops()
     }
 
     /// Serves until `stop` is set; returns the number of probes answered. Send failures (the
@@ -187,6 +198,11 @@ impl ClockProber {
     /// Counters so far.
     pub fn counts(&self) -> ProbeCounts {
         self.counts
+    }
+
+    /// Why datagrams on the `clock_reply` port were dropped (forged, replayed, flooded).
+    pub fn drops(&self) -> &DropCounters {
+        self.replies.drops()
     }
 
     /// The filter itself.
