@@ -150,14 +150,19 @@ pub struct VisionLatency {
 }
 
 impl VisionLatency {
+    /// One estimate: captured, published, read by the tick that started at `tick_ns`, its torque
+    /// written at `written_ns`. A capture after its publication, or a publication after the
+    /// torque that used it left, cannot be: a wrong clock offset, counted in `future_stamps`.
+    /// A publication after the tick *started* can: the tick reads its inputs after it takes
+    /// its time (under load, by up to its compute time), so that hop counts as 0.
     pub fn record(&mut self, capture_ns: u64, stamp_ns: u64, tick_ns: u64, written_ns: u64) {
-        if capture_ns > written_ns || stamp_ns > tick_ns || capture_ns > stamp_ns {
+        if capture_ns > stamp_ns || stamp_ns > written_ns {
             self.future_stamps += 1;
             return;
         }
         self.capture_to_torque.record(written_ns - capture_ns);
         self.capture_to_publish.record(stamp_ns - capture_ns);
-        self.publish_to_tick.record(tick_ns - stamp_ns);
+        self.publish_to_tick.record(tick_ns.saturating_sub(stamp_ns));
     }
 
     /// metrics.json's `loop.vision_latency`.
@@ -382,6 +387,24 @@ impl TeleopStats {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const MS: u64 = 1_000_000;
+
+    #[test]
+    fn an_estimate_published_while_the_tick_read_its_inputs_is_measured_a_wrong_offset_is_not() {
+        let mut v = VisionLatency::default();
+        // Captured at 100 ms, published at 120 ms, 0.3 ms after the tick took its time (the
+        // tick read it later in its body), torque out at 120.5 ms: possible, hop 0.
+        v.record(100 * MS, 120 * MS, 120 * MS - 300_000, 120 * MS + 500_000);
+        assert_eq!((v.future_stamps, v.capture_to_torque.count()), (0, 1));
+        assert_eq!(v.capture_to_torque.max_ns(), 20 * MS + 500_000);
+        assert_eq!(v.publish_to_tick.max_ns(), 0);
+        // Published after the torque that used it left, or captured after it was published:
+        // only a wrong clock offset does that.
+        v.record(100 * MS, 122 * MS, 120 * MS, 121 * MS);
+        v.record(125 * MS, 121 * MS, 121 * MS, 122 * MS);
+        assert_eq!((v.future_stamps, v.capture_to_torque.count()), (2, 1));
+    }
 
     #[test]
     fn percentiles_come_from_the_buckets_and_max_is_exact() {
