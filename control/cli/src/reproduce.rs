@@ -185,7 +185,8 @@ pub const SECS_GOALS_LABEL: &str = "secs (fast adaptation)";
 /// compensator's integral time constant is ≈ 0.45 s / 0.3 s instead of ≈ 3 s and it follows the
 /// drive friction and the gravity error along the path; and 001's stiffer swivel spring (k_ψ 600,
 /// d_ψ 20) so the 20 N nurse does not push ψ out of the band. Stable in the hardware envelope
-/// with 2× margin on γ (control/cli/tests/goals.rs).
+/// with 2× margin on γ (control/cli/tests/goals.rs) — but, like every `ccc`/`secs` gain set, not
+/// with a vision-like trocar estimate (30 Hz, 35 ms late): a known failure pinned there.
 pub const SECS_GOALS: &str = "fuzzy.rate = [2.0, 2.0, 2.0, 0.3, 0.3, 0.3]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n";
 
 /// `ihrcc` with stiff tip and RCM tasks, critically damped for ≈ 2 kg / 1 kg: the gains of the

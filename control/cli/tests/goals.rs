@@ -31,10 +31,15 @@ const PAPER_RATES: &str = "fuzzy.rate = [0.3, 0.3, 0.3, 0.03, 0.03, 0.03]";
 const DOUBLED_RATES: &str = "fuzzy.rate = [4.0, 4.0, 4.0, 0.6, 0.6, 0.6]";
 
 fn scenario(envelope: Envelope) -> Scenario {
+    with_spec(|spec| spec.envelope = envelope)
+}
+
+/// `scenarios/goals.toml` with `edit` applied to its spec.
+fn with_spec(edit: impl FnOnce(&mut trocar_sim::scenario::ScenarioSpec)) -> Scenario {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/goals.toml");
     let s = Scenario::from_file(&path).unwrap();
     let mut spec = s.spec.clone();
-    spec.envelope = envelope;
+    edit(&mut spec);
     Scenario::from_spec(spec, s.source.clone(), &s.base_dir).unwrap()
 }
 
@@ -144,4 +149,52 @@ fn the_goal_gains_stay_stable_in_the_hardware_envelope_with_the_rates_doubled() 
             );
         }
     }
+}
+
+/// A known failure, pinned so that its fix shows (then turn this into a claim): with the trocar
+/// estimate as vision delivers it — 30 frames/s, 35 ms late, 0.1 mm of noise (`[trocar]
+/// estimate_rate_hz`, `estimate_delay_ms`, `estimate_noise_m`) — the pose controllers (`ccc`,
+/// `secs` with the paper's and the fast γ) diverge on the goals scenario, while `ihrcc`, whose RCM
+/// task is soft against the wall, stays stable. 002 eq. 3 aims the tool straight at the estimate;
+/// the shaft pushes the compliant trocar, and the late estimate closes a loop through the wall
+/// (docs/controllers.md, "The goals"). The same happens in the demo with vision in the loop.
+#[test]
+fn with_a_vision_like_trocar_estimate_the_pose_controllers_diverge_and_ihrcc_does_not() {
+    let vision_like = with_spec(|spec| {
+        spec.trocar.estimate_rate_hz = 30.0;
+        spec.trocar.estimate_delay_ms = 35.0;
+        spec.trocar.estimate_noise_m = 1e-4;
+    });
+    let truth = scenario(Envelope::None);
+    let run = |scenario: &Scenario, name: &str, gains: &str| {
+        let table: toml::Table = gains.parse().unwrap();
+        let mut c = registry::build(name, Some(&table), scenario.nominal.clone()).unwrap();
+        run_with_controller(scenario, c.as_mut(), &RunOptions::default())
+            .unwrap()
+            .metrics
+    };
+    for (name, gains) in [("ccc", ""), ("secs", ""), ("secs", SECS_GOALS)] {
+        let on_truth = run(&truth, name, gains);
+        let on_estimate = run(&vision_like, name, gains);
+        eprintln!(
+            "{name} {gains:?}: truth {}; vision-like {}",
+            summary(&on_truth),
+            summary(&on_estimate)
+        );
+        // Precondition: on the true trocar the tip tracks (the scenario is not what breaks it;
+        // `ccc`'s divergence there is the nurse pushing its elbow into an end stop).
+        assert!(
+            on_truth.tip_error_m.max < 0.01,
+            "{name} on the truth: {}",
+            summary(&on_truth)
+        );
+        let why = divergence(&on_estimate);
+        assert!(
+            why.contains(&"tip_error") && on_estimate.tip_error_m.max > 0.05,
+            "{name} {gains:?} no longer diverges on the estimate ({why:?}): make this a claim"
+        );
+    }
+    let ihrcc = run(&vision_like, "ihrcc", "");
+    eprintln!("ihrcc: vision-like {}", summary(&ihrcc));
+    assert!(divergence(&ihrcc).is_empty(), "ihrcc: {:?}", divergence(&ihrcc));
 }

@@ -29,6 +29,7 @@ pub mod scenario;
 pub mod sweep;
 pub mod teleoperator;
 pub mod tissue;
+pub mod trocar_estimate;
 pub mod wall;
 pub mod world;
 

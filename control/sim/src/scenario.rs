@@ -234,6 +234,11 @@ pub struct TrocarSpec {
     pub insertion_depth_m: f64,
     /// Standard deviation of the position noise of the trocar estimate given to the controller (m).
     pub estimate_noise_m: f64,
+    /// Frame rate of the trocar estimate (Hz; held between frames, as a camera pipeline
+    /// delivers it); 0 = a fresh estimate every control cycle.
+    pub estimate_rate_hz: f64,
+    /// Latency of the trocar estimate (ms, ≤ 200): each frame shows the trocar of this long ago.
+    pub estimate_delay_ms: f64,
 }
 
 impl Default for TrocarSpec {
@@ -242,6 +247,8 @@ impl Default for TrocarSpec {
             position: None,
             insertion_depth_m: 0.10,
             estimate_noise_m: 0.0,
+            estimate_rate_hz: 0.0,
+            estimate_delay_ms: 0.0,
         }
     }
 }
@@ -848,7 +855,16 @@ fn validate_trocar(t: &TrocarSpec) -> Result<(), FieldError> {
     if t.insertion_depth_m >= 0.22 {
         return fail("trocar.insertion_depth_m", "must be shorter than the 0.22 m tool");
     }
-    non_negative("trocar.estimate_noise_m", t.estimate_noise_m)
+    non_negative("trocar.estimate_noise_m", t.estimate_noise_m)?;
+    non_negative("trocar.estimate_rate_hz", t.estimate_rate_hz)?;
+    non_negative("trocar.estimate_delay_ms", t.estimate_delay_ms)?;
+    if t.estimate_delay_ms > super::trocar_estimate::MAX_DELAY_MS {
+        return fail(
+            "trocar.estimate_delay_ms",
+            format!("must be ≤ {} ms", super::trocar_estimate::MAX_DELAY_MS),
+        );
+    }
+    Ok(())
 }
 
 fn validate_wall(w: &WallSpec) -> Result<(), FieldError> {

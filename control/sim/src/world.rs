@@ -19,9 +19,10 @@ use super::plant::{DriveModel, JointLoad, Plant};
 use super::scenario::{Scenario, TrocarMotionMode};
 use super::teleoperator::Teleoperator;
 use super::tissue::Tissue;
+use super::trocar_estimate::TrocarEstimator;
 use super::wall::{rcm_error, Wall, WallConfig};
 use nalgebra::{SVector, Vector3};
-use trocar_controllers::interface::{ControlInputs, Joints, RobotState, SwivelBand, TrocarMotion};
+use trocar_controllers::interface::{ControlInputs, Joints, RobotState, SwivelBand};
 use trocar_model::SwivelFrames;
 use trocar_shared::FieldError;
 
@@ -59,8 +60,8 @@ pub struct World {
     trocar_rest0: Vector3<f64>,
     /// `kinematic`: the trocar is placed on the breathing path each sub-step (000 Sec. 3).
     kinematic_trocar: bool,
-    trocar_noise_m: f64,
-    trocar_noise: NormalSource,
+    /// What the controller is told of the trocar (frame rate, latency, noise).
+    trocar_estimate: TrocarEstimator,
     control_dt: f64,
     substeps: u32,
     cycle: u64,
@@ -158,9 +159,14 @@ impl World {
             swivel_frames,
             trocar_rest0: trocar,
             kinematic_trocar: w.trocar_motion == TrocarMotionMode::Kinematic,
-            trocar_noise_m: spec.trocar.estimate_noise_m,
-            // A separate stream, so the trocar noise does not shift the torque-sensor noise.
-            trocar_noise: NormalSource::new(spec.seed ^ 0x7a0c_a12e_5eed_0001),
+            trocar_estimate: TrocarEstimator::new(
+                spec.trocar.estimate_rate_hz,
+                spec.trocar.estimate_delay_ms * 1e-3,
+                spec.trocar.estimate_noise_m,
+                control_dt,
+                // A separate stream, so the trocar noise does not shift the torque-sensor noise.
+                NormalSource::new(spec.seed ^ 0x7a0c_a12e_5eed_0001),
+            ),
             control_dt,
             substeps: s.substeps,
             cycle: 0,
@@ -186,19 +192,13 @@ impl World {
     /// Measurements and task inputs at the current instant (and the truth, for the metrics).
     pub fn observe(&mut self) -> (RobotState, ControlInputs) {
         let state = self.krc.measure(self.time, &self.plant.q);
-        let mut trocar = self.wall.position;
-        if self.trocar_noise_m > 0.0 {
-            for i in 0..3 {
-                trocar[i] += self.trocar_noise_m * self.trocar_noise.sample();
-            }
-        }
+        let trocar = self
+            .trocar_estimate
+            .observe(self.cycle, self.wall.position, self.wall.velocity);
         let inputs = ControlInputs {
             tip_desired: self.teleop.desired,
             tip_desired_velocity: self.teleop.desired_velocity,
-            trocar: TrocarMotion {
-                position: trocar,
-                velocity: self.wall.velocity,
-            },
+            trocar,
             swivel_band: self.swivel_band,
             dt: self.control_dt,
         };
