@@ -24,7 +24,7 @@ use std::time::Duration;
 use common::*;
 use trocar_shared::clock_link::{ClockProber, ClockResponder, ProbeOutcome};
 use trocar_shared::clock_sync::ClockSyncConfig;
-use trocar_shared::drops::DropReason;
+use trocar_shared::drops::{DropCounters, DropReason};
 use trocar_shared::{Config, Transport};
 
 const TEST: &str = "clock_attacks";
@@ -56,8 +56,7 @@ fn exchanges(prober: &mut ClockProber, n: usize, seen: &mut Seen) -> (usize, usi
     let (mut taken, mut usable) = (0, 0);
     for _ in 0..n {
         if let ProbeOutcome::Taken(e) = prober.exchange(REPLY_TIMEOUT).unwrap() {
-            let offset = ((e.t2_ns as f64 - e.t1_ns as f64) + (e.t3_ns as f64 - e.t4_ns as f64)) / 2.0;
-            seen.raw.push(offset);
+            seen.raw.push(e.offset_ns());
             taken += 1;
         }
         let estimate = prober.sync().usable(trocar_shared::clock::monotonic_ns());
@@ -147,14 +146,7 @@ fn replayed_forged_and_flooded_clock_frames_never_move_the_offset() {
     });
 
     let counts = prober.counts();
-    let name = |r: DropReason| format!("{r:?}");
-    let nonzero = |d: &trocar_shared::drops::DropCounters| -> Vec<(String, u64)> {
-        DropReason::ALL
-            .iter()
-            .filter(|&&r| d.count(r) > 0)
-            .map(|&r| (name(r), d.count(r)))
-            .collect()
-    };
+    let nonzero = |d: &DropCounters| -> Vec<(&str, u64)> { d.nonzero().map(|(r, n)| (r.name(), n)).collect() };
     eprintln!(
         "exchanges taken / sent: before {before:?}, during the attack {during:?}, after {after:?}; {counts:?}; \
          responder answered {}, drops {:?}; prober drops {:?}",
@@ -169,7 +161,7 @@ fn replayed_forged_and_flooded_clock_frames_never_move_the_offset() {
         "answered more probes than were sent"
     );
     // Each kind was dropped under its reason (the flood's excess may be unverified, not hashed).
-    let stale = |d: &trocar_shared::drops::DropCounters| {
+    let stale = |d: &DropCounters| {
         d.count(DropReason::Replayed) + d.count(DropReason::OutOfOrder) + d.count(DropReason::Expired)
     };
     assert!(stale(responder.drops()) >= 1, "no replayed probe dropped as such");

@@ -13,6 +13,7 @@
 //! And in the hardware envelope (two cycles of command delay, soft joints, +20 % payload, twice
 //! the friction): stable with these gains and with γ doubled (the margin).
 
+use rayon::prelude::*;
 use std::path::PathBuf;
 use trocar_control::reproduce::{GoalsMet, SECS_GOALS};
 use trocar_controllers::registry;
@@ -44,7 +45,7 @@ fn with_spec(edit: impl FnOnce(&mut trocar_sim::scenario::ScenarioSpec)) -> Scen
 }
 
 /// `secs` with `SECS_GOALS`, its `fuzzy.rate` line replaced by `rates` if given, on every seed
-/// (two threads).
+/// (in parallel, in seed order).
 fn runs(envelope: Envelope, rates: Option<&str>) -> Vec<Metrics> {
     let scenario = scenario(envelope);
     let gains: String = SECS_GOALS
@@ -60,28 +61,17 @@ fn runs(envelope: Envelope, rates: Option<&str>) -> Vec<Metrics> {
         "SECS_GOALS has no fuzzy.rate line"
     );
     let table: toml::Table = gains.parse().unwrap();
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = SEEDS
-            .chunks(SEEDS.len().div_ceil(2))
-            .map(|seeds| {
-                let (scenario, table) = (&scenario, &table);
-                scope.spawn(move || {
-                    seeds
-                        .iter()
-                        .map(|&seed| {
-                            let mut c = registry::build("secs", Some(table), scenario.nominal.clone()).unwrap();
-                            let options = RunOptions {
-                                seed: Some(seed),
-                                ..RunOptions::default()
-                            };
-                            run_with_controller(scenario, c.as_mut(), &options).unwrap().metrics
-                        })
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles.into_iter().flat_map(|h| h.join().unwrap()).collect()
-    })
+    SEEDS
+        .par_iter()
+        .map(|&seed| {
+            let mut c = registry::build("secs", Some(&table), scenario.nominal.clone()).unwrap();
+            let options = RunOptions {
+                seed: Some(seed),
+                ..RunOptions::default()
+            };
+            run_with_controller(&scenario, c.as_mut(), &options).unwrap().metrics
+        })
+        .collect()
 }
 
 fn summary(m: &Metrics) -> String {
