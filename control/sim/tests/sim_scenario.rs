@@ -125,6 +125,27 @@ fn each_bad_field_is_refused_with_its_name() {
             "trocar.insertion_depth_m",
         ),
         (
+            d.replace(
+                "insertion_depth_m = 0.10",
+                "insertion_depth_m = 0.10\nestimate_delay_ms = 250.0",
+            ),
+            "trocar.estimate_delay_ms",
+        ),
+        (
+            d.replace(
+                "insertion_depth_m = 0.10",
+                "insertion_depth_m = 0.10\nestimate_delay_ms = nan",
+            ),
+            "trocar.estimate_delay_ms",
+        ),
+        (
+            d.replace(
+                "insertion_depth_m = 0.10",
+                "insertion_depth_m = 0.10\nestimate_rate_hz = -30.0",
+            ),
+            "trocar.estimate_rate_hz",
+        ),
+        (
             d.replace("[trocar]\n", "[wall]\ntrocar_mass_kg = 0.0\n\n[trocar]\n"),
             "wall.trocar_mass_kg",
         ),
