@@ -113,9 +113,9 @@ const SAFETY: &[Variant] = &[paper("ccc"), paper("secs")];
 /// Every controller with the papers' gains, `ihrcc` with a stiffer RCM task and swivel spring,
 /// and [`SECS_GOALS`], the gain set that meets the goals; docs/results.md says which goals each
 /// meets.
-/// `ihrcc (stiff)` ([`IHRCC_STIFF`]) was removed: in the hardware envelope it saturates the
-/// torque in 95 % of the cycles (tip error 60 mm; control/cli/tests/envelope_gains.rs), and so
-/// does the same structure at the KRC's 5 000 N/m.
+/// `ihrcc (stiff)` (tip and RCM 15 000 N/m, the demo's controller until the vision-loop set) was
+/// removed: in the hardware envelope it saturates the torque in 95 % of the cycles (tip error
+/// 60 mm), and so does the same structure at the KRC's 5 000 N/m.
 const GOALS: &[Variant] = &[
     paper("decoupled"),
     paper("neural-admittance"),
@@ -133,7 +133,26 @@ const GOALS: &[Variant] = &[
         name: "secs",
         gains: SECS_GOALS,
     },
+    SECS_VISION_VARIANT,
 ];
+/// The goals scenario with the trocar estimate as the pipeline delivers it: the controllers that
+/// hold on the truth, the two `secs` gain sets, and `ccc` (docs/controllers.md, "The vision loop").
+const GOALS_VISION: &[Variant] = &[
+    paper("ihrcc"),
+    paper("ccc"),
+    paper("secs"),
+    Variant {
+        label: SECS_GOALS_LABEL,
+        name: "secs",
+        gains: SECS_GOALS,
+    },
+    SECS_VISION_VARIANT,
+];
+const SECS_VISION_VARIANT: Variant = Variant {
+    label: SECS_VISION_LABEL,
+    name: "secs",
+    gains: SECS_VISION,
+};
 
 /// Which of the controllers issue's goals a run of `scenarios/goals.toml` meets (accuracy only;
 /// the report also requires the run to be stable): RCM RMSE ≤ 1 mm and max ≤ 3 mm, tip RMSE
@@ -189,11 +208,22 @@ pub const SECS_GOALS_LABEL: &str = "secs (fast adaptation)";
 /// with a vision-like trocar estimate (30 Hz, 35 ms late): a known failure pinned there.
 pub const SECS_GOALS: &str = "fuzzy.rate = [2.0, 2.0, 2.0, 0.3, 0.3, 0.3]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n";
 
-/// `ihrcc` with stiff tip and RCM tasks, critically damped for ≈ 2 kg / 1 kg: the gains of the
-/// pipeline demo (scenarios/pipeline.toml, docs/pipeline.md, tests/src/setup.rs). Not a shipped
-/// `reproduce` variant any more: it diverges in the hardware envelope (see `GOALS`); kept only
-/// for the pipeline until its owner replaces it.
-pub const IHRCC_STIFF: &str = "tip_stiffness = [15000.0, 15000.0, 15000.0]\ntip_damping = [346.0, 346.0, 346.0]\nrcm_stiffness = [15000.0, 15000.0, 15000.0]\nrcm_damping = [245.0, 245.0, 245.0]\nfuzzy.bound = [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n";
+/// Label of [`SECS_VISION`] in docs/results.md.
+pub const SECS_VISION_LABEL: &str = "secs (vision loop)";
+
+/// `secs` for a trocar estimate that comes from a camera (30 frames/s, 35 ms late) and is
+/// predicted to the tick, as in the pipeline — the demo's controller (scenarios/pipeline.toml):
+/// [`SECS_GOALS`] with the tilt stiffness lowered 7.5× (K_x rows 4–6: 300 → 40 Nm/rad, ≈ 4 000
+/// N/m at a trocar 10 cm up the shaft, twice the wall's contact stiffness instead of 15×), its
+/// damping doubled (3.5 → 7 Nm·s/rad), the orientation fuzzy rate halved (0.3 → 0.15), so the
+/// shaft no longer drags the trocar it chases with the estimate's delay; and the tool roll, which
+/// R_d leaves free, damped for its own inertia (0.06 Nm·s/rad) instead of by D_x, which made
+/// joint 7 oscillate at the control rate behind the FRI round trip (docs/controllers.md, "The
+/// vision loop"). Stable with the estimate on the goals scenario in and out of the hardware
+/// envelope and on the demo's world (control/cli/tests/goals.rs); the price, on the true trocar:
+/// RCM ≈ 0.8 mm RMS and 1.5 N of wall force on the goals scenario (K_x = 300 Nm/rad meets them
+/// there, and diverges on the estimate).
+pub const SECS_VISION: &str = "stiffness = [3000.0, 3000.0, 3000.0, 40.0, 40.0, 40.0]\ndamping = [30.0, 30.0, 30.0, 7.0, 7.0, 7.0]\nroll_damping = 0.06\nfuzzy.rate = [2.0, 2.0, 2.0, 0.15, 0.15, 0.15]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n";
 
 /// The experiments, in report order.
 pub const EXPERIMENTS: &[Experiment] = &[
@@ -317,6 +347,15 @@ pub const EXPERIMENTS: &[Experiment] = &[
         controllers: GOALS,
         paper_numbers: None,
     },
+    Experiment {
+        id: "goals_vision",
+        paper: "goals",
+        title:
+            "the goals with the trocar estimate as the pipeline delivers it (30 Hz, 35 ms late, predicted to the tick)",
+        scenario: "goals_vision.toml",
+        controllers: GOALS_VISION,
+        paper_numbers: None,
+    },
 ];
 
 /// Every gain set `reproduce` runs, once each, in report order: what its sweep section covers.
@@ -429,7 +468,7 @@ pub fn render(
                 pct(m.fraction(m.torque.chatter_cycles)),
             );
         }
-        if exp.id == "goals" {
+        if exp.paper == "goals" {
             let _ = writeln!(
                 s,
                 "\nGoals (controllers issue): RCM RMSE ≤ 1 mm and max ≤ 3 mm, tip RMSE ≤ 1 mm, ‖F_e‖ RMS ≤ 1 N; an unstable run meets none.\n"

@@ -12,10 +12,16 @@
 //!
 //! And in the hardware envelope (two cycles of command delay, soft joints, +20 % payload, twice
 //! the friction): stable with these gains and with γ doubled (the margin).
+//!
+//! With the trocar estimate as the pipeline delivers it (`scenarios/goals_vision.toml`: 30
+//! frames/s, 35 ms late, predicted to the tick) those gains diverge, as do `ccc` and `secs` at the
+//! paper's gains (a pinned failure below); [`SECS_VISION`], with a compliant RCM orientation, is
+//! stable there on every seed, in and out of the envelope, at the price of the force goal
+//! (docs/controllers.md, "The vision loop").
 
 use rayon::prelude::*;
 use std::path::PathBuf;
-use trocar_control::reproduce::{GoalsMet, SECS_GOALS};
+use trocar_control::reproduce::{GoalsMet, SECS_GOALS, SECS_VISION};
 use trocar_controllers::registry;
 use trocar_sim::metrics::Metrics;
 use trocar_sim::runner::run_with_controller;
@@ -32,16 +38,34 @@ const PAPER_RATES: &str = "fuzzy.rate = [0.3, 0.3, 0.3, 0.03, 0.03, 0.03]";
 const DOUBLED_RATES: &str = "fuzzy.rate = [4.0, 4.0, 4.0, 0.6, 0.6, 0.6]";
 
 fn scenario(envelope: Envelope) -> Scenario {
-    with_spec(|spec| spec.envelope = envelope)
+    scenario_file("goals.toml", envelope)
 }
 
-/// `scenarios/goals.toml` with `edit` applied to its spec.
-fn with_spec(edit: impl FnOnce(&mut trocar_sim::scenario::ScenarioSpec)) -> Scenario {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/goals.toml");
+/// `scenarios/<file>` in `envelope`.
+fn scenario_file(file: &str, envelope: Envelope) -> Scenario {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../scenarios")
+        .join(file);
     let s = Scenario::from_file(&path).unwrap();
     let mut spec = s.spec.clone();
-    edit(&mut spec);
+    spec.envelope = envelope;
     Scenario::from_spec(spec, s.source.clone(), &s.base_dir).unwrap()
+}
+
+/// `name` with `gains` on `scenario`, every seed (in parallel, in seed order).
+fn seeds(scenario: &Scenario, name: &str, gains: &str) -> Vec<Metrics> {
+    let table: toml::Table = gains.parse().unwrap();
+    SEEDS
+        .par_iter()
+        .map(|&seed| {
+            let mut c = registry::build(name, Some(&table), scenario.nominal.clone()).unwrap();
+            let options = RunOptions {
+                seed: Some(seed),
+                ..RunOptions::default()
+            };
+            run_with_controller(scenario, c.as_mut(), &options).unwrap().metrics
+        })
+        .collect()
 }
 
 /// `secs` with `SECS_GOALS`, its `fuzzy.rate` line replaced by `rates` if given, on every seed
@@ -60,18 +84,7 @@ fn runs(envelope: Envelope, rates: Option<&str>) -> Vec<Metrics> {
         rates.is_none_or(|r| gains.contains(r)),
         "SECS_GOALS has no fuzzy.rate line"
     );
-    let table: toml::Table = gains.parse().unwrap();
-    SEEDS
-        .par_iter()
-        .map(|&seed| {
-            let mut c = registry::build("secs", Some(&table), scenario.nominal.clone()).unwrap();
-            let options = RunOptions {
-                seed: Some(seed),
-                ..RunOptions::default()
-            };
-            run_with_controller(&scenario, c.as_mut(), &options).unwrap().metrics
-        })
-        .collect()
+    seeds(&scenario, "secs", &gains)
 }
 
 fn summary(m: &Metrics) -> String {
@@ -142,19 +155,15 @@ fn the_goal_gains_stay_stable_in_the_hardware_envelope_with_the_rates_doubled() 
 }
 
 /// A known failure, pinned so that its fix shows (then turn this into a claim): with the trocar
-/// estimate as vision delivers it — 30 frames/s, 35 ms late, 0.1 mm of noise (`[trocar]
-/// estimate_rate_hz`, `estimate_delay_ms`, `estimate_noise_m`) — the pose controllers (`ccc`,
-/// `secs` with the paper's and the fast γ) diverge on the goals scenario, while `ihrcc`, whose RCM
-/// task is soft against the wall, stays stable. 002 eq. 3 aims the tool straight at the estimate;
-/// the shaft pushes the compliant trocar, and the late estimate closes a loop through the wall
-/// (docs/controllers.md, "The goals"). The same happens in the demo with vision in the loop.
+/// estimate as the pipeline delivers it — 30 frames/s, 35 ms late, 0.1 mm of noise, predicted to
+/// the tick (`scenarios/goals_vision.toml`) — the pose controllers at 002's orientation stiffness
+/// (`ccc`, `secs` with the paper's and the fast γ) diverge on the goals scenario, while `ihrcc`,
+/// whose RCM task is soft against the wall, stays stable. 002 eq. 3 aims the tool straight at
+/// the estimate with 300 Nm/rad; the shaft drags the compliant trocar, and the late estimate
+/// closes a loop through the wall (docs/controllers.md, "The vision loop").
 #[test]
 fn with_a_vision_like_trocar_estimate_the_pose_controllers_diverge_and_ihrcc_does_not() {
-    let vision_like = with_spec(|spec| {
-        spec.trocar.estimate_rate_hz = 30.0;
-        spec.trocar.estimate_delay_ms = 35.0;
-        spec.trocar.estimate_noise_m = 1e-4;
-    });
+    let vision_like = scenario_file("goals_vision.toml", Envelope::None);
     let truth = scenario(Envelope::None);
     let run = |scenario: &Scenario, name: &str, gains: &str| {
         let table: toml::Table = gains.parse().unwrap();
@@ -187,4 +196,55 @@ fn with_a_vision_like_trocar_estimate_the_pose_controllers_diverge_and_ihrcc_doe
     let ihrcc = run(&vision_like, "ihrcc", "");
     eprintln!("ihrcc: vision-like {}", summary(&ihrcc));
     assert!(divergence(&ihrcc).is_empty(), "ihrcc: {:?}", divergence(&ihrcc));
+}
+
+/// [`SECS_VISION`] holds where [`SECS_GOALS`] diverges (the pinned failure above is the
+/// precondition): on `goals_vision.toml`, every seed, in and out of the hardware envelope,
+/// stable — no divergence, saturation, velocity-limit, end-stop or chatter cycle, ψ in its band —
+/// and out of it with the tip and RCM RMSE within 15 % of their goals (the force goal is missed:
+/// the price of the compliant orientation, docs/controllers.md). And on the demo's world
+/// (`pipeline.toml`) in the hardware envelope with the same estimate: stable on every seed, where
+/// [`SECS_GOALS`] diverges on the first.
+#[test]
+fn secs_with_a_compliant_rcm_orientation_is_stable_on_the_vision_like_estimate() {
+    let stable = |m: &Metrics, s: &str| {
+        assert!(divergence(m).is_empty(), "{s}: divergent {:?}", divergence(m));
+        assert_eq!(m.torque.chatter_cycles, 0, "{s}: chatter");
+        for event in ["torque_saturation", "joint_velocity_limit", "joint_end_stop"] {
+            assert_eq!(m.event_cycles(event), 0, "{s}: {event}");
+        }
+        assert!(m.swivel_rad.time_outside_band_s <= 0.05, "{s}: ψ left the band");
+    };
+    for envelope in [Envelope::None, Envelope::Hardware] {
+        for m in seeds(&scenario_file("goals_vision.toml", envelope), "secs", SECS_VISION) {
+            let s = format!("goals_vision, {envelope:?}, {}", summary(&m));
+            eprintln!("{s}");
+            stable(&m, &s);
+            if envelope == Envelope::None {
+                assert!(m.tip_error_m.rmse <= MARGIN * GoalsMet::TIP_RMSE_M, "{s}: tip RMSE");
+                assert!(m.rcm_error_m.rmse <= MARGIN * GoalsMet::RCM_RMSE_M, "{s}: RCM RMSE");
+            }
+        }
+    }
+    let demo_world = {
+        let vision = scenario_file("goals_vision.toml", Envelope::None).spec.trocar;
+        let s = scenario_file("pipeline.toml", Envelope::Hardware);
+        let mut spec = s.spec.clone();
+        spec.trocar.estimate_rate_hz = vision.estimate_rate_hz;
+        spec.trocar.estimate_delay_ms = vision.estimate_delay_ms;
+        spec.trocar.estimate_noise_m = vision.estimate_noise_m;
+        spec.trocar.estimate_predict = vision.estimate_predict;
+        Scenario::from_spec(spec, s.source.clone(), &s.base_dir).unwrap()
+    };
+    for m in seeds(&demo_world, "secs", SECS_VISION) {
+        let s = format!("pipeline, elastic, envelope, {}", summary(&m));
+        eprintln!("{s}");
+        stable(&m, &s);
+    }
+    let goal_gains = &seeds(&demo_world, "secs", SECS_GOALS)[0];
+    eprintln!("SECS_GOALS there: {}", summary(goal_gains));
+    assert!(
+        !divergence(goal_gains).is_empty(),
+        "precondition: SECS_GOALS diverges on the demo's world"
+    );
 }

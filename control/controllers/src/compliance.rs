@@ -166,6 +166,14 @@ impl Controller for PoseCompliance {
             &r_des,
             &inputs.tip_desired_velocity,
         );
+        if let Some(d_roll) = g.roll_damping {
+            // The roll about the tool axis: its own damping instead of D_x's (R_d leaves it free).
+            let u = arm.tool_axis;
+            let w = Vector3::new(arm.tip_twist[3], arm.tip_twist[4], arm.tip_twist[5]);
+            let roll = u * u.dot(&w);
+            let m = ko.damping.component_mul(&roll) - roll * d_roll;
+            wrench += Vector6::new(0.0, 0.0, 0.0, m.x, m.y, m.z);
+        }
         // 002 eq. 8: N = I − Jᵀ J̄ᵀ with the inertia-weighted J̄ (identity if J is singular).
         let n6 = nullspace_or_identity(&arm.j_tip, &m_inv);
         let mut tau_extra = Joints::zeros();
@@ -292,6 +300,34 @@ mod tests {
         let mut ccc = PoseCompliance::new(&trocar_model::lwr4plus(), gains, false).unwrap();
         let base_ccc = ccc.step(&state, &arm, &inputs);
         assert!((ccc.step(&s, &arm, &inputs) - base_ccc).norm() < 1e-9);
+    }
+
+    #[test]
+    fn roll_damping_replaces_the_orientation_damping_about_the_tool_axis_only() {
+        let (state, mut arm, inputs) = at_start();
+        let u = arm.tool_axis;
+        let paper = PoseGains::default();
+        let own = PoseGains {
+            roll_damping: Some(0.06),
+            ..paper
+        };
+        let torque = |gains: PoseGains, arm: &ArmState| {
+            let mut ccc = PoseCompliance::new(&trocar_model::lwr4plus(), gains, false).unwrap();
+            ccc.step(&state, arm, &inputs)
+        };
+        // A pure roll rate of 1 rad/s: D_x (3.5) gives way to 0.06 Nm·s/rad about û.
+        arm.tip_twist = Vector6::new(0.0, 0.0, 0.0, u.x, u.y, u.z);
+        let diff = torque(own, &arm) - torque(paper, &arm);
+        let m = u * (paper.damping[3] - 0.06);
+        let expected = arm.j_tip.transpose() * Vector6::new(0.0, 0.0, 0.0, m.x, m.y, m.z);
+        assert!(
+            (diff - expected).norm() < 1e-9 * expected.norm(),
+            "{diff} vs {expected}"
+        );
+        // A tilt rate (⊥ û) is damped by D_x either way.
+        let tilt = u.cross(&Vector3::x()).normalize();
+        arm.tip_twist = Vector6::new(0.0, 0.0, 0.0, tilt.x, tilt.y, tilt.z);
+        assert!((torque(own, &arm) - torque(paper, &arm)).norm() < 1e-9);
     }
 
     #[test]

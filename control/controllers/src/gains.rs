@@ -393,6 +393,13 @@ pub struct PoseGains {
     /// Joint damping in N₆ᵀ, the null space of the 6-D tip task (Nm·s/rad); see
     /// [`DEFAULT_NULL_DAMPING`].
     pub null_damping: [f64; 7],
+    /// Damping of the tool roll about its own axis (Nm·s/rad), in place of D_x's rotation rows
+    /// there; `None` (the paper): D_x damps all three rotation rates. R_d leaves the roll free
+    /// (002 eq. 3), so its damping only has to be sized for the roll's own inertia (joint 7,
+    /// ≈ 2·10⁻⁴ kg·m²): a few Nm·s/rad of D_x there, behind the FRI round trip and the daemon's
+    /// torque-rate limit, makes joint 7 oscillate at the control rate (docs/controllers.md,
+    /// "The vision loop").
+    pub roll_damping: Option<f64>,
 }
 
 /// `secs`' bound M_Θ on each row of Θ (N for rows 0–2, Nm for rows 3–5), derived from the model
@@ -418,6 +425,7 @@ impl Default for PoseGains {
             external_torque_cutoff_hz: 1.0,
             coriolis_compensation: true,
             null_damping: DEFAULT_NULL_DAMPING,
+            roll_damping: None,
         }
     }
 }
@@ -429,6 +437,9 @@ impl Validate for PoseGains {
         validate_swivel(&self.swivel)?;
         validate_fuzzy(&self.fuzzy)?;
         positive("external_torque_cutoff_hz", &[self.external_torque_cutoff_hz])?;
+        if let Some(d) = self.roll_damping {
+            non_negative("roll_damping", &[d])?;
+        }
         non_negative("null_damping", &self.null_damping)
     }
 }
@@ -466,5 +477,17 @@ mod tests {
         assert!(matches!(e, GainsError::Parse(_)), "{e}");
         let e = parse::<PoseGains>("stiffness = [1.0, -1.0, 1.0, 1.0, 1.0, 1.0]").unwrap_err();
         assert_eq!(e.field(), "gains.stiffness");
+    }
+
+    #[test]
+    fn the_roll_damping_is_off_unless_written_and_must_not_be_negative() {
+        assert_eq!(parse::<PoseGains>("").unwrap().roll_damping, None);
+        assert_eq!(
+            parse::<PoseGains>("roll_damping = 0.06").unwrap().roll_damping,
+            Some(0.06)
+        );
+        let e = parse::<PoseGains>("roll_damping = -0.1").unwrap_err();
+        assert_eq!(e.field(), "gains.roll_damping");
+        assert!(e.rule().contains("≥ 0"), "{e}");
     }
 }

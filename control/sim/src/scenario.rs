@@ -239,6 +239,9 @@ pub struct TrocarSpec {
     pub estimate_rate_hz: f64,
     /// Latency of the trocar estimate (ms, ≤ 200): each frame shows the trocar of this long ago.
     pub estimate_delay_ms: f64,
+    /// Predict each frame to the control cycle with its velocity, p + v·(now − capture), as the
+    /// daemon does with vision's samples (`trocar_estimate.rs`).
+    pub estimate_predict: bool,
 }
 
 impl Default for TrocarSpec {
@@ -249,6 +252,7 @@ impl Default for TrocarSpec {
             estimate_noise_m: 0.0,
             estimate_rate_hz: 0.0,
             estimate_delay_ms: 0.0,
+            estimate_predict: false,
         }
     }
 }

@@ -7,6 +7,10 @@
 //! ms late at 30 fps, of a wall the shaft itself pushes. A controller that is stable on the truth
 //! can oscillate on that (docs/controllers.md, "The goals"). With rate and delay 0 (the default)
 //! the estimate is the truth of this cycle plus noise, as before.
+//!
+//! `estimate_predict` adds what the daemon does with every vision sample by default
+//! (`control/daemon/src/trocar.rs`): the constant-velocity prediction from the capture to this
+//! cycle, p + v·(now − capture), with the velocity seen at the capture.
 
 use nalgebra::Vector3;
 
@@ -29,12 +33,30 @@ pub struct TrocarEstimator {
     frame_cycles: u64,
     noise_m: f64,
     noise: NormalSource,
+    /// Predict each held frame to the current cycle (p + v·age).
+    predict: bool,
+    control_dt: f64,
     held: TrocarMotion,
+    /// The cycle whose truth the held frame shows.
+    captured_at: u64,
 }
 
 impl TrocarEstimator {
     /// `rate_hz` 0 = every cycle; `delay_s` ≤ [`MAX_DELAY_MS`]; `control_dt` the cycle (s).
     pub fn new(rate_hz: f64, delay_s: f64, noise_m: f64, control_dt: f64, noise: NormalSource) -> Self {
+        Self::with_prediction(rate_hz, delay_s, noise_m, control_dt, noise, false)
+    }
+
+    /// As [`TrocarEstimator::new`], with the daemon's constant-velocity prediction to the cycle
+    /// when `predict` (module docs).
+    pub fn with_prediction(
+        rate_hz: f64,
+        delay_s: f64,
+        noise_m: f64,
+        control_dt: f64,
+        noise: NormalSource,
+        predict: bool,
+    ) -> Self {
         let delay_cycles = ((delay_s / control_dt).round() as usize).min(HISTORY - 1);
         let frame_cycles = if rate_hz > 0.0 {
             ((1.0 / (rate_hz * control_dt)).round() as u64).max(1)
@@ -47,10 +69,13 @@ impl TrocarEstimator {
             frame_cycles,
             noise_m,
             noise,
+            predict,
+            control_dt,
             held: TrocarMotion {
                 position: Vector3::zeros(),
                 velocity: Vector3::zeros(),
             },
+            captured_at: 0,
         }
     }
 
@@ -70,6 +95,14 @@ impl TrocarEstimator {
             self.held = TrocarMotion {
                 position: p,
                 velocity: v,
+            };
+            self.captured_at = cycle - back as u64;
+        }
+        if self.predict {
+            let age = (cycle - self.captured_at) as f64 * self.control_dt;
+            return TrocarMotion {
+                position: self.held.position + self.held.velocity * age,
+                velocity: self.held.velocity,
             };
         }
         self.held
@@ -102,6 +135,24 @@ mod tests {
             let seen = frame.saturating_sub(30);
             assert_eq!(p, ramp(seen), "cycle {c}");
         }
+    }
+
+    #[test]
+    fn with_prediction_a_constant_velocity_trocar_is_seen_where_it_is_now() {
+        let mut e = TrocarEstimator::with_prediction(30.0, 0.035, 0.0, 1e-3, NormalSource::new(1), true);
+        for c in 0..300u64 {
+            let seen = e.observe(c, ramp(c), Vector3::new(1.0, 0.0, 0.0));
+            // Each frame shows a capture up to 35 ms old; predicted to now with the capture's
+            // velocity, a constant-velocity trocar is seen exactly where it is.
+            assert!((seen.position - ramp(c)).norm() < 1e-12, "cycle {c}: {}", seen.position);
+        }
+        let mut held = TrocarEstimator::new(30.0, 0.035, 0.0, 1e-3, NormalSource::new(1));
+        assert!((held.observe(0, ramp(0), Vector3::x()).position - ramp(0)).norm() < 1e-15);
+        let late = (36..300).map(|c| (held.observe(c, ramp(c), Vector3::x()).position - ramp(c)).norm());
+        assert!(
+            late.fold(0.0, f64::max) > 0.035,
+            "without it the frame lags ≥ 35 ms of motion"
+        );
     }
 
     #[test]
