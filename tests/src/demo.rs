@@ -27,7 +27,7 @@ pub struct DemoArgs {
     /// The AR task path (002's teleoperation tasks, 60 × 30 mm).
     #[arg(long, value_enum, default_value_t = PathSpec::HalfEllipse)]
     pub task: PathSpec,
-    /// Teleop controller (default: scenarios/pipeline.toml's `secs` with its gains); any
+    /// Teleop controller (default: scenarios/pipeline.toml's `ihrcc` with its gains); any
     /// other name runs with the paper's gains.
     #[arg(long, value_enum)]
     pub controller: Option<trocar_controllers::ControllerName>,

@@ -318,10 +318,10 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_demo_runs_secs_with_the_vision_loop_gains_of_the_results() {
+    fn the_demo_runs_the_stiff_ihrcc_of_the_results() {
         let scenario = Scenario::from_toml_str(PIPELINE_SCENARIO, Path::new(".")).unwrap();
-        let gains: toml::Table = trocar_control::reproduce::SECS_VISION.parse().unwrap();
-        assert_eq!(scenario.spec.controller.name, "secs");
-        assert_eq!(scenario.spec.controller.gains, gains);
+        let stiff: toml::Table = trocar_control::reproduce::IHRCC_STIFF.parse().unwrap();
+        assert_eq!(scenario.spec.controller.name, "ihrcc");
+        assert_eq!(scenario.spec.controller.gains, stiff);
     }
 }

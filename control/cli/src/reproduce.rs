@@ -113,9 +113,9 @@ const SAFETY: &[Variant] = &[paper("ccc"), paper("secs")];
 /// Every controller with the papers' gains, `ihrcc` with a stiffer RCM task and swivel spring,
 /// and [`SECS_GOALS`], the gain set that meets the goals; docs/results.md says which goals each
 /// meets.
-/// `ihrcc (stiff)` (tip and RCM 15 000 N/m, the demo's controller until the vision-loop set) was
-/// removed: in the hardware envelope it saturates the torque in 95 % of the cycles (tip error
-/// 60 mm), and so does the same structure at the KRC's 5 000 N/m.
+/// `ihrcc (stiff)` ([`IHRCC_STIFF`]) was removed: in the hardware envelope it saturates the
+/// torque in 95 % of the cycles (tip error 60 mm; control/cli/tests/envelope_gains.rs), and so
+/// does the same structure at the KRC's 5 000 N/m.
 const GOALS: &[Variant] = &[
     paper("decoupled"),
     paper("neural-admittance"),
@@ -212,8 +212,7 @@ pub const SECS_GOALS: &str = "fuzzy.rate = [2.0, 2.0, 2.0, 0.3, 0.3, 0.3]\nswive
 pub const SECS_VISION_LABEL: &str = "secs (vision loop)";
 
 /// `secs` for a trocar estimate that comes from a camera (30 frames/s, 35 ms late) and is
-/// predicted to the tick, as in the pipeline — the demo's controller (scenarios/pipeline.toml):
-/// [`SECS_GOALS`] with the tilt stiffness lowered 7.5× (K_x rows 4–6: 300 → 40 Nm/rad, ≈ 4 000
+/// predicted to the tick, as in the pipeline: [`SECS_GOALS`] with the tilt stiffness lowered 7.5× (K_x rows 4–6: 300 → 40 Nm/rad, ≈ 4 000
 /// N/m at a trocar 10 cm up the shaft, twice the wall's contact stiffness instead of 15×), its
 /// damping doubled (3.5 → 7 Nm·s/rad), the orientation fuzzy rate halved (0.3 → 0.15), so the
 /// shaft no longer drags the trocar it chases with the estimate's delay; and the tool roll, which
@@ -224,6 +223,13 @@ pub const SECS_VISION_LABEL: &str = "secs (vision loop)";
 /// RCM ≈ 0.8 mm RMS and 1.5 N of wall force on the goals scenario (K_x = 300 Nm/rad meets them
 /// there, and diverges on the estimate).
 pub const SECS_VISION: &str = "stiffness = [3000.0, 3000.0, 3000.0, 40.0, 40.0, 40.0]\ndamping = [30.0, 30.0, 30.0, 7.0, 7.0, 7.0]\nroll_damping = 0.06\nfuzzy.rate = [2.0, 2.0, 2.0, 0.15, 0.15, 0.15]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n";
+
+/// `ihrcc` with stiff tip and RCM tasks, critically damped for ≈ 2 kg / 1 kg: the gains of the
+/// pipeline demo (scenarios/pipeline.toml, docs/pipeline.md, tests/src/setup.rs). Not a shipped
+/// `reproduce` variant any more: it diverges in the hardware envelope (see `GOALS`); kept only
+/// for the pipeline until [`SECS_VISION`] meets the demo's goals there with margin
+/// (docs/controllers.md, "The vision loop").
+pub const IHRCC_STIFF: &str = "tip_stiffness = [15000.0, 15000.0, 15000.0]\ntip_damping = [346.0, 346.0, 346.0]\nrcm_stiffness = [15000.0, 15000.0, 15000.0]\nrcm_damping = [245.0, 245.0, 245.0]\nfuzzy.bound = [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n";
 
 /// The experiments, in report order.
 pub const EXPERIMENTS: &[Experiment] = &[

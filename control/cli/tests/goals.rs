@@ -203,8 +203,8 @@ fn with_a_vision_like_trocar_estimate_the_pose_controllers_diverge_and_ihrcc_doe
 /// stable — no divergence, saturation, velocity-limit, end-stop or chatter cycle, ψ in its band —
 /// and out of it with the tip and RCM RMSE within 15 % of their goals (the force goal is missed:
 /// the price of the compliant orientation, docs/controllers.md). And on the demo's world
-/// (`pipeline.toml`) in the hardware envelope with the same estimate: stable on every seed, where
-/// [`SECS_GOALS`] diverges on the first.
+/// (`pipeline.toml`, on the elastic plant) in the hardware envelope with the same estimate:
+/// stable on every seed, where [`SECS_GOALS`] diverges on the first.
 #[test]
 fn secs_with_a_compliant_rcm_orientation_is_stable_on_the_vision_like_estimate() {
     let stable = |m: &Metrics, s: &str| {
@@ -230,6 +230,8 @@ fn secs_with_a_compliant_rcm_orientation_is_stable_on_the_vision_like_estimate()
         let vision = scenario_file("goals_vision.toml", Envelope::None).spec.trocar;
         let s = scenario_file("pipeline.toml", Envelope::Hardware);
         let mut spec = s.spec.clone();
+        // The demo itself still runs Simulator I's rigid plant (for `ihrcc (stiff)`).
+        spec.drive.model = trocar_sim::plant::DriveModel::Elastic;
         spec.trocar.estimate_rate_hz = vision.estimate_rate_hz;
         spec.trocar.estimate_delay_ms = vision.estimate_delay_ms;
         spec.trocar.estimate_noise_m = vision.estimate_noise_m;
