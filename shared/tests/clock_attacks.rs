@@ -15,6 +15,10 @@
 //! bound of it, though a single exchange delayed by the flood is off by more (measured 1.6–2.3
 //! ms); the filter may withdraw its offset under the flood (the daemon then predicts nothing)
 //! and has it back once the attack ends.
+//!
+//! And malformed frames from a peer that holds the right keys (cut inside the header, longer
+//! than any frame, a header claiming a longer payload, a correctly sealed payload that fails
+//! validation): each dropped under its reason, none answered or taken, the offset unmoved.
 
 mod common;
 
@@ -34,12 +38,30 @@ const MAX_OFFSET_ERROR_NS: f64 = 200_000.0;
 const PERIOD: Duration = Duration::from_millis(20);
 const REPLY_TIMEOUT: Duration = Duration::from_millis(50);
 
-fn transport(name: &str, keys: &str, probe_port: u16, reply_port: u16) -> Transport {
+fn transport(test: &str, name: &str, keys: &str, probe_port: u16, reply_port: u16) -> Transport {
     let toml = format!(
         "transport = \"udp\"\n[udp]\n{keys}[udp.ports]\nclock_probe = {probe_port}\nclock_reply = {reply_port}\n"
     );
-    let path = write_config(TEST, name, &toml);
+    let path = write_config(test, name, &toml);
     Transport::new(&Config::load(path.as_ref()).unwrap()).unwrap()
+}
+
+/// The daemon's responder and vision's prober, each with its (probe, reply) ports.
+fn endpoints(test: &str, keys: &str, control: (u16, u16), vision: (u16, u16)) -> (ClockResponder, ClockProber) {
+    let control = transport(test, "control.toml", keys, control.0, control.1);
+    let vision = transport(test, "vision.toml", keys, vision.0, vision.1);
+    (
+        ClockResponder::new(&control).unwrap(),
+        ClockProber::new(&vision, ClockSyncConfig::default()).unwrap(),
+    )
+}
+
+/// The daemon's side: answer probes until `stop`, then hand the responder back for its counts.
+fn serve_until(mut responder: ClockResponder, stop: &AtomicBool) -> ClockResponder {
+    while !stop.load(Ordering::Relaxed) {
+        responder.serve_once(Duration::from_millis(20)).unwrap();
+    }
+    responder
 }
 
 /// What the exchanges came to: the offset (ns) of each exchange the filter took, and the
@@ -80,20 +102,17 @@ fn replayed_forged_and_flooded_clock_frames_never_move_the_offset() {
     let reply_relay_port: u16 = reply_relay.ready().parse().unwrap();
     // The daemon binds the probe port and replies through the relay; vision probes through the
     // other relay and binds the reply port.
-    let control = transport("control.toml", &keys, probe_port, reply_relay_port);
-    let vision = transport("vision.toml", &keys, probe_relay_port, reply_port);
-    let mut responder = ClockResponder::new(&control).unwrap();
-    let mut prober = ClockProber::new(&vision, ClockSyncConfig::default()).unwrap();
+    let (responder, mut prober) = endpoints(
+        TEST,
+        &keys,
+        (probe_port, reply_relay_port),
+        (probe_relay_port, reply_port),
+    );
 
     let stop = AtomicBool::new(false);
     let mut seen = Seen::default();
     let (before, during, after, responder) = std::thread::scope(|s| {
-        let serving = s.spawn(|| {
-            while !stop.load(Ordering::Relaxed) {
-                responder.serve_once(Duration::from_millis(20)).unwrap();
-            }
-            responder
-        });
+        let serving = s.spawn(|| serve_until(responder, &stop));
         let before = exchanges(&mut prober, 40, &mut seen);
         // The relays print a count per frame: read up to one that shows this phase's traffic.
         for relay in [&probe_relay, &reply_relay] {
@@ -196,10 +215,109 @@ fn replayed_forged_and_flooded_clock_frames_never_move_the_offset() {
         "usable before {before:?}, after {after:?}"
     );
     assert!(worst <= MAX_OFFSET_ERROR_NS, "an estimate {worst} ns off");
+    assert_estimates_hold(&seen);
+}
+
+/// Every usable estimate is the truth (one host: 0) within 0.2 ms and within its own bound.
+fn assert_estimates_hold(seen: &Seen) {
     for &(offset, bound) in &seen.estimates {
         assert!(
             offset.abs() <= bound && bound <= MAX_OFFSET_ERROR_NS,
             "offset {offset} ns, bound {bound} ns"
         );
     }
+}
+
+#[test]
+fn malformed_clock_frames_from_a_key_holder_are_dropped_under_their_reason_and_the_offset_holds() {
+    const TEST: &str = "clock_attacks_malformed";
+    /// Rounds of four malformed datagrams per port.
+    const ROUNDS: u64 = 150;
+    let keys = write_family_keys(TEST);
+    let (probe_port, reply_port) = (free_port(), free_port());
+    let ports = (probe_port, reply_port);
+    let (responder, mut prober) = endpoints(TEST, &keys, ports, ports);
+
+    let stop = AtomicBool::new(false);
+    let mut seen = Seen::default();
+    let (before, during, sent, responder) = std::thread::scope(|s| {
+        let serving = s.spawn(|| serve_until(responder, &stop));
+        let before = exchanges(&mut prober, 30, &mut seen);
+        // Each port gets frames sealed with the key of its own message's family.
+        let attack = |message: &str, family: &str, port: u16| {
+            Peer::spawn(
+                ATTACKER,
+                &args(&[
+                    "malformed",
+                    "--key-file",
+                    &family_key_path(TEST, family),
+                    "--message",
+                    message,
+                    "--to",
+                    &port.to_string(),
+                    "--count",
+                    &ROUNDS.to_string(),
+                    "--interval-us",
+                    "3000",
+                ]),
+            )
+        };
+        let mut on_probes = attack("clock_probe", "vision", probe_port);
+        let mut on_replies = attack("clock_reply", "telemetry", reply_port);
+        let during = exchanges(&mut prober, 30, &mut seen);
+        let sent: Vec<u64> = [&on_probes, &on_replies]
+            .iter()
+            .map(|a| a.line_starting("sent").parse().unwrap())
+            .collect();
+        assert!(
+            on_probes.wait_success() && on_replies.wait_success(),
+            "an attacker failed"
+        );
+        stop.store(true, Ordering::Relaxed);
+        (before, during, sent, serving.join().unwrap())
+    });
+
+    let counts = prober.counts();
+    let shown = |d: &DropCounters| -> Vec<(&str, u64)> { d.nonzero().map(|(r, n)| (r.name(), n)).collect() };
+    eprintln!(
+        "exchanges taken / sent: before {before:?}, during {during:?}; {counts:?}; sent {sent:?}; \
+         responder answered {}, drops {:?}; prober drops {:?}",
+        responder.answered(),
+        shown(responder.drops()),
+        shown(prober.drops())
+    );
+    assert_eq!(sent, vec![4 * ROUNDS, 4 * ROUNDS]);
+    // Nothing malformed was answered or taken.
+    assert_eq!(counts.mismatched, 0, "{counts:?}");
+    assert!(
+        responder.answered() <= counts.sent,
+        "answered more probes than were sent"
+    );
+    // Each kind under its reason, on both ports, every datagram accounted for (any the kernel
+    // dropped from a full receive buffer is counted as such).
+    let malformed = [
+        DropReason::Truncated,
+        DropReason::Oversized,
+        DropReason::BadLength,
+        DropReason::Invalid,
+    ];
+    for (side, drops) in [("responder", responder.drops()), ("prober", prober.drops())] {
+        for reason in malformed {
+            let n = drops.count(reason);
+            assert!(
+                (1..=ROUNDS).contains(&n),
+                "{side}: {} {n}, drops {:?}",
+                reason.name(),
+                shown(drops)
+            );
+        }
+        let accounted: u64 =
+            malformed.iter().map(|&r| drops.count(r)).sum::<u64>() + drops.count(DropReason::SocketOverflow);
+        assert_eq!(accounted, 4 * ROUNDS, "{side}: drops {:?}", shown(drops));
+    }
+    // The exchange went on, and the offset held.
+    assert!(before.0 * 10 >= before.1 * 9, "before: {before:?}");
+    assert!(during.0 * 10 >= during.1 * 9, "during: {during:?}");
+    assert!(seen.usable_at_the_end, "the offset is not usable at the end");
+    assert_estimates_hold(&seen);
 }

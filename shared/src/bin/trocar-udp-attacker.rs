@@ -14,6 +14,12 @@
 //! * `flood --target M=PORT … --rate-pps N --seconds S` — well-formed headers with a tag of
 //!   random bytes (every check but the HMAC passes), round-robin over the targets, paced in
 //!   1 ms batches. Prints `ready`, then `sent <n> in <s> s`.
+//! * `malformed --key-file F --message M --to PORT` — per round, four datagrams built from a
+//!   frame of `M` sealed with the key in `F`: cut inside the header, longer than any frame, a
+//!   header claiming one payload byte more than it carries, and a correctly sealed frame whose
+//!   payload is a message that never went through a publisher (all-zero header inside: it
+//!   fails validation after the tag). What a peer that holds the right key but sends garbage
+//!   can do. Prints `sent <n>`.
 
 use std::io::{BufRead, Write};
 use std::net::{SocketAddr, UdpSocket};
@@ -70,6 +76,24 @@ enum Mode {
         #[arg(long, default_value_t = 1000)]
         interval_us: u64,
     },
+    /// Truncated, oversized, mis-sized and invalid-payload frames (module docs).
+    Malformed {
+        /// The key of the message's family (the frames pass or fail on their form, not the tag).
+        #[arg(long)]
+        key_file: PathBuf,
+        /// Message to send, e.g. clock_probe.
+        #[arg(long)]
+        message: String,
+        /// Target port on 127.0.0.1.
+        #[arg(long)]
+        to: u16,
+        /// Rounds of the four datagrams.
+        #[arg(long, default_value_t = 20)]
+        count: u64,
+        /// Pause between rounds, µs.
+        #[arg(long, default_value_t = 1000)]
+        interval_us: u64,
+    },
     /// Valid-header, bad-tag frames at a fixed rate.
     Flood {
         /// `message=port`, repeatable.
@@ -110,6 +134,18 @@ fn main() -> Result<()> {
             let key = load_key_file(&key_file, "--key-file")?;
             let codec = FrameCodec::for_message(&key, derive)?;
             with_message_type!(kind, T => forge::<T>(&codec, to, count, Duration::from_micros(interval_us)))
+        }
+        Mode::Malformed {
+            key_file,
+            message,
+            to,
+            count,
+            interval_us,
+        } => {
+            let kind = kind(&message)?;
+            let key = load_key_file(&key_file, "--key-file")?;
+            let codec = FrameCodec::for_message(&key, kind)?;
+            with_message_type!(kind, T => malformed::<T>(&codec, to, count, Duration::from_micros(interval_us)))
         }
         Mode::Flood {
             targets,
@@ -183,6 +219,39 @@ fn relay(to: u16, replay_interval: Duration) -> Result<()> {
             say(&format!("captured {now}"));
         }
     }
+}
+
+fn malformed<T: Example>(codec: &FrameCodec, to: u16, count: u64, interval: Duration) -> Result<()> {
+    let socket = UdpSocket::bind("127.0.0.1:0")?;
+    let target = SocketAddr::from(([127, 0, 0, 1], to));
+    let mut buf = [0u8; MAX_FRAME_LEN + 64];
+    let mut last_seq = 0;
+    let mut sent = 0u64;
+    let mut seal = |msg: &T, buf: &mut [u8]| -> Result<usize> {
+        let n = encode(msg, &mut buf[HEADER_LEN..])?;
+        let seq = realtime_us().max(last_seq + 1);
+        last_seq = seq;
+        Ok(codec.seal(T::KIND, seq, monotonic_ns(), n, buf))
+    };
+    for i in 1..=count {
+        let valid = T::example(1_000 + i).stamped(i, monotonic_ns());
+        let len = seal(&valid, &mut buf)?;
+        // Cut inside the header.
+        socket.send_to(&buf[..HEADER_LEN / 2], target)?;
+        // Longer than any frame: the sealed frame and junk after it.
+        socket.send_to(&buf[..], target)?;
+        // The header claims one payload byte more than the datagram carries.
+        let claimed = u32::from_le_bytes(buf[24..28].try_into()?) + 1;
+        buf[24..28].copy_from_slice(&claimed.to_le_bytes());
+        socket.send_to(&buf[..len], target)?;
+        // Sealed with the right key, a payload that never went through a publisher.
+        let len = seal(&T::example(1_000 + i), &mut buf)?;
+        socket.send_to(&buf[..len], target)?;
+        sent += 4;
+        std::thread::sleep(interval);
+    }
+    say(&format!("sent {sent}"));
+    Ok(())
 }
 
 fn forge<T: Example>(codec: &FrameCodec, to: u16, count: u64, interval: Duration) -> Result<()> {
