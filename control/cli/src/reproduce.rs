@@ -212,22 +212,23 @@ pub const SECS_GOALS: &str = "fuzzy.rate = [2.0, 2.0, 2.0, 0.3, 0.3, 0.3]\nswive
 pub const SECS_VISION_LABEL: &str = "secs (vision loop)";
 
 /// `secs` for a trocar estimate that comes from a camera (30 frames/s, 35 ms late) and is
-/// predicted to the tick, as in the pipeline: [`SECS_GOALS`] with the tilt stiffness lowered 7.5× (K_x rows 4–6: 300 → 40 Nm/rad, ≈ 4 000
-/// N/m at a trocar 10 cm up the shaft, twice the wall's contact stiffness instead of 15×), its
-/// damping doubled (3.5 → 7 Nm·s/rad), the orientation fuzzy rate halved (0.3 → 0.15), so the
-/// shaft no longer drags the trocar it chases with the estimate's delay; and the tool roll, which
-/// R_d leaves free, damped for its own inertia (0.06 Nm·s/rad) instead of by D_x, which made
-/// joint 7 oscillate at the control rate behind the FRI round trip (docs/controllers.md, "The
-/// vision loop"). Stable with the estimate on the goals scenario in and out of the hardware
-/// envelope and on the demo's world (control/cli/tests/goals.rs); the price, on the true trocar:
-/// RCM ≈ 0.8 mm RMS and 1.5 N of wall force on the goals scenario (K_x = 300 Nm/rad meets them
+/// predicted to the tick, as in the pipeline: [`SECS_GOALS`] with the tilt stiffness lowered 12×
+/// (K_x rows 4–6: 300 → 25 Nm/rad, ≈ 2 500 N/m at a trocar 10 cm up the shaft, about the wall's
+/// contact stiffness instead of 15× it) so the shaft no longer drags the trocar it chases with the
+/// estimate's delay; the orientation fuzzy rate 0.3 → 0.1 (its integral re-stiffens the aim);
+/// D_x's rotation rows 3.5 → 5 Nm·s/rad; and the tool roll, which R_d leaves free, damped for its
+/// own inertia (0.06 Nm·s/rad) instead of by D_x, which made joint 7 oscillate at the control rate
+/// behind the FRI round trip (docs/controllers.md, "The vision loop"). Stable with the estimate
+/// on the goals scenario in and out of the hardware envelope, and on a demo-like world with 60 ms
+/// of latency in the envelope (control/cli/tests/goals.rs); the price, on the true trocar: RCM
+/// ≈ 1.0 mm RMS and 2 N of wall force on the goals scenario (K_x = 300 Nm/rad meets them
 /// there, and diverges on the estimate).
-pub const SECS_VISION: &str = "stiffness = [3000.0, 3000.0, 3000.0, 40.0, 40.0, 40.0]\ndamping = [30.0, 30.0, 30.0, 7.0, 7.0, 7.0]\nroll_damping = 0.06\nfuzzy.rate = [2.0, 2.0, 2.0, 0.15, 0.15, 0.15]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n";
+pub const SECS_VISION: &str = "stiffness = [3000.0, 3000.0, 3000.0, 25.0, 25.0, 25.0]\ndamping = [30.0, 30.0, 30.0, 5.0, 5.0, 5.0]\nroll_damping = 0.06\nfuzzy.rate = [2.0, 2.0, 2.0, 0.1, 0.1, 0.1]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n";
 
 /// `ihrcc` with stiff tip and RCM tasks, critically damped for ≈ 2 kg / 1 kg: the gains of the
 /// pipeline demo (scenarios/pipeline.toml, docs/pipeline.md, tests/src/setup.rs). Not a shipped
 /// `reproduce` variant any more: it diverges in the hardware envelope (see `GOALS`); kept only
-/// for the pipeline until [`SECS_VISION`] meets the demo's goals there with margin
+/// for the pipeline until [`SECS_VISION`] passes the pipeline's process tests reliably
 /// (docs/controllers.md, "The vision loop").
 pub const IHRCC_STIFF: &str = "tip_stiffness = [15000.0, 15000.0, 15000.0]\ntip_damping = [346.0, 346.0, 346.0]\nrcm_stiffness = [15000.0, 15000.0, 15000.0]\nrcm_damping = [245.0, 245.0, 245.0]\nfuzzy.bound = [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n";
 
