@@ -188,15 +188,7 @@ mod tests {
 
     #[test]
     fn printed_charuco_board_is_found_at_its_stated_size() {
-        let spec = BoardSpec::Charuco {
-            dictionary: "DICT_4X4_50".into(),
-            squares_x: 5,
-            squares_y: 7,
-            square_length_m: 0.03,
-            marker_length_m: 0.022,
-            margin_m: 0.01,
-            allow_even_rows: false,
-        };
+        let spec = BoardSpec::charuco_5x7();
         let target = Target::Aruco(spec.clone());
         let b = render_board(&target, 150.0).unwrap();
         // 150 + 2·10 mm wide at 150 dpi.

@@ -2,6 +2,7 @@
 """Cross-check trocar-vision against the OpenCV Python package on the same rendered images.
 
 Usage: crosscheck.py --dataset DIR --rust-json FILE [--max-translation-mm 1.0] [--max-angle-deg 0.2]
+       crosscheck.py --dataset DIR --poses-out FILE
 
 DIR is a folder written by `trocar-vision render` (frame_*.png, board.toml, intrinsics.yaml,
 ground_truth.json); FILE is `trocar-vision detect --json` output for those images. For each
@@ -9,6 +10,11 @@ image this script detects the board with cv2.aruco (ArucoDetector + refineDetect
 sub-pixel corners), estimates the pose with solvePnP(IPPE) + solvePnPRefineLM, and checks:
 same marker ids as Rust, and both poses within the tolerances of each other. Exit 0 = agree,
 1 = disagree, 2 = setup problem (package missing, bad input).
+
+With --poses-out (and no --rust-json) it only runs OpenCV's pipeline and writes, per image,
+{"image", "ok", "n_ids", "t_cam_board" (row-major 4 x 4)} as JSON: the accuracy bench
+(`cargo bench -p trocar-vision --bench accuracy`) scores those poses against the truth next to
+the Rust corner and refined poses on the same images. Exit 0, or 2 for a setup problem.
 """
 import argparse
 import json
@@ -59,13 +65,36 @@ def rotation_angle_deg(a, b):
     return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1.0, 1.0))))
 
 
+def opencv_pose(detector, board, img, k, dist):
+    """OpenCV's own pipeline: detect, refineDetectedMarkers, SUBPIX corners, IPPE + LM.
+    Returns (T_cam_board 4 x 4 or None, ids or None)."""
+    corners, ids, rejected = detector.detectMarkers(img)
+    if ids is None:
+        return None, None
+    corners, ids, rejected, _ = detector.refineDetectedMarkers(img, board, corners, ids, rejected, k, dist)
+    obj, imgp = board.matchImagePoints(corners, ids)
+    if obj is None or len(obj) < 4:
+        return None, ids
+    ok, rvec, tvec = cv2.solvePnP(obj, imgp, k, dist, flags=cv2.SOLVEPNP_IPPE)
+    if not ok:
+        return None, ids
+    rvec, tvec = cv2.solvePnPRefineLM(obj, imgp, k, dist, rvec, tvec)
+    t = np.eye(4)
+    t[:3, :3] = cv2.Rodrigues(rvec)[0]
+    t[:3, 3] = tvec.ravel()
+    return t, ids
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--dataset", required=True)
-    ap.add_argument("--rust-json", required=True)
+    ap.add_argument("--rust-json")
+    ap.add_argument("--poses-out")
     ap.add_argument("--max-translation-mm", type=float, default=1.0)
     ap.add_argument("--max-angle-deg", type=float, default=0.2)
     a = ap.parse_args()
+    if a.rust_json is None and a.poses_out is None:
+        ap.error("one of --rust-json or --poses-out is needed")
     ds = Path(a.dataset)
     spec = tomllib.loads((ds / "board.toml").read_text())
     spec = spec.get("board", spec)
@@ -74,22 +103,30 @@ def main():
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
     detector = cv2.aruco.ArucoDetector(dictionary, params)
-    rust = {Path(r["image"]).name: r for r in json.loads(Path(a.rust_json).read_text())}
     gt = {f["file"]: f for f in json.loads((ds / "ground_truth.json").read_text())["frames"]}
+    if a.rust_json is None:
+        poses = []
+        for name in sorted(gt):
+            img = cv2.imread(str(ds / name), cv2.IMREAD_GRAYSCALE)
+            t_py, ids = opencv_pose(detector, board, img, k, dist)
+            poses.append(
+                {
+                    "image": name,
+                    "ok": t_py is not None,
+                    "n_ids": 0 if ids is None else len(ids),
+                    "t_cam_board": None if t_py is None else t_py.tolist(),
+                }
+            )
+        Path(a.poses_out).write_text(json.dumps({"opencv_python": cv2.__version__, "poses": poses}))
+        sys.exit(0)
+    rust = {Path(r["image"]).name: r for r in json.loads(Path(a.rust_json).read_text())}
     rows, failures = [], []
     for name in sorted(gt):
         img = cv2.imread(str(ds / name), cv2.IMREAD_GRAYSCALE)
-        corners, ids, rejected = detector.detectMarkers(img)
-        if ids is None:
+        t_py, ids = opencv_pose(detector, board, img, k, dist)
+        if t_py is None:
             failures.append(f"{name}: python found no markers")
             continue
-        corners, ids, rejected, _ = detector.refineDetectedMarkers(img, board, corners, ids, rejected, k, dist)
-        obj, imgp = board.matchImagePoints(corners, ids)
-        ok, rvec, tvec = cv2.solvePnP(obj, imgp, k, dist, flags=cv2.SOLVEPNP_IPPE)
-        rvec, tvec = cv2.solvePnPRefineLM(obj, imgp, k, dist, rvec, tvec)
-        t_py = np.eye(4)
-        t_py[:3, :3] = cv2.Rodrigues(rvec)[0]
-        t_py[:3, 3] = tvec.ravel()
         r = rust.get(name)
         if r is None or not r["ok"]:
             failures.append(f"{name}: rust gave no pose ({r and r['error']})")

@@ -1,5 +1,6 @@
-//! ms per frame for detect + pose + filter + overlay, single thread, ArUco3 on/off, at
-//! 1280 × 720 and 1920 × 1080. `cargo bench -p trocar-vision --bench pipeline`.
+//! ms per frame for detect + pose (+ edge refinement) + filter + overlay, single thread,
+//! ArUco3 on/off × refinement on/off, at 1280 × 720 and 1920 × 1080.
+//! `cargo bench -p trocar-vision --bench pipeline`.
 
 use std::time::Instant;
 
@@ -11,7 +12,8 @@ use trocar_vision::filter::{FilterConfig, TrocarFilter};
 use trocar_vision::overlay::{DrawPath, Hud, Overlay};
 use trocar_vision::paths::paper_paths;
 use trocar_vision::phantom::Breathing;
-use trocar_vision::pose::PoseConfig;
+use trocar_vision::pose::{estimate_pose, estimate_refined_pose, PoseConfig};
+use trocar_vision::refine::Refiner;
 use trocar_vision::render::{Effects, Renderer};
 use trocar_vision::service::FrameProcessor;
 use trocar_vision::trocar::FrameChain;
@@ -23,8 +25,8 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(300);
-    println!("| image | ArUco3 | frames | p50 ms | p99 ms | fps at p50 |");
-    println!("|---|---|---|---|---|---|");
+    println!("| image | ArUco3 | refine | frames | p50 ms | p99 ms | fps at p50 | refined / fell back |");
+    println!("|---|---|---|---|---|---|---|---|");
     for (name, intr) in [("1280x720", camera_720p()), ("1920x1080", camera_1080p())] {
         let renderer = Renderer::new(intr.clone(), board.texture(None).unwrap(), 2);
         let rest = View::new(0.45, 25.0, 30.0).pose(&board);
@@ -49,7 +51,10 @@ fn main() {
             .iter()
             .map(|p| DrawPath::from_spec(p).unwrap())
             .collect();
-        for aruco3 in [false, true] {
+        if name == "1280x720" {
+            isolated_pose_times(&board, &intr, &frames);
+        }
+        for (aruco3, refine) in [(false, false), (false, true), (true, false), (true, true)] {
             let det = Detector::new(
                 board.clone(),
                 DetectorConfig {
@@ -59,10 +64,12 @@ fn main() {
             )
             .unwrap();
             let chain = FrameChain::new(Isometry3::identity(), default_trocar_in_board(&board));
+            let mut pose = PoseConfig::default();
+            pose.refine.enabled = refine;
             let mut pipe = FrameProcessor::new(
                 det,
                 intr.clone(),
-                PoseConfig::default(),
+                pose,
                 chain,
                 TrocarFilter::new(FilterConfig::default()),
             );
@@ -88,11 +95,43 @@ fn main() {
             }
             let p50 = percentile(&ms, 50.0);
             println!(
-                "| {name} | {} | {reps} (not tracking: {lost}) | {p50:.2} | {:.2} | {:.0} |",
+                "| {name} | {} | {} | {reps} (not tracking: {lost}) | {p50:.2} | {:.2} | {:.0} | {} / {} |",
                 if aruco3 { "on" } else { "off" },
+                if refine { "on" } else { "off" },
                 percentile(&ms, 99.0),
-                1e3 / p50
+                1e3 / p50,
+                pipe.refined,
+                pipe.refine_fallbacks
             );
         }
     }
+}
+
+/// The pose step alone on the same frames (detection done beforehand, not timed): corner PnP
+/// vs corner PnP + edge refinement, so the refinement's cost is not lost in the detector's
+/// load-dependent spread.
+fn isolated_pose_times(board: &Board, intr: &trocar_vision::Intrinsics, frames: &[opencv::core::Mat]) {
+    let mut det = Detector::new(board.clone(), DetectorConfig::default()).unwrap();
+    let mut refiner = Refiner::new(board).unwrap();
+    let cfg = PoseConfig::default();
+    let (mut corner, mut refined) = (Vec::new(), Vec::new());
+    for _ in 0..3 {
+        for img in frames {
+            let d = det.detect(img, Some(intr)).unwrap();
+            let t0 = Instant::now();
+            let _ = std::hint::black_box(estimate_pose(&d, board, intr, &cfg));
+            corner.push(t0.elapsed().as_secs_f64() * 1e3);
+            let t0 = Instant::now();
+            let _ = std::hint::black_box(estimate_refined_pose(img, &d, board, intr, &cfg, &mut refiner));
+            refined.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    println!(
+        "pose step alone, 1280x720, {} frames: corner PnP p50 {:.3} ms p99 {:.3} ms; + edge refinement p50 {:.3} ms p99 {:.3} ms\n",
+        corner.len(),
+        percentile(&corner, 50.0),
+        percentile(&corner, 99.0),
+        percentile(&refined, 50.0),
+        percentile(&refined, 99.0)
+    );
 }

@@ -125,6 +125,20 @@ impl BoardSpec {
         }
     }
 
+    /// A 5 × 7 DICT_4X4_50 ChArUco board (30 mm squares, 22 mm markers; 17 markers, 24
+    /// chessboard corners), the tests' ChArUco board.
+    pub fn charuco_5x7() -> Self {
+        BoardSpec::Charuco {
+            dictionary: "DICT_4X4_50".into(),
+            squares_x: 5,
+            squares_y: 7,
+            square_length_m: 0.03,
+            marker_length_m: 0.022,
+            margin_m: 0.01,
+            allow_even_rows: false,
+        }
+    }
+
     pub fn dictionary(&self) -> &str {
         match self {
             BoardSpec::Grid { dictionary, .. } | BoardSpec::Charuco { dictionary, .. } => dictionary,
@@ -539,16 +553,7 @@ mod tests {
 
     #[test]
     fn charuco_geometry_and_texture() {
-        let spec = BoardSpec::Charuco {
-            dictionary: "DICT_4X4_50".into(),
-            squares_x: 5,
-            squares_y: 7,
-            square_length_m: 0.03,
-            marker_length_m: 0.022,
-            margin_m: 0.01,
-            allow_even_rows: false,
-        };
-        let b = Board::new(&spec).unwrap();
+        let b = Board::new(&BoardSpec::charuco_5x7()).unwrap();
         assert_eq!(b.markers().len(), 17);
         assert_eq!(b.chessboard_corners().len(), 4 * 6);
         assert!((b.chessboard_corners()[0].x - 0.03).abs() < 1e-6 && (b.chessboard_corners()[0].y - 0.03).abs() < 1e-6);

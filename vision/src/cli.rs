@@ -11,7 +11,8 @@ use crate::dataset::{self, Sequence, View};
 use crate::detect::{Detector, DetectorConfig};
 use crate::intrinsics::Intrinsics;
 use crate::phantom::Breathing;
-use crate::pose::{estimate_pose, PoseConfig};
+use crate::pose::{estimate_refined_pose, PoseConfig};
+use crate::refine::Refiner;
 use crate::render::Effects;
 
 #[derive(Parser, Debug)]
@@ -126,6 +127,7 @@ pub fn detect_images(
             ..DetectorConfig::default()
         },
     )?;
+    let mut refiner = Refiner::new(&board)?;
     let mut out = Vec::new();
     for path in images {
         let mut r = DetectReport {
@@ -144,7 +146,7 @@ pub fn detect_images(
                 Err(e) => r.error = Some(format!("{}: {e}", path.display())),
                 Ok(d) => {
                     r.ids = d.sorted_ids();
-                    match estimate_pose(&d, &board, &intr, &PoseConfig::default()) {
+                    match estimate_refined_pose(&img, &d, &board, &intr, &PoseConfig::default(), &mut refiner) {
                         Err(e) => r.error = Some(format!("{}: {e}", path.display())),
                         Ok(p) => {
                             r.ok = true;

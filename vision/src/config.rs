@@ -21,6 +21,8 @@
 //! separation_m = 0.006
 //! [trocar]
 //! offset_board_m = [0.087, 0.286, 0.0]
+//! [pose.refine]                       # edge refinement after PnP (refine.rs); on by default
+//! enabled = true                      # false: publish the IPPE + LM corner pose
 //! [camera_pose]                       # T_base_cam from the hand-eye calibration
 //! translation_m = [0.6, 0.0, 1.0]
 //! rotation_xyzw = [1.0, 0.0, 0.0, 0.0]
@@ -394,46 +396,45 @@ separation_m = 0.006
         assert!(c.camera_pose.isometry().unwrap().translation.vector.norm() == 0.0);
     }
 
+    /// The error text of a config that must be refused.
+    fn refused(text: &str) -> String {
+        VisionConfig::from_toml(text).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn the_edge_refinement_is_on_by_default_and_its_fields_are_named() {
+        let c = VisionConfig::from_toml(BASE).unwrap();
+        assert!(c.pose.refine.enabled);
+        let c = VisionConfig::from_toml(&format!("{BASE}[pose.refine]\nenabled = false\n")).unwrap();
+        assert!(!c.pose.refine.enabled);
+        let e = refused(&format!("{BASE}[pose.refine]\nmax_search_px = 0.2\n"));
+        assert!(e.contains("pose.refine.max_search_px"), "{e}");
+        let e = refused(&format!("{BASE}[pose.refine]\nbogus = 1\n"));
+        assert!(e.contains("bogus"), "{e}");
+    }
+
     #[test]
     fn errors_name_the_field() {
-        let e = VisionConfig::from_toml(&format!("{BASE}[filter]\nprocess_noise = -1.0\n"))
-            .unwrap_err()
-            .to_string();
+        let e = refused(&format!("{BASE}[filter]\nprocess_noise = -1.0\n"));
         assert!(e.contains("filter.process_noise"), "{e}");
-        let e = VisionConfig::from_toml(&format!("{BASE}[camera_pose]\nrotation_xyzw = [1.0, 1.0, 0.0, 0.0]\n"))
-            .unwrap_err()
-            .to_string();
+        let e = refused(&format!("{BASE}[camera_pose]\nrotation_xyzw = [1.0, 1.0, 0.0, 0.0]\n"));
         assert!(e.contains("camera_pose.rotation_xyzw"), "{e}");
-        let e = VisionConfig::from_toml(&BASE.replace("DICT_5X5_100", "DICT_FOO"))
-            .unwrap_err()
-            .to_string();
+        let e = refused(&BASE.replace("DICT_5X5_100", "DICT_FOO"));
         assert!(e.contains("dictionary"), "{e}");
-        let e = VisionConfig::from_toml(&format!("{BASE}[detector]\nbogus = 1\n"))
-            .unwrap_err()
-            .to_string();
+        let e = refused(&format!("{BASE}[detector]\nbogus = 1\n"));
         assert!(e.contains("bogus"), "{e}");
-        let e = VisionConfig::from_toml(&BASE.replace("intrinsics = \"cam.yaml\"\n", ""))
-            .unwrap_err()
-            .to_string();
+        let e = refused(&BASE.replace("intrinsics = \"cam.yaml\"\n", ""));
         assert!(e.contains("intrinsics"), "{e}");
-        let e = VisionConfig::from_toml(&format!("path_republish_mm = 0.0\n{BASE}"))
-            .unwrap_err()
-            .to_string();
+        let e = refused(&format!("path_republish_mm = 0.0\n{BASE}"));
         assert!(e.contains("path_republish_mm: must be > 0"), "{e}");
-        let e = VisionConfig::from_toml(&format!("{BASE}[overlay]\nstrip_frames = 25\n"))
-            .unwrap_err()
-            .to_string();
+        let e = refused(&format!("{BASE}[overlay]\nstrip_frames = 25\n"));
         assert!(e.contains("overlay.strip_frames: must be in 1..=24"), "{e}");
-        let e = VisionConfig::from_toml(&format!("{BASE}[overlay]\nstrip_every_s = 0.0\n"))
-            .unwrap_err()
-            .to_string();
+        let e = refused(&format!("{BASE}[overlay]\nstrip_every_s = 0.0\n"));
         assert!(e.contains("overlay.strip_every_s: must be > 0"), "{e}");
-        let e = VisionConfig::from_toml(&BASE.replace(
+        let e = refused(&BASE.replace(
             "kind = \"synthetic\"",
             "kind = \"synthetic\"\n[source.world]\nwait_s = -1.0",
-        ))
-        .unwrap_err()
-        .to_string();
+        ));
         assert!(e.contains("source.world.wait_s: must be > 0"), "{e}");
     }
 

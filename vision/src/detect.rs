@@ -176,6 +176,16 @@ impl Detector {
         &self.config
     }
 
+    /// The grey image the last [`Self::detect`] of `image` worked on (`image` itself when it
+    /// is already grey).
+    pub fn grey<'a>(&'a self, image: &'a Mat) -> &'a Mat {
+        if image.typ() == opencv::core::CV_8UC1 {
+            image
+        } else {
+            &self.grey
+        }
+    }
+
     /// Detects the board's markers in an 8-bit grey or BGR image. `intrinsics` make
     /// `refineDetectedMarkers` and the ChArUco interpolation use the distorted projection.
     pub fn detect(&mut self, image: &Mat, intrinsics: Option<&Intrinsics>) -> Result<Detection, DetectError> {

@@ -9,7 +9,7 @@
 
 use std::path::Path;
 
-use nalgebra::{Matrix3, Point2, Vector3};
+use nalgebra::{Matrix3, Point2, SMatrix, Vector3};
 use opencv::core::Mat;
 use opencv::prelude::*;
 use serde::Deserialize;
@@ -116,6 +116,45 @@ impl Intrinsics {
         }
         let (xd, yd) = self.distort(p.x / p.z, p.y / p.z);
         Some(Point2::new(self.fx * xd + self.cx, self.fy * yd + self.cy))
+    }
+
+    /// [`Self::project`] and its Jacobian ∂(u, v)/∂(X, Y, Z) (2 × 3, px/m), analytic through the
+    /// distortion model of the module doc: ∂u/∂p = diag(fx, fy) · ∂(x_d, y_d)/∂(x, y) ·
+    /// [[1/Z, 0, −X/Z²], [0, 1/Z, −Y/Z²]], with ∂x_d/∂x = ρ + 2x²ρ' + 2p1 y + 6p2 x,
+    /// ∂x_d/∂y = 2xyρ' + 2p1 x + 2p2 y, ∂y_d/∂x = 2xyρ' + 2p1 x + 2p2 y,
+    /// ∂y_d/∂y = ρ + 2y²ρ' + 6p1 y + 2p2 x, where ρ(r²) is the radial factor and ρ' = dρ/dr².
+    /// None behind the camera.
+    pub fn project_with_jacobian(&self, p: &Vector3<f64>) -> Option<(Point2<f64>, SMatrix<f64, 2, 3>)> {
+        if p.z <= 1e-9 {
+            return None;
+        }
+        let [k1, k2, p1, p2, k3, k4, k5, k6] = self.dist;
+        let iz = 1.0 / p.z;
+        let (x, y) = (p.x * iz, p.y * iz);
+        let r2 = x * x + y * y;
+        let a = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+        let b = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6));
+        let da = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3);
+        let db = k4 + r2 * (2.0 * k5 + 3.0 * r2 * k6);
+        let rho = a / b;
+        let drho = (da * b - a * db) / (b * b);
+        let xd = x * rho + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+        let yd = y * rho + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+        let dxx = rho + 2.0 * x * x * drho + 2.0 * p1 * y + 6.0 * p2 * x;
+        let dxy = 2.0 * x * y * drho + 2.0 * p1 * x + 2.0 * p2 * y;
+        let dyx = dxy;
+        let dyy = rho + 2.0 * y * y * drho + 6.0 * p1 * y + 2.0 * p2 * x;
+        // ∂(x_d, y_d)/∂(x, y) scaled by f, then the perspective division.
+        let (m11, m12, m21, m22) = (self.fx * dxx, self.fx * dxy, self.fy * dyx, self.fy * dyy);
+        let jac = SMatrix::<f64, 2, 3>::new(
+            m11 * iz,
+            m12 * iz,
+            -(m11 * x + m12 * y) * iz,
+            m21 * iz,
+            m22 * iz,
+            -(m21 * x + m22 * y) * iz,
+        );
+        Some((Point2::new(self.fx * xd + self.cx, self.fy * yd + self.cy), jac))
     }
 
     /// Pixel → undistorted normalised coordinates (the ray direction (x, y, 1)).
@@ -342,6 +381,29 @@ mod tests {
         Intrinsics {
             dist: [-0.12, 0.05, 0.001, -0.0008, -0.01, 0.0, 0.0, 0.0],
             ..Intrinsics::pinhole(1280, 720, 900.0)
+        }
+    }
+
+    #[test]
+    fn projection_jacobian_matches_central_differences_through_the_distortion() {
+        let c = Intrinsics {
+            dist: [-0.12, 0.05, 0.001, -0.0008, -0.01, 0.002, -0.001, 0.0005],
+            ..camera()
+        };
+        for p in [
+            Vector3::new(0.1, -0.07, 0.4),
+            Vector3::new(-0.2, 0.15, 0.5),
+            Vector3::new(0.0, 0.0, 0.3),
+        ] {
+            let (uv, jac) = c.project_with_jacobian(&p).unwrap();
+            assert!((uv - c.project(&p).unwrap()).norm() < 1e-12);
+            for k in 0..3 {
+                let mut d = Vector3::zeros();
+                d[k] = 1e-6;
+                let num = (c.project(&(p + d)).unwrap() - c.project(&(p - d)).unwrap()) / 2e-6;
+                let err = (num - jac.column(k)).norm();
+                assert!(err < 1e-4 * jac.column(k).norm().max(1.0), "column {k}: {err} at {p:?}");
+            }
         }
     }
 

@@ -4,7 +4,7 @@
 //!
 //! One concept per module, in pipeline order:
 //! [`source`] (camera, video, folder, synthetic) → [`detect`] (markers) → [`pose`] (T_cam_board)
-//! → [`trocar`] (base ← cam ← board ← trocar) → [`filter`] (CV Kalman, gating) → [`respiration`]
+//! → [`refine`] (edge alignment after PnP) → [`trocar`] (base ← cam ← board ← trocar) → [`filter`] (CV Kalman, gating) → [`respiration`]
 //! (the breathing cycle learned online, published for the daemon's prediction) → [`overlay`]
 //! (AR drawing; [`strip`], the frame strip for reports) and [`service`] (publishing; [`stats`],
 //! the run statistics; [`recording`], the MCAP recording and live Foxglove view; [`clock_client`],
@@ -28,6 +28,7 @@ pub mod paths;
 pub mod phantom;
 pub mod pose;
 pub mod recording;
+pub mod refine;
 pub mod render;
 pub mod respiration;
 pub mod robustness;

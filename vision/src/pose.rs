@@ -25,6 +25,11 @@
 //! [`MARKER_OUTLIER_RATIO`] × the median marker's) — and the pose is rejected when that would
 //! leave fewer than `min_markers`.
 //!
+//! Refinement ([`crate::refine`], on by default, `[pose.refine]`): the corner pose is the
+//! start of an edge-based alignment of the kept markers' cell edges to the image
+//! ([`estimate_refined_pose`]); its covariance replaces the corner one, and a refinement that
+//! fails keeps the corner pose and says why ([`BoardPose::refinement`]).
+//!
 //! Rejections (typed, see [`PoseError`]): fewer than `min_markers` markers, markers that do not
 //! agree on one pose, RMS reprojection error above `max_reprojection_error_px`, a board point
 //! behind the camera; and, for the point of interest, √trace Σ above `max_point_std_m`
@@ -40,6 +45,7 @@ use trocar_shared::FieldError;
 use crate::board::Board;
 use crate::detect::Detection;
 use crate::intrinsics::Intrinsics;
+use crate::refine::{PosePrior, RefineConfig, Refinement, Refiner};
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -56,6 +62,8 @@ pub struct PoseConfig {
     /// A pose whose point of interest (the trocar) has √trace Σ above this is rejected
     /// ([`PoseError::TooUncertain`]), m.
     pub max_point_std_m: f64,
+    /// Edge refinement after PnP (`[pose.refine]`).
+    pub refine: RefineConfig,
 }
 
 impl Default for PoseConfig {
@@ -68,6 +76,7 @@ impl Default for PoseConfig {
             max_marker_reprojection_error_px: 1.0,
             covariance_inflation: 3.0,
             max_point_std_m: 1.5e-3,
+            refine: RefineConfig::default(),
         }
     }
 }
@@ -96,7 +105,7 @@ impl PoseConfig {
         if self.min_charuco_corners < 4 {
             return fail("pose.min_charuco_corners", "must be >= 4");
         }
-        Ok(())
+        self.refine.validate()
     }
 }
 
@@ -136,8 +145,11 @@ pub struct BoardPose {
     pub markers_rejected: u32,
     pub points_used: u32,
     pub reprojection_rms_px: f64,
-    /// Covariance of (rvec, tvec), rad² / m².
+    /// Covariance of (rvec, tvec), rad² / m² (the refinement's when it refined).
     pub covariance: Matrix6<f64>,
+    /// Whether the edge refinement ran and what it did; `reprojection_rms_px` stays the
+    /// corner fit's.
+    pub refinement: Refinement,
 }
 
 impl BoardPose {
@@ -176,18 +188,29 @@ impl BoardPose {
     }
 }
 
-/// The pose the service acts on: [`estimate_pose`], then the covariance of `p_board` (the
-/// trocar) checked by [`BoardPose::checked_point_covariance`]. The robustness sweep measures
-/// this same acceptance.
+/// The pose the service acts on: the corner pose, its covariance of `p_board` (the trocar)
+/// checked by [`BoardPose::checked_point_covariance`], then the edge refinement on `image`
+/// (when enabled), whose covariance of `p_board` is returned. The σ limit is applied to the
+/// *corner* pose on purpose: few markers bunched in one corner under heavy blur give a corner
+/// pose millimetres off whose refinement stays near it with a small, edge-based covariance
+/// (the robustness test's 8 px motion-blur scene: 7 mm off, accepted when the check used the
+/// refined covariance). The robustness sweep measures this same acceptance.
 pub fn estimate_checked_pose(
+    image: &Mat,
     det: &Detection,
     board: &Board,
     intr: &Intrinsics,
     cfg: &PoseConfig,
+    refiner: &mut Refiner,
     p_board: &Point3<f64>,
 ) -> Result<(BoardPose, Matrix3<f64>), PoseError> {
-    let pose = estimate_pose(det, board, intr, cfg)?;
-    let cov = pose.checked_point_covariance(p_board, cfg)?;
+    let (pose, kept) = corner_pose(det, board, intr, cfg)?;
+    let corner_cov = pose.checked_point_covariance(p_board, cfg)?;
+    let pose = refine_pose(image, pose, &kept, intr, cfg, refiner);
+    let cov = match pose.refinement {
+        Refinement::Refined { .. } => pose.point_covariance(p_board),
+        _ => corner_cov,
+    };
     Ok((pose, cov))
 }
 
@@ -204,6 +227,8 @@ pub struct Correspondences {
     pub group: Vec<usize>,
     pub groups: usize,
     pub markers: u32,
+    /// Ids of the matched markers, in group order for a GridBoard.
+    pub marker_ids: Vec<i32>,
 }
 
 #[allow(clippy::needless_range_loop)]
@@ -214,6 +239,7 @@ pub fn correspondences(det: &Detection, board: &Board, cfg: &PoseConfig) -> Corr
         group: Vec::new(),
         groups: 0,
         markers: 0,
+        marker_ids: Vec::new(),
     };
     for (id, q) in det.ids.iter().zip(&det.corners) {
         if let Some(m) = board.marker(*id) {
@@ -223,6 +249,7 @@ pub fn correspondences(det: &Detection, board: &Board, cfg: &PoseConfig) -> Corr
                 c.group.push(c.groups);
             }
             c.groups += 1;
+            c.marker_ids.push(*id);
         }
     }
     c.markers = c.groups as u32;
@@ -301,13 +328,69 @@ fn group_rms(group: &[usize], groups: usize, residual2: &[f64]) -> Vec<f64> {
     sum.iter().zip(&n).map(|(s, &n)| (s / n as f64).sqrt()).collect()
 }
 
-/// Estimates T_cam_board; see the module doc for method and rejections.
+/// Estimates T_cam_board from the corners alone (IPPE + LM, no image: the calibration tools
+/// and the comparisons use it); see the module doc for method and rejections.
 pub fn estimate_pose(
     det: &Detection,
     board: &Board,
     intr: &Intrinsics,
     cfg: &PoseConfig,
 ) -> Result<BoardPose, PoseError> {
+    corner_pose(det, board, intr, cfg).map(|(p, _)| p)
+}
+
+/// [`estimate_pose`], then — when `cfg.refine.enabled` — the edge refinement on `image` over
+/// the markers the corner fit kept ([`Refiner::refine`]). A refinement that fails leaves the
+/// corner pose with [`Refinement::FellBack`].
+pub fn estimate_refined_pose(
+    image: &Mat,
+    det: &Detection,
+    board: &Board,
+    intr: &Intrinsics,
+    cfg: &PoseConfig,
+    refiner: &mut Refiner,
+) -> Result<BoardPose, PoseError> {
+    let (pose, kept) = corner_pose(det, board, intr, cfg)?;
+    Ok(refine_pose(image, pose, &kept, intr, cfg, refiner))
+}
+
+/// The edge refinement of a corner pose over the markers `kept` (when `cfg.refine.enabled`).
+fn refine_pose(
+    image: &Mat,
+    mut pose: BoardPose,
+    kept: &[i32],
+    intr: &Intrinsics,
+    cfg: &PoseConfig,
+    refiner: &mut Refiner,
+) -> BoardPose {
+    if !cfg.refine.enabled {
+        return pose;
+    }
+    // The per-coordinate pixel variance the corner covariance assumed (see `corner_pose`).
+    let n = pose.points_used as f64;
+    let corner_sigma2 = cfg.covariance_inflation
+        * (pose.reprojection_rms_px.powi(2) * n / (2.0 * n - 6.0).max(1.0)).max(cfg.min_pixel_std_px.powi(2));
+    let start = PosePrior::from_corner_fit(pose.rvec, pose.tvec, pose.covariance, corner_sigma2, &cfg.refine);
+    match refiner.refine(image, kept, intr, &start, &cfg.refine) {
+        Ok(r) => {
+            pose.rvec = r.rvec;
+            pose.tvec = r.tvec;
+            pose.t_cam_board = isometry_from_rvec_tvec(&r.rvec, &r.tvec);
+            pose.covariance = r.covariance;
+            pose.refinement = r.refinement;
+        }
+        Err(why) => pose.refinement = Refinement::FellBack(why),
+    }
+    pose
+}
+
+/// The corner pose and the ids of the markers it kept.
+fn corner_pose(
+    det: &Detection,
+    board: &Board,
+    intr: &Intrinsics,
+    cfg: &PoseConfig,
+) -> Result<(BoardPose, Vec<i32>), PoseError> {
     let c = correspondences(det, board, cfg);
     if c.markers < cfg.min_markers || c.obj.len() < 4 {
         return Err(PoseError::TooFewMarkers {
@@ -379,7 +462,17 @@ pub fn estimate_pose(
     let sigma2 = cfg.covariance_inflation * (sq / dof).max(cfg.min_pixel_std_px.powi(2));
     let covariance = jtj.try_inverse().map(|i| i * sigma2).unwrap_or_else(Matrix6::identity);
     let rejected = kept.iter().filter(|k| !**k).count() as u32;
-    Ok(BoardPose {
+    let kept_ids = if charuco {
+        c.marker_ids
+    } else {
+        c.marker_ids
+            .iter()
+            .zip(&kept)
+            .filter(|(_, k)| **k)
+            .map(|(id, _)| *id)
+            .collect()
+    };
+    let pose = BoardPose {
         t_cam_board,
         rvec: rv,
         tvec: tv,
@@ -388,7 +481,9 @@ pub fn estimate_pose(
         points_used: n as u32,
         reprojection_rms_px: rms,
         covariance,
-    })
+        refinement: Refinement::Off,
+    };
+    Ok((pose, kept_ids))
 }
 
 /// A marker whose RMS reprojection error exceeds this multiple of the median marker's (and

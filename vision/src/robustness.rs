@@ -17,6 +17,7 @@ use crate::detect::Detector;
 use crate::intrinsics::Intrinsics;
 use crate::occlusion::{random_scene, OccluderKind};
 use crate::pose::{estimate_checked_pose, PoseConfig};
+use crate::refine::Refiner;
 use crate::render::{Effects, Highlight, MotionBlur};
 
 /// A found pose whose trocar is further than this from the truth is an outlier, mm.
@@ -201,7 +202,10 @@ pub fn evaluate(
         Ok(d) => d,
         Err(e) => return Outcome::NotFound(e.to_string()),
     };
-    match estimate_checked_pose(&det, detector.board(), intr, cfg, trocar_in_board) {
+    let Ok(mut refiner) = Refiner::new(detector.board()) else {
+        return Outcome::NotFound("board edge model".into());
+    };
+    match estimate_checked_pose(image, &det, detector.board(), intr, cfg, &mut refiner, trocar_in_board) {
         Ok((p, _)) => Outcome::Found {
             error_mm: ((truth * trocar_in_board) - (p.t_cam_board * trocar_in_board)).norm() * 1e3,
             markers: p.markers_used,

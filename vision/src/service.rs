@@ -27,6 +27,7 @@ use crate::overlay::{DrawPath, Hud, Overlay};
 use crate::paths::PathShape;
 use crate::pose::{estimate_checked_pose, BoardPose, PoseConfig, PoseError};
 use crate::recording::{FrameRecord, SceneSetup, VisionRecorder};
+use crate::refine::{Refinement, Refiner};
 use crate::respiration::RespiratoryPredictor;
 use crate::source::Frame;
 pub use crate::stats::RunStats;
@@ -53,6 +54,11 @@ pub struct FrameProcessor {
     /// The breathing cycle, learned from the measurements the filter accepted.
     pub predictor: RespiratoryPredictor,
     pub last_pose: Option<Isometry3<f64>>,
+    /// The board's edge model and buffers for the refinement after PnP.
+    pub refiner: Refiner,
+    /// Poses refined, and poses whose refinement fell back to the corner pose.
+    pub refined: u64,
+    pub refine_fallbacks: u64,
 }
 
 impl FrameProcessor {
@@ -63,7 +69,11 @@ impl FrameProcessor {
         chain: FrameChain,
         filter: TrocarFilter,
     ) -> Self {
+        let refiner = Refiner::new(detector.board()).expect("a built board has an edge model");
         FrameProcessor {
+            refiner,
+            refined: 0,
+            refine_fallbacks: 0,
             detector,
             intrinsics,
             pose_config: pose,
@@ -95,12 +105,22 @@ impl FrameProcessor {
             }
         };
         let pose = estimate_checked_pose(
+            self.detector.grey(image),
             &detection,
             self.detector.board(),
             &self.intrinsics,
             &self.pose_config,
+            &mut self.refiner,
             &self.chain.trocar_in_board,
         );
+        match pose.as_ref().map(|(p, _)| p.refinement) {
+            Ok(Refinement::Refined { .. }) => self.refined += 1,
+            Ok(Refinement::FellBack(why)) => {
+                self.refine_fallbacks += 1;
+                tracing::debug!(frame = frame_seq, "refinement kept the corner pose: {why}");
+            }
+            _ => {}
+        }
         let (outcome, markers, reproj) = match &pose {
             Ok((p, cov_cam)) => {
                 let z = self.chain.trocar_in_base(&p.t_cam_board).coords;

@@ -157,6 +157,10 @@ fn crosscheck_against_opencv_contrib_python_same_ids_and_poses() {
         .arg(dir.path())
         .arg("--rust-json")
         .arg(&json)
+        // `detect` publishes the edge-refined pose (0.004–0.05 mm from the truth here) while the
+        // Python side is OpenCV's corner pipeline (0.08–1.12 mm at 0.3–0.8 m): their difference
+        // is Python's own error, so the 1 mm default would fail on OpenCV's error at 0.8 m.
+        .args(["--max-translation-mm", "1.5"])
         .output()
         .unwrap();
     let (stdout, stderr) = (
