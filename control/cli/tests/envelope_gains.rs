@@ -10,6 +10,7 @@
 //! the failing set is *exactly* that list, so it fails when one is fixed (shorten the list) or a
 //! new one appears.
 
+use rayon::prelude::*;
 use std::path::PathBuf;
 use trocar_control::reproduce::EXPERIMENTS;
 use trocar_sim::runner::run_with_controller;
@@ -23,7 +24,10 @@ use trocar_sim::{RunOptions, Scenario};
 /// command is two cycles late and the joints are soft — the teleoperator's stop has no
 /// deceleration ramp, a scenario fix; the wrist-RBF variant (not the paper's network) also
 /// diverges on the sine. The helix entries of Simulator II's list are fixed (the 000 helix plays
-/// at a speed the arm can reach).
+/// at a speed the arm can reach). On `goals_vision` (the trocar estimate as the pipeline delivers
+/// it) the pose controllers at 002's orientation stiffness diverge already without the envelope —
+/// the shaft drags the trocar it aims at (docs/controllers.md, "The vision loop"; pinned in
+/// goals.rs); `secs (vision loop)` is the gain set that holds there.
 const KNOWN_FAILURES: &[(&str, &str)] = &[
     ("000_line", "decoupled"),
     ("000_line", "neural-admittance"),
@@ -31,6 +35,9 @@ const KNOWN_FAILURES: &[(&str, &str)] = &[
     ("000_line", "neural-admittance (unscaled inputs)"),
     ("000_line", "neural-admittance (wrist RBF)"),
     ("000_sine", "neural-admittance (wrist RBF)"),
+    ("goals_vision", "ccc"),
+    ("goals_vision", "secs"),
+    ("goals_vision", "secs (fast adaptation)"),
 ];
 
 fn in_envelope(file: &str) -> Scenario {
@@ -60,42 +67,29 @@ fn every_shipped_gain_set_stays_stable_in_the_hardware_envelope() {
             "{name}'s defaults are not run"
         );
     }
-    let results: Vec<(String, String, Vec<&'static str>, String)> = std::thread::scope(|scope| {
-        let chunks: Vec<_> = cases.chunks(cases.len().div_ceil(2)).collect();
-        let handles: Vec<_> = chunks
-            .into_iter()
-            .map(|chunk| {
-                scope.spawn(move || {
-                    chunk
-                        .iter()
-                        .map(|(id, file, label, name, gains)| {
-                            let scenario = in_envelope(file);
-                            let table: Option<toml::Table> = (!gains.is_empty()).then(|| gains.parse().unwrap());
-                            let mut c =
-                                trocar_controllers::registry::build(name, table.as_ref(), scenario.nominal.clone())
-                                    .unwrap();
-                            let m = run_with_controller(&scenario, c.as_mut(), &RunOptions::default())
-                                .unwrap()
-                                .metrics;
-                            let sat = m
-                                .safety_events
-                                .iter()
-                                .find(|e| e.name == "torque_saturation")
-                                .map_or(0, |e| e.cycles);
-                            let line = format!(
-                                "{id} / {label}: tip max {:.1} mm, wall force max {:.1} N, saturation {:.2} % of cycles",
-                                m.tip_error_m.max * 1e3,
-                                m.wall_force_n.max,
-                                100.0 * sat as f64 / m.cycles.max(1) as f64
-                            );
-                            (id.to_string(), label.to_string(), divergence(&m), line)
-                        })
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles.into_iter().flat_map(|h| h.join().unwrap()).collect()
-    });
+    let results: Vec<(String, String, Vec<&'static str>, String)> = cases
+        .par_iter()
+        .map(|(id, file, label, name, gains)| {
+            let scenario = in_envelope(file);
+            let table: Option<toml::Table> = (!gains.is_empty()).then(|| gains.parse().unwrap());
+            let mut c = trocar_controllers::registry::build(name, table.as_ref(), scenario.nominal.clone()).unwrap();
+            let m = run_with_controller(&scenario, c.as_mut(), &RunOptions::default())
+                .unwrap()
+                .metrics;
+            let sat = m
+                .safety_events
+                .iter()
+                .find(|e| e.name == "torque_saturation")
+                .map_or(0, |e| e.cycles);
+            let line = format!(
+                "{id} / {label}: tip max {:.1} mm, wall force max {:.1} N, saturation {:.2} % of cycles",
+                m.tip_error_m.max * 1e3,
+                m.wall_force_n.max,
+                100.0 * sat as f64 / m.cycles.max(1) as f64
+            );
+            (id.to_string(), label.to_string(), divergence(&m), line)
+        })
+        .collect();
     let mut failing = Vec::new();
     for (id, label, why, line) in &results {
         eprintln!(

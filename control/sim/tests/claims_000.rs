@@ -4,13 +4,16 @@
 //! every 000 experiment. Every claim over 5 seeds, with its margin and a precondition that the
 //! experiment exercises it (docs/controllers.md, "Neural admittance and decoupled").
 
+mod common;
+
+use common::run_one;
+use rayon::prelude::*;
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::OnceLock;
 use trocar_controllers::registry;
 use trocar_sim::metrics::Metrics;
-use trocar_sim::runner::run_with_controller;
-use trocar_sim::{RunOptions, Scenario};
+use trocar_sim::Scenario;
 
 /// The seeds every 000 claim is asserted over (sensor noise and its streams).
 const SEEDS: [u64; 5] = [0, 1, 2, 3, 4];
@@ -39,20 +42,6 @@ const VARIANTS: [(&str, &str, &str); 3] = [
 
 type Key = (&'static str, &'static str, u64);
 
-fn run_one(file: &str, controller: &str, gains: &str, seed: u64) -> Metrics {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../scenarios")
-        .join(file);
-    let scenario = Scenario::from_file(&path).unwrap();
-    let table: toml::Table = toml::from_str(gains).unwrap();
-    let mut c = registry::build(controller, Some(&table), scenario.nominal.clone()).unwrap();
-    let options = RunOptions {
-        seed: Some(seed),
-        ..RunOptions::default()
-    };
-    run_with_controller(&scenario, c.as_mut(), &options).unwrap().metrics
-}
-
 /// Every (scenario, variant, seed) once, on all cores, shared by the tests.
 fn runs() -> &'static HashMap<Key, Metrics> {
     static RUNS: OnceLock<HashMap<Key, Metrics>> = OnceLock::new();
@@ -65,24 +54,9 @@ fn runs() -> &'static HashMap<Key, Metrics> {
                     .flat_map(move |&v| SEEDS.iter().map(move |&seed| (s, v, seed)))
             })
             .collect();
-        let threads = std::thread::available_parallelism().map_or(2, |n| n.get());
-        let chunks: Vec<_> = jobs.chunks(jobs.len().div_ceil(threads)).collect();
-        std::thread::scope(|scope| {
-            let handles: Vec<_> = chunks
-                .into_iter()
-                .map(|chunk| {
-                    scope.spawn(move || {
-                        chunk
-                            .iter()
-                            .map(|&(file, (label, name, gains), seed)| {
-                                ((file, label, seed), run_one(file, name, gains, seed))
-                            })
-                            .collect::<Vec<_>>()
-                    })
-                })
-                .collect();
-            handles.into_iter().flat_map(|h| h.join().unwrap()).collect()
-        })
+        jobs.par_iter()
+            .map(|&(file, (label, name, gains), seed)| ((file, label, seed), run_one(file, name, gains, seed)))
+            .collect()
     })
 }
 

@@ -4,13 +4,13 @@
 //! and DCAC"). Controllers: `dcac` (τ_T1 + τ_N11), `ihrcc` (001 eq. 24) with 001 Table I's gains
 //! and the derived fuzzy bound, and `ihrcc` with `compensator = false` (the ablation).
 
+mod common;
+
+use common::run_one;
+use rayon::prelude::*;
 use std::collections::HashMap;
-use std::path::PathBuf;
 use std::sync::OnceLock;
-use trocar_controllers::registry;
 use trocar_sim::metrics::Metrics;
-use trocar_sim::runner::run_with_controller;
-use trocar_sim::{RunOptions, Scenario};
 
 /// The seeds every claim is asserted over.
 const SEEDS: [u64; 5] = [0, 1, 2, 3, 4];
@@ -28,7 +28,7 @@ const VARIANTS: [(&str, &str, &str); 3] = [
 
 type Runs = HashMap<(&'static str, &'static str, u64), Metrics>;
 
-/// Every scenario × variant × seed, run once per test binary (on two threads).
+/// Every scenario × variant × seed, run once per test binary (in parallel).
 fn runs() -> &'static Runs {
     static RUNS: OnceLock<Runs> = OnceLock::new();
     RUNS.get_or_init(|| {
@@ -37,33 +37,10 @@ fn runs() -> &'static Runs {
             .flat_map(|s| VARIANTS.iter().map(move |v| (*s, *v)))
             .flat_map(|(s, v)| SEEDS.into_iter().map(move |seed| (s, v, seed)))
             .collect();
-        std::thread::scope(|scope| {
-            let handles: Vec<_> = cases
-                .chunks(cases.len().div_ceil(2))
-                .map(|chunk| {
-                    scope.spawn(move || {
-                        chunk
-                            .iter()
-                            .map(|&(file, (label, name, gains), seed)| {
-                                let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-                                    .join("../../scenarios")
-                                    .join(file);
-                                let scenario = Scenario::from_file(&path).unwrap();
-                                let table: Option<toml::Table> = (!gains.is_empty()).then(|| gains.parse().unwrap());
-                                let mut c = registry::build(name, table.as_ref(), scenario.nominal.clone()).unwrap();
-                                let options = RunOptions {
-                                    seed: Some(seed),
-                                    ..RunOptions::default()
-                                };
-                                let m = run_with_controller(&scenario, c.as_mut(), &options).unwrap().metrics;
-                                ((file, label, seed), m)
-                            })
-                            .collect::<Vec<_>>()
-                    })
-                })
-                .collect();
-            handles.into_iter().flat_map(|h| h.join().unwrap()).collect()
-        })
+        cases
+            .par_iter()
+            .map(|&(file, (label, name, gains), seed)| ((file, label, seed), run_one(file, name, gains, seed)))
+            .collect()
     })
 }
 

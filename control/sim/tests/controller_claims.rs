@@ -8,6 +8,10 @@
 //! saturate the torque: D_x's 3.5 Nm·s/rad on the tool roll is beyond the explicit limit
 //! 2I/dt ≈ 0.4 Nm·s/rad of joint 7 without rotor inertia.
 
+mod common;
+
+use common::run_one;
+use rayon::prelude::*;
 use std::path::PathBuf;
 use trocar_controllers::registry;
 use trocar_sim::metrics::Metrics;
@@ -58,7 +62,7 @@ const SCENARIOS_002: [&str; 4] = [
 type Runs002 = std::collections::HashMap<(&'static str, &'static str, u64), Metrics>;
 
 /// Every 002 scenario × {ccc, secs} × [`SEEDS_002`] on the default plant, run once per test
-/// binary (on two threads) and shared by the 002 tests.
+/// binary (in parallel) and shared by the 002 tests.
 fn runs_002() -> &'static Runs002 {
     static RUNS: std::sync::OnceLock<Runs002> = std::sync::OnceLock::new();
     RUNS.get_or_init(|| {
@@ -67,32 +71,10 @@ fn runs_002() -> &'static Runs002 {
             .flat_map(|s| ["ccc", "secs"].into_iter().map(move |c| (*s, c)))
             .flat_map(|(s, c)| SEEDS_002.into_iter().map(move |seed| (s, c, seed)))
             .collect();
-        std::thread::scope(|scope| {
-            let handles: Vec<_> = cases
-                .chunks(cases.len().div_ceil(2))
-                .map(|chunk| {
-                    scope.spawn(move || {
-                        chunk
-                            .iter()
-                            .map(|&(file, controller, seed)| {
-                                let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-                                    .join("../../scenarios")
-                                    .join(file);
-                                let scenario = Scenario::from_file(&path).unwrap();
-                                let mut c = registry::build(controller, None, scenario.nominal.clone()).unwrap();
-                                let options = RunOptions {
-                                    seed: Some(seed),
-                                    ..RunOptions::default()
-                                };
-                                let m = run_with_controller(&scenario, c.as_mut(), &options).unwrap().metrics;
-                                ((file, controller, seed), m)
-                            })
-                            .collect::<Vec<_>>()
-                    })
-                })
-                .collect();
-            handles.into_iter().flat_map(|h| h.join().unwrap()).collect()
-        })
+        cases
+            .par_iter()
+            .map(|&(file, controller, seed)| ((file, controller, seed), run_one(file, controller, "", seed)))
+            .collect()
     })
 }
 
