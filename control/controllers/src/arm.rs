@@ -92,6 +92,11 @@ impl ArmState {
         self.tip_twist.fixed_rows::<3>(0).into_owned()
     }
 
+    /// Tip angular velocity ω, base frame (rad/s): the rotation rows of [`ArmState::tip_twist`].
+    pub fn tip_angular_velocity(&self) -> Vector3<f64> {
+        self.tip_twist.fixed_rows::<3>(3).into_owned()
+    }
+
     /// Position rows of the tip Jacobian.
     pub fn j_tip_position(&self) -> SMatrix<f64, 3, 7> {
         self.j_tip.fixed_rows::<3>(0).into_owned()

@@ -169,8 +169,7 @@ impl Controller for PoseCompliance {
         if let Some(d_roll) = g.roll_damping {
             // The roll about the tool axis: its own damping instead of D_x's (R_d leaves it free).
             let u = arm.tool_axis;
-            let w = Vector3::new(arm.tip_twist[3], arm.tip_twist[4], arm.tip_twist[5]);
-            let roll = u * u.dot(&w);
+            let roll = u * u.dot(&arm.tip_angular_velocity());
             let m = ko.damping.component_mul(&roll) - roll * d_roll;
             wrench += Vector6::new(0.0, 0.0, 0.0, m.x, m.y, m.z);
         }
@@ -200,7 +199,7 @@ impl Controller for PoseCompliance {
             // 002 eqs. 11–12: the MIMO fuzzy basis of the 14 inputs (X, Ẋ, ψ, ψ̇), SI units.
             let r0 = *self.start_rotation.get_or_insert(arm.tip_rotation);
             let t = &arm.tip_twist;
-            let (phi, phi_rate) = orientation_coordinates(&arm.tip_rotation, &r0, &Vector3::new(t[3], t[4], t[5]));
+            let (phi, phi_rate) = orientation_coordinates(&arm.tip_rotation, &r0, &arm.tip_angular_velocity());
             let z = SVector::<f64, 14>::from_row_slice(&[
                 arm.tip.x,
                 arm.tip.y,
@@ -233,7 +232,7 @@ impl Controller for PoseCompliance {
                 &inputs.trocar.position,
                 &inputs.trocar.velocity,
             );
-            let w = Vector3::new(t[3], t[4], t[5]) - omega_des;
+            let w = arm.tip_angular_velocity() - omega_des;
             let w_perp = w - u * u.dot(&w);
             let e_rate = Vector6::new(vel_err.x, vel_err.y, vel_err.z, -w_perp.x, -w_perp.y, -w_perp.z) * MM;
             if g.compensator {

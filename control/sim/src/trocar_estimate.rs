@@ -44,19 +44,6 @@ pub struct TrocarEstimator {
 impl TrocarEstimator {
     /// `rate_hz` 0 = every cycle; `delay_s` ≤ [`MAX_DELAY_MS`]; `control_dt` the cycle (s).
     pub fn new(rate_hz: f64, delay_s: f64, noise_m: f64, control_dt: f64, noise: NormalSource) -> Self {
-        Self::with_prediction(rate_hz, delay_s, noise_m, control_dt, noise, false)
-    }
-
-    /// As [`TrocarEstimator::new`], with the daemon's constant-velocity prediction to the cycle
-    /// when `predict` (module docs).
-    pub fn with_prediction(
-        rate_hz: f64,
-        delay_s: f64,
-        noise_m: f64,
-        control_dt: f64,
-        noise: NormalSource,
-        predict: bool,
-    ) -> Self {
         let delay_cycles = ((delay_s / control_dt).round() as usize).min(HISTORY - 1);
         let frame_cycles = if rate_hz > 0.0 {
             ((1.0 / (rate_hz * control_dt)).round() as u64).max(1)
@@ -69,7 +56,7 @@ impl TrocarEstimator {
             frame_cycles,
             noise_m,
             noise,
-            predict,
+            predict: false,
             control_dt,
             held: TrocarMotion {
                 position: Vector3::zeros(),
@@ -77,6 +64,13 @@ impl TrocarEstimator {
             },
             captured_at: 0,
         }
+    }
+
+    /// With `predict`, each frame predicted to the cycle with the daemon's constant-velocity
+    /// model (module docs).
+    pub fn predicting(mut self, predict: bool) -> Self {
+        self.predict = predict;
+        self
     }
 
     /// The estimate at control cycle `cycle` (counting from 0) given the truth now.
@@ -139,7 +133,7 @@ mod tests {
 
     #[test]
     fn with_prediction_a_constant_velocity_trocar_is_seen_where_it_is_now() {
-        let mut e = TrocarEstimator::with_prediction(30.0, 0.035, 0.0, 1e-3, NormalSource::new(1), true);
+        let mut e = TrocarEstimator::new(30.0, 0.035, 0.0, 1e-3, NormalSource::new(1)).predicting(true);
         for c in 0..300u64 {
             let seen = e.observe(c, ramp(c), Vector3::new(1.0, 0.0, 0.0));
             // Each frame shows a capture up to 35 ms old; predicted to now with the capture's

@@ -159,15 +159,15 @@ impl World {
             swivel_frames,
             trocar_rest0: trocar,
             kinematic_trocar: w.trocar_motion == TrocarMotionMode::Kinematic,
-            trocar_estimate: TrocarEstimator::with_prediction(
+            trocar_estimate: TrocarEstimator::new(
                 spec.trocar.estimate_rate_hz,
                 spec.trocar.estimate_delay_ms * 1e-3,
                 spec.trocar.estimate_noise_m,
                 control_dt,
                 // A separate stream, so the trocar noise does not shift the torque-sensor noise.
                 NormalSource::new(spec.seed ^ 0x7a0c_a12e_5eed_0001),
-                spec.trocar.estimate_predict,
-            ),
+            )
+            .predicting(spec.trocar.estimate_predict),
             control_dt,
             substeps: s.substeps,
             cycle: 0,
