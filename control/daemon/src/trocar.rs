@@ -405,13 +405,15 @@ impl TrocarTracker {
         } else {
             TrocarStatus::Fresh
         };
+        // The trocar in use is still the capture on a clock we cannot read while it is frozen:
+        // a late frame does not end an unsynchronised episode (said once, not once per gap).
+        let unsynchronised = !g.synchronised;
         // A frozen trocar does not move: its last velocity would extrapolate it away.
         if status != TrocarStatus::Fresh {
-            return done(g.position, Vector3::zeros(), status, false);
+            return done(g.position, Vector3::zeros(), status, unsynchronised);
         }
         // Where the trocar is now, not where the camera saw it: on our clock (module doc), and
         // no further than max_age. A capture on a clock we cannot read is not predicted.
-        let unsynchronised = !g.synchronised;
         if self.prediction == Prediction::Off || unsynchronised {
             return done(g.position, g.velocity, status, unsynchronised);
         }
@@ -631,6 +633,11 @@ mod tests {
         assert_eq!(u.position, p);
         assert!(u.unsynchronised);
         assert_eq!(t.new_sample, Some(NewSample::Unsynchronised));
+        // A late frame freezes that trocar; it is still the unsynchronised capture, so the
+        // episode (and its one `clock_unsynchronised` event) does not end with the gap.
+        let frozen = t.update(None, c.stamp_ns + t.max_age_ns + 3 * MS);
+        assert!(matches!(frozen.status, TrocarStatus::Frozen { .. }), "{:?}", frozen.status);
+        assert!(frozen.unsynchronised);
         // Once vision's offset is usable, the next frame (captured 33 ms later) is predicted
         // again, its step checked as a re-acquisition (the clocks changed).
         let c = sample(1033.0, p + v * 0.033, v);
