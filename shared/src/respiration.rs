@@ -42,6 +42,16 @@ pub fn evaluate(model: &BreathingModel, h: f64) -> ([f64; 3], [f64; 3], f64) {
     (p, v, model.std_m + model.std_growth_mps * h.abs())
 }
 
+/// The harmonics of `model` alone: its constant and trend set to zero (the breath's own motion,
+/// without the level it rides on).
+pub fn periodic_part(model: &BreathingModel) -> BreathingModel {
+    BreathingModel {
+        mean_m: [0.0; 3],
+        drift_mps: [0.0; 3],
+        ..*model
+    }
+}
+
 /// The same trajectory with its time origin moved `dt` s later: `shift(m, dt)` at h equals
 /// `m` at `h + dt` (a frame without a measurement republishes the last model on its capture).
 pub fn shift(model: &BreathingModel, dt: f64) -> BreathingModel {

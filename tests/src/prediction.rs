@@ -20,8 +20,8 @@ use trocar_daemon::trocar::{Prediction, TrocarCandidate, TrocarGateConfig, Troca
 use trocar_shared::respiration::{BreathShape, Waveform};
 use trocar_shared::{EstimateStatus, Message, TrocarEstimate};
 use trocar_sim::metrics::Stats;
-use trocar_vision::filter::{FilterConfig, TrocarFilter, UpdateOutcome};
-use trocar_vision::respiration::{shift, RespiratoryPredictor};
+use trocar_vision::filter::FilterConfig;
+use trocar_vision::motion::TrocarMotion;
 
 /// Errors of the two predictions over the same ticks (mm), and how often the model was used.
 #[derive(Clone, Debug, Serialize)]
@@ -179,8 +179,11 @@ pub fn profiles() -> Vec<Profile> {
 pub struct Stream {
     pub duration_s: f64,
     pub fps: f64,
-    /// Measurement noise per axis (1 σ), m: the demo's rendered board gives 0.25 mm p50 (3-D).
-    pub noise_m: f64,
+    /// Measurement noise per base axis (1 σ), m, and the σ vision's pose claims for it: the
+    /// demo's refined pose, measured against its truth (docs/vision.md, "Measurement noise
+    /// matched to the innovations"): 0.21 mm along the camera's depth (≈ base z), claimed 0.052.
+    pub noise_m: [f64; 3],
+    pub claimed_m: [f64; 3],
     /// Capture → publish, ms (vision's processing; 18 ms p50 in the demo).
     pub latency_ms: f64,
     /// Ticks before this are not scored (start-up; the model needs `min_span_s`), s.
@@ -193,7 +196,8 @@ impl Default for Stream {
         Stream {
             duration_s: 90.0,
             fps: 30.0,
-            noise_m: 1.5e-4,
+            noise_m: [0.8e-5, 2.7e-5, 2.1e-4],
+            claimed_m: [0.95e-5, 0.57e-5, 5.2e-5],
             latency_ms: 20.0,
             score_from_s: 10.0,
             seed: 1,
@@ -204,46 +208,49 @@ impl Default for Stream {
 /// The comparison on `profile` measured as `stream` says: vision's filter and predictor on the
 /// noisy measurements, the daemon's two trackers at 1 kHz against the truth.
 pub fn simulate(profile: &Profile, stream: &Stream) -> Comparison {
+    simulate_on(profile_truth(profile), stream, FilterConfig::default())
+}
+
+/// [`simulate`] with vision's respiratory predictor off: the filter alone, neither aided nor
+/// publishing a model — the constant-velocity pipeline the predictor is measured against.
+pub fn simulate_without_model(profile: &Profile, stream: &Stream) -> Comparison {
+    let mut config = FilterConfig::default();
+    config.breathing.enabled = false;
+    simulate_on(profile_truth(profile), stream, config)
+}
+
+fn profile_truth(profile: &Profile) -> impl Fn(f64) -> Vector3<f64> + '_ {
     let r0 = Vector3::new(-0.23, 0.49, 0.31);
-    let truth = |t: f64| r0 + Vector3::z() * (profile.amplitude_m * profile.waveform.displacement(t).0);
+    move |t: f64| r0 + Vector3::z() * (profile.amplitude_m * profile.waveform.displacement(t).0)
+}
+
+/// [`simulate`] on any `truth(t)` (m, t in s from the start) with vision's filter configured
+/// as `config`.
+pub fn simulate_on(truth: impl Fn(f64) -> Vector3<f64>, stream: &Stream, config: FilterConfig) -> Comparison {
+    let (noise, claimed) = (Vector3::from(stream.noise_m), Vector3::from(stream.claimed_m));
     let mut rng = rand::rngs::StdRng::seed_from_u64(stream.seed);
     let mut normal = move || {
         let u1: f64 = rng.random_range(1e-12..1.0);
         let u2: f64 = rng.random_range(0.0..1.0);
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     };
-    let config = FilterConfig::default();
-    let mut filter = TrocarFilter::new(config);
-    let mut predictor = RespiratoryPredictor::new(config.breathing);
+    let mut motion = TrocarMotion::new(config);
     let t0_ns = 1_000_000_000u64;
     let ns = |t: f64| t0_ns + (t * 1e9) as u64;
     let frame_ns = 1e9 / stream.fps;
     let latency_ns = (stream.latency_ms * 1e6) as u64;
     // Every frame's estimate, published at capture + latency, arriving 0.5 ms later.
     let mut arrivals: Vec<(u64, TrocarEstimate)> = Vec::new();
-    let r = Matrix3::identity() * stream.noise_m.powi(2);
+    let r = Matrix3::from_diagonal(&claimed.component_mul(&claimed));
     let frames = (stream.duration_s * stream.fps) as u64;
     for k in 0..frames {
         let capture = t0_ns + (k as f64 * frame_ns) as u64;
         let t = (capture - t0_ns) as f64 * 1e-9;
-        let z = truth(t) + Vector3::new(normal(), normal(), normal()) * stream.noise_m;
-        let cv = filter.predicted_position(capture);
-        let outcome = filter.update(capture, &z, &r);
-        match outcome {
-            UpdateOutcome::Accepted { .. } => {
-                predictor.update(capture, &z, cv);
-            }
-            UpdateOutcome::Initialized => {
-                predictor.reset();
-                predictor.update(capture, &z, None);
-            }
-            _ => {}
-        }
-        let Some(e) = filter.estimate(capture) else { continue };
-        let breathing = predictor
-            .published()
-            .map(|(t, m)| shift(&m, (capture - t) as f64 * 1e-9))
-            .unwrap_or_default();
+        let z = truth(t) + Vector3::new(normal(), normal(), normal()).component_mul(&noise);
+        motion.measure(capture, &z, &r);
+        let Some((e, breathing)) = motion.estimate(capture) else {
+            continue;
+        };
         let msg = TrocarEstimate {
             capture_ns: capture,
             frame_seq: k + 1,
@@ -278,22 +285,22 @@ pub fn simulate(profile: &Profile, stream: &Stream) -> Comparison {
     )
 }
 
-/// The offline table of docs/pipeline.md: every profile, both predictions.
+/// The offline table of docs/pipeline.md: every profile, the daemon's two predictions on
+/// vision's estimates, and the filter alone (vision's predictor off).
 pub fn offline_table(stream: &Stream) -> String {
     let mut out = String::from(
-        "| profile | model RMS / p95 / max (mm) | constant velocity RMS / p95 / max (mm) | ticks on the model |\n|---|---|---|---|\n",
+        "| profile | model RMS / p95 / max (mm) | constant velocity, same estimates | filter alone (no model in vision) | ticks on the model |\n|---|---|---|---|---|\n",
     );
+    let cell = |s: &Stats| format!("{:.3} / {:.3} / {:.3}", s.rmse, s.p95, s.max);
     for p in profiles() {
         let c = simulate(&p, stream);
+        let alone = simulate_without_model(&p, stream);
         out += &format!(
-            "| {} | {:.3} / {:.3} / {:.3} | {:.3} / {:.3} / {:.3} | {:.0} % |\n",
+            "| {} | {} | {} | {} | {:.0} % |\n",
             p.name,
-            c.model_mm.rmse,
-            c.model_mm.p95,
-            c.model_mm.max,
-            c.constant_velocity_mm.rmse,
-            c.constant_velocity_mm.p95,
-            c.constant_velocity_mm.max,
+            cell(&c.model_mm),
+            cell(&c.constant_velocity_mm),
+            cell(&alone.constant_velocity_mm),
             c.model_share * 100.0
         );
     }
@@ -304,9 +311,43 @@ pub fn offline_table(stream: &Stream) -> String {
 mod tests {
     use super::*;
 
+    /// `cargo test --release -p trocar-pipeline --lib print_offline_table -- --ignored
+    /// --nocapture`: the offline table of docs/pipeline.md.
     #[test]
+    #[ignore = "prints the offline table of docs/pipeline.md (1 min)"]
     fn print_offline_table() {
         eprintln!("{}", offline_table(&Stream::default()));
+    }
+
+    #[test]
+    fn the_regular_breath_is_predicted_within_half_a_millimetre_and_an_irregular_one_no_worse_than_the_filter_alone() {
+        let stream = Stream {
+            duration_s: 60.0,
+            ..Stream::default()
+        };
+        let profiles = profiles();
+        let (lujan, free) = (&profiles[0], &profiles[3]);
+        let (with, alone) = (simulate(lujan, &stream), simulate_without_model(lujan, &stream));
+        // Precondition: the sharp inhale defeats the filter alone (its max is above the goal).
+        assert!(alone.constant_velocity_mm.max > 0.8, "{:?}", alone.constant_velocity_mm);
+        assert!(with.model_share > 0.95, "{}", with.model_share);
+        // The issue's goal, max ≤ 0.5 mm, with half of it to spare against the filter alone.
+        assert!(with.model_mm.max <= 0.5, "{:?}", with.model_mm);
+        assert!(
+            with.model_mm.max < 0.5 * alone.constant_velocity_mm.max,
+            "{:?} vs {:?}",
+            with.model_mm,
+            alone.constant_velocity_mm
+        );
+        // Free breathing, period CV 25 %: the series rarely predicts it; where it is used it
+        // must not cost more than a tenth of the filter alone's p95.
+        let (with, alone) = (simulate(free, &stream), simulate_without_model(free, &stream));
+        assert!(
+            with.model_mm.p95 < 1.1 * alone.constant_velocity_mm.p95,
+            "{:?} vs {:?}",
+            with.model_mm,
+            alone.constant_velocity_mm
+        );
     }
 }
 

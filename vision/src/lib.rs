@@ -5,7 +5,7 @@
 //! One concept per module, in pipeline order:
 //! [`source`] (camera, video, folder, synthetic) → [`detect`] (markers) → [`pose`] (T_cam_board)
 //! → [`refine`] (edge alignment after PnP) → [`trocar`] (base ← cam ← board ← trocar) → [`filter`] (CV Kalman, gating) → [`respiration`]
-//! (the breathing cycle learned online, published for the daemon's prediction) → [`overlay`]
+//! (the breathing cycle learned online, published for the daemon's prediction; [`motion`], the two fed together) → [`overlay`]
 //! (AR drawing; [`strip`], the frame strip for reports) and [`service`] (publishing; [`stats`],
 //! the run statistics; [`recording`], the MCAP recording and live Foxglove view; [`clock_client`],
 //! the clock exchange with a daemon on another host). Around them: [`board`] (board definitions and the 4.6 frame
@@ -22,6 +22,7 @@ pub mod dataset;
 pub mod detect;
 pub mod filter;
 pub mod intrinsics;
+pub mod motion;
 pub mod occlusion;
 pub mod overlay;
 pub mod paths;

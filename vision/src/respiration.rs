@@ -27,6 +27,15 @@
 //!    back (start-up, apnoea / breath hold, a cough); `reset_after` consecutive innovations
 //!    beyond the gate (the patient repositioned) clear the buffer so the new cycle is learned
 //!    from scratch.
+//! 5. Form ([`ModelForm`]): the series is published either as fitted (its constant term
+//!    averages the noise over the fit window — best while the trocar only breathes) or as the
+//!    filter's state plus the series' periodic part P, `p̂ + v̂·h + P(h) − P(0) − P′(0)·h` — the
+//!    shape of the breath on the filter's level and residual velocity, for a trocar that the
+//!    tool and a nurse's push move off the cycle (in the demo the fitted level is 0.8 mm RMS
+//!    off). Each frame both forms and the constant-velocity filter predict the new measurement
+//!    from the last frame; the form with the least running error is published, and neither if
+//!    the filter beat both. While one is published the filter takes P as its known input
+//!    ([`crate::filter::TrocarFilter::aid_with`]), so v̂ is the residual's velocity plus P′.
 
 use std::collections::VecDeque;
 
@@ -35,8 +44,12 @@ use serde::{Deserialize, Serialize};
 use trocar_shared::field_error::fail;
 use trocar_shared::messages::BreathingModel;
 pub use trocar_shared::respiration::shift;
-use trocar_shared::respiration::{self, MAX_OMEGA_RAD_S, MIN_OMEGA_RAD_S, MODEL_HARMONICS, MODEL_PERIODIC};
+use trocar_shared::respiration::{
+    self, periodic_part, MAX_OMEGA_RAD_S, MIN_OMEGA_RAD_S, MODEL_HARMONICS, MODEL_PERIODIC,
+};
 use trocar_shared::FieldError;
+
+use crate::filter::{FilterPrior, FilteredEstimate};
 
 /// Parameters of the fitted series: constant, trend, then (cos, sin) of each harmonic.
 const PARAMS: usize = 2 + 2 * MODEL_HARMONICS;
@@ -137,6 +150,16 @@ impl PredictorConfig {
     }
 }
 
+/// How the published series is used (module doc, step 5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelForm {
+    /// The fitted series as is.
+    Fitted,
+    /// The filter's position and velocity at the capture plus the series' periodic curvature.
+    Increment,
+}
+
 /// Why the last model is the constant-velocity kind (for logs and tests).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Fallback {
@@ -159,8 +182,9 @@ pub enum Fallback {
     Innovation {
         sigmas: f64,
     },
-    /// Lately the model predicted the next frame worse than the constant-velocity filter
-    /// (RMS, m): irregular breathing the series does not follow.
+    /// Lately both forms of the model predicted the next frame worse than the
+    /// constant-velocity filter (RMS, m; `model_m` the better form's): irregular breathing the
+    /// series does not follow.
     Outpredicted {
         model_m: f64,
         constant_velocity_m: f64,
@@ -178,9 +202,12 @@ pub struct RespiratoryPredictor {
     /// The last periodic model and the capture it refers to.
     last: Option<(u64, BreathingModel)>,
     gated_in_a_row: u32,
-    /// Running mean squares of the one-frame-ahead errors (m²) and the last update's time.
+    /// Running mean squares of the one-frame-ahead errors (m²) of the fitted form, the
+    /// increment form and the filter, and the last update's time.
     ms_model: Option<f64>,
+    ms_increment: Option<f64>,
     ms_cv: Option<f64>,
+    form: ModelForm,
     last_ns: u64,
     model: BreathingModel,
     /// The capture `model` refers to.
@@ -197,7 +224,9 @@ impl RespiratoryPredictor {
             last: None,
             gated_in_a_row: 0,
             ms_model: None,
+            ms_increment: None,
             ms_cv: None,
+            form: ModelForm::Fitted,
             last_ns: 0,
             model: BreathingModel::default(),
             model_ns: 0,
@@ -215,6 +244,7 @@ impl RespiratoryPredictor {
         self.last = None;
         self.gated_in_a_row = 0;
         self.ms_model = None;
+        self.ms_increment = None;
         self.ms_cv = None;
         self.model = BreathingModel::default();
         self.fallback = Some(Fallback::StartUp);
@@ -225,9 +255,39 @@ impl RespiratoryPredictor {
         self.model
     }
 
-    /// The last model if it is periodic, with the capture it refers to.
-    pub fn published(&self) -> Option<(u64, BreathingModel)> {
+    /// The form of the last periodic model.
+    pub fn form(&self) -> ModelForm {
+        self.form
+    }
+
+    /// The last periodic model with its time origin, for the filter's prediction
+    /// ([`crate::filter::TrocarFilter::aid_with`]); None while none is published.
+    pub fn aid(&self) -> Option<(u64, BreathingModel)> {
         self.model.is_periodic().then_some((self.model_ns, self.model))
+    }
+
+    /// The model to publish with the estimate of `capture_ns`, whose filtered state is
+    /// `estimate`: the last periodic model with its time origin moved to `capture_ns` (a frame
+    /// without a measurement re-bases it), on the filter's state in the increment form; the
+    /// constant-velocity kind when there is none or it was learned more than `max_age_s` ago.
+    pub fn model_at(&self, capture_ns: u64, estimate: &FilteredEstimate, max_age_s: f64) -> BreathingModel {
+        if !self.model.is_periodic() {
+            return BreathingModel::default();
+        }
+        let dt = capture_ns.saturating_sub(self.model_ns) as f64 * 1e-9;
+        if dt > max_age_s {
+            return BreathingModel::default();
+        }
+        let mut m = shift(&self.model, dt);
+        if self.form == ModelForm::Increment {
+            // p(h) = p̂ + v̂·h + P(h) − P(0) − P′(0)·h: the constant and the trend change.
+            let (p0, v0, _) = respiration::evaluate(&periodic_part(&m), 0.0);
+            for i in 0..3 {
+                m.mean_m[i] = estimate.position_m[i] - p0[i];
+                m.drift_mps[i] = (estimate.velocity_mps[i] - v0[i]).clamp(-1.0, 1.0);
+            }
+        }
+        m
     }
 
     /// Why the last model is not periodic (`None` when it is).
@@ -235,11 +295,11 @@ impl RespiratoryPredictor {
         self.fallback
     }
 
-    /// Adds an accepted measurement at `t_ns` and refits; returns the model to publish with
-    /// the estimate of this capture. `constant_velocity` is where vision's filter predicted
-    /// this measurement before fusing it (its one-frame-ahead prediction), the rival the model
-    /// must beat to be published.
-    pub fn update(&mut self, t_ns: u64, z: &Vector3<f64>, constant_velocity: Option<Vector3<f64>>) -> BreathingModel {
+    /// Adds an accepted measurement at `t_ns` and refits; returns the fitted model (time
+    /// origin `t_ns`; publish with [`RespiratoryPredictor::model_at`]). `prior` is vision's
+    /// filter before fusing this measurement: its constant-velocity prediction, the rival the
+    /// model must beat to be published, and the anchor of the increment form.
+    pub fn update(&mut self, t_ns: u64, z: &Vector3<f64>, prior: Option<FilterPrior>) -> BreathingModel {
         let c = self.config;
         if !c.enabled {
             self.fallback = Some(Fallback::Disabled);
@@ -252,8 +312,8 @@ impl RespiratoryPredictor {
         let alpha = 1.0 - (-((t_ns - self.last_ns.min(t_ns)) as f64 * 1e-9) / c.selection_s).exp();
         self.last_ns = t_ns;
         let blend = |ms: Option<f64>, e2: f64| Some(ms.map_or(e2, |m| m + alpha * (e2 - m)));
-        if let Some(p) = constant_velocity {
-            self.ms_cv = blend(self.ms_cv, (z - p).norm_squared());
+        if let Some(p) = prior {
+            self.ms_cv = blend(self.ms_cv, (z - p.constant_velocity).norm_squared());
         }
         // Innovation against the previous model, before this measurement enters the fit.
         let mut sigmas = 0.0;
@@ -270,6 +330,18 @@ impl RespiratoryPredictor {
             } else {
                 self.gated_in_a_row = 0;
                 self.ms_model = blend(self.ms_model, e * e);
+                if let Some(a) = prior {
+                    // The increment form from the filter's last state (module doc, step 5).
+                    let periodic = periodic_part(&m);
+                    let h = |t: u64| (t as f64 - t0 as f64) * 1e-9;
+                    let (pa, va, _) = respiration::evaluate(&periodic, h(a.anchor_ns));
+                    let (pt, _, _) = respiration::evaluate(&periodic, h(t_ns));
+                    let dt = h(t_ns) - h(a.anchor_ns);
+                    let increment = a.anchor
+                        + a.anchor_velocity * dt
+                        + (Vector3::from(pt) - Vector3::from(pa) - Vector3::from(va) * dt);
+                    self.ms_increment = blend(self.ms_increment, (z - increment).norm_squared());
+                }
             }
         }
         self.samples.push_back((t_ns, *z));
@@ -285,10 +357,14 @@ impl RespiratoryPredictor {
                 // Keep learning; publish only while the cycle holds and the model predicts
                 // better than the filter lately.
                 self.last = Some((t_ns, m));
-                let (ms_m, ms_c) = (
-                    self.ms_model.unwrap_or(f64::INFINITY),
-                    self.ms_cv.unwrap_or(f64::INFINITY),
-                );
+                let ms_c = self.ms_cv.unwrap_or(f64::INFINITY);
+                let fitted = self.ms_model.unwrap_or(f64::INFINITY);
+                let increment = self.ms_increment.unwrap_or(f64::INFINITY);
+                let (ms_m, form) = if increment < fitted {
+                    (increment, ModelForm::Increment)
+                } else {
+                    (fitted, ModelForm::Fitted)
+                };
                 self.fallback = if self.gated_in_a_row > 0 {
                     Some(Fallback::Innovation { sigmas })
                 } else if ms_m > ms_c {
@@ -297,6 +373,7 @@ impl RespiratoryPredictor {
                         constant_velocity_m: ms_c.sqrt(),
                     })
                 } else {
+                    self.form = form;
                     self.model = BreathingModel {
                         std_m: ms_m.sqrt().max(m.std_m).min(1.0),
                         ..m
@@ -307,6 +384,7 @@ impl RespiratoryPredictor {
             Err(why) => {
                 self.last = None;
                 self.ms_model = None;
+                self.ms_increment = None;
                 self.fallback = Some(why);
             }
         }
@@ -547,8 +625,8 @@ mod tests {
     use trocar_shared::respiration::Waveform;
 
     /// 30 fps measurements of `10 mm · w(t)` along z with 0.15 mm noise per axis; calls `each`
-    /// with (t, truth at t + 25 ms, the model after this frame).
-    fn run(w: Waveform, seconds: f64, mut each: impl FnMut(f64, &RespiratoryPredictor, Vector3<f64>)) {
+    /// with (t, the predictor after this frame, truth at t + 25 ms, the model published).
+    fn run(w: Waveform, seconds: f64, mut each: impl FnMut(f64, &RespiratoryPredictor, Vector3<f64>, BreathingModel)) {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
         let mut normal = move || {
             let u1: f64 = rng.random_range(1e-12..1.0);
@@ -562,10 +640,12 @@ mod tests {
             let t = k as f64 / 30.0;
             let t_ns = 1_000_000_000 + (t * 1e9) as u64;
             let z = truth(t) + Vector3::new(normal(), normal(), normal()) * 1.5e-4;
-            let cv = filter.predicted_position(t_ns);
+            let prior = filter.prior(t_ns);
             filter.update(t_ns, &z, &(Matrix3::identity() * 2.25e-8));
-            p.update(t_ns, &z, cv);
-            each(t, &p, truth(t + 0.025));
+            p.update(t_ns, &z, prior);
+            filter.aid_with(p.aid());
+            let published = p.model_at(t_ns, &filter.estimate(t_ns).unwrap(), 0.25);
+            each(t, &p, truth(t + 0.025), published);
         }
     }
 
@@ -574,13 +654,14 @@ mod tests {
         let mut worst: f64 = 0.0;
         let mut periodic_frames = 0;
         let mut omega = 0.0;
-        run(Waveform::default(), 40.0, |t, p, ahead| {
+        let mut fitted_frames = 0;
+        run(Waveform::default(), 40.0, |t, p, ahead, m| {
             if t < 7.9 {
                 assert_eq!(p.fallback(), Some(Fallback::StartUp), "at {t} s");
             }
             if t > 10.0 {
-                let m = p.model();
                 assert!(m.is_periodic(), "at {t} s: {:?}", p.fallback());
+                fitted_frames += usize::from(p.form() == ModelForm::Fitted);
                 let (pos, _, _) = respiration::evaluate(&m, 0.025);
                 worst = worst.max((Vector3::from(pos) - ahead).norm());
                 periodic_frames += 1;
@@ -589,9 +670,77 @@ mod tests {
         });
         // Precondition: the model was published over the 30 s scored (900 frames).
         assert!(periodic_frames > 850, "{periodic_frames}");
+        // A trocar that only breathes: the fitted level beats the filter's noisy one.
+        assert!(
+            fitted_frames > periodic_frames * 9 / 10,
+            "fitted form on {fitted_frames} frames"
+        );
         assert!((omega / (std::f64::consts::TAU / 4.0) - 1.0).abs() < 0.02, "ω {omega}");
         // Measurement noise is 0.15 mm per axis (0.26 mm in 3-D): the fit averages it down.
         assert!(worst < 3e-4, "worst 25 ms prediction error {worst} m");
+    }
+
+    #[test]
+    fn a_trocar_pushed_off_the_cycle_is_predicted_by_the_increment_form() {
+        // The demo's case: the tool and a nurse's push move the wall 3 mm off the breathing
+        // cycle and back (a raised-cosine bump over 6 s, from 14 s and from 30 s), so the
+        // fitted level is wrong for seconds while the breath's shape still holds.
+        let bump = |t: f64| {
+            let u = |t0: f64| ((t - t0) / 6.0).clamp(0.0, 1.0);
+            let b = |x: f64| 0.5 - 0.5 * (std::f64::consts::TAU * x).cos();
+            0.003 * (b(u(14.0)) + b(u(30.0)))
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let mut normal = move || {
+            let u1: f64 = rng.random_range(1e-12..1.0);
+            let u2: f64 = rng.random_range(0.0..1.0);
+            (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        };
+        let w = Waveform::default();
+        let truth = |t: f64| Vector3::new(0.1, 0.2 + bump(t), 0.3 + 0.010 * w.displacement(t).0 + bump(t));
+        // The published model against the filter alone (the constant-velocity prediction the
+        // daemon makes without a model), 40 ms ahead: the demo's capture → tick horizon.
+        let mut motion = crate::motion::TrocarMotion::new(Default::default());
+        let mut alone = crate::filter::TrocarFilter::new(Default::default());
+        let (mut model_err, mut cv_err, mut fitted_err) = (Vec::new(), Vec::new(), Vec::new());
+        let mut increment_frames = 0;
+        let r = Matrix3::identity() * 2.25e-8;
+        let horizon = 0.040;
+        for k in 0..(40.0 * 30.0) as u64 {
+            let t = k as f64 / 30.0;
+            let t_ns = 1_000_000_000 + (t * 1e9) as u64;
+            let z = truth(t) + Vector3::new(normal(), normal(), normal()) * 1.5e-4;
+            motion.measure(t_ns, &z, &r);
+            alone.update(t_ns, &z, &r);
+            let (_, m) = motion.estimate(t_ns).unwrap();
+            let cv = alone.estimate(t_ns).unwrap();
+            // Scored while the wall is pushed (the bumps), once a model exists.
+            if bump(t) > 0.0 && m.is_periodic() {
+                let ahead = truth(t + horizon);
+                let (pm, _, _) = respiration::evaluate(&m, horizon);
+                let (pf, _, _) = respiration::evaluate(&motion.predictor().model(), horizon);
+                model_err.push((Vector3::from(pm) - ahead).norm());
+                fitted_err.push((Vector3::from(pf) - ahead).norm());
+                cv_err.push((cv.position_m + cv.velocity_mps * horizon - ahead).norm());
+                increment_frames += usize::from(motion.predictor().form() == ModelForm::Increment);
+            }
+        }
+        let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+        let (m, c, f) = (rms(&model_err), rms(&cv_err), rms(&fitted_err));
+        eprintln!("pushed: published {m:.2e}, constant velocity {c:.2e}, fitted {f:.2e} m RMS; increment on {increment_frames} of {}", model_err.len());
+        // Precondition: the push defeats the fitted level (it is worse than the filter).
+        assert!(
+            f > c,
+            "fitted {f} vs constant velocity {c}: the push is too small to test"
+        );
+        assert!(
+            increment_frames * 10 > model_err.len() * 8,
+            "{increment_frames} of {}",
+            model_err.len()
+        );
+        // Measured 0.84 (0.215 vs 0.257 mm): the breath's curvature on the filter's state,
+        // and the filter aided by it.
+        assert!(m < 0.9 * c, "published {m} vs constant velocity {c}");
     }
 
     #[test]
@@ -603,7 +752,7 @@ mod tests {
         };
         let mut during = (0, 0);
         let mut relearned = false;
-        run(hold, 50.0, |t, p, _| {
+        run(hold, 50.0, |t, p, _, _| {
             // After 4 s of hold the series explains nothing any more.
             if (24.0..32.0).contains(&t) {
                 during.0 += 1;

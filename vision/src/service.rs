@@ -23,12 +23,12 @@ use crate::config::VisionConfig;
 use crate::detect::{Detection, Detector};
 use crate::filter::{TrocarFilter, UpdateOutcome};
 use crate::intrinsics::Intrinsics;
+use crate::motion::TrocarMotion;
 use crate::overlay::{DrawPath, Hud, Overlay};
 use crate::paths::PathShape;
 use crate::pose::{estimate_checked_pose, BoardPose, PoseConfig, PoseError};
 use crate::recording::{FrameRecord, SceneSetup, VisionRecorder};
 use crate::refine::{Refinement, Refiner};
-use crate::respiration::RespiratoryPredictor;
 use crate::source::Frame;
 pub use crate::stats::RunStats;
 use crate::stats::StatsRecorder;
@@ -50,9 +50,8 @@ pub struct FrameProcessor {
     pub intrinsics: Intrinsics,
     pub pose_config: PoseConfig,
     pub chain: FrameChain,
-    pub filter: TrocarFilter,
-    /// The breathing cycle, learned from the measurements the filter accepted.
-    pub predictor: RespiratoryPredictor,
+    /// The trocar filter and the breathing cycle learned from what it accepted.
+    pub motion: TrocarMotion,
     pub last_pose: Option<Isometry3<f64>>,
     /// The board's edge model and buffers for the refinement after PnP.
     pub refiner: Refiner,
@@ -78,15 +77,14 @@ impl FrameProcessor {
             intrinsics,
             pose_config: pose,
             chain,
-            predictor: RespiratoryPredictor::new(filter.config().breathing),
-            filter,
+            motion: TrocarMotion::new(*filter.config()),
             last_pose: None,
         }
     }
 
     /// A frame that could not even be read: advance the filter's clock and report.
     pub fn missing_frame(&mut self, capture_ns: u64, frame_seq: u64) -> TrocarEstimate {
-        self.filter.predict_to(capture_ns);
+        self.motion.predict_to(capture_ns);
         self.last_pose = None;
         self.message(capture_ns, frame_seq, None, 0, 0.0)
     }
@@ -125,17 +123,15 @@ impl FrameProcessor {
             Ok((p, cov_cam)) => {
                 let z = self.chain.trocar_in_base(&p.t_cam_board).coords;
                 let r = self.chain.cov_cam_to_base(cov_cam);
-                let cv = self.filter.predicted_position(capture_ns);
-                let outcome = self.filter.update(capture_ns, &z, &r);
-                self.learn(outcome, capture_ns, &z, cv);
+                let outcome = self.motion.measure(capture_ns, &z, &r);
                 (Some(outcome), p.markers_used, p.reprojection_rms_px)
             }
             Err(PoseError::HighReprojectionError { rms_px, .. }) => {
-                self.filter.predict_to(capture_ns);
+                self.motion.predict_to(capture_ns);
                 (None, 0, *rms_px)
             }
             Err(_) => {
-                self.filter.predict_to(capture_ns);
+                self.motion.predict_to(capture_ns);
                 (None, 0, 0.0)
             }
         };
@@ -151,27 +147,6 @@ impl FrameProcessor {
             pose: pose.map_err(|e| e.to_string()),
             outcome,
             estimate,
-        }
-    }
-
-    /// Feeds the predictor what the filter accepted; a re-initialisation after repeated
-    /// rejects is a jump (the board re-taped, the patient moved): the old cycle is forgotten.
-    fn learn(
-        &mut self,
-        outcome: UpdateOutcome,
-        capture_ns: u64,
-        z: &nalgebra::Vector3<f64>,
-        constant_velocity: Option<nalgebra::Vector3<f64>>,
-    ) {
-        match outcome {
-            UpdateOutcome::Accepted { .. } => {
-                self.predictor.update(capture_ns, z, constant_velocity);
-            }
-            UpdateOutcome::Initialized => {
-                self.predictor.reset();
-                self.predictor.update(capture_ns, z, None);
-            }
-            UpdateOutcome::Rejected { .. } | UpdateOutcome::OutOfOrder => {}
         }
     }
 
@@ -191,7 +166,7 @@ impl FrameProcessor {
             status: EstimateStatus::Lost.code(),
             ..TrocarEstimate::default()
         };
-        if let Some(e) = self.filter.estimate(capture_ns) {
+        if let Some((e, breathing)) = self.motion.estimate(capture_ns) {
             let measured = matches!(
                 outcome,
                 Some(UpdateOutcome::Accepted { .. } | UpdateOutcome::Initialized)
@@ -207,25 +182,9 @@ impl FrameProcessor {
             m.position_std_m = e.position_std_m().map(|s| s.min(1.0)).into();
             // The model learned up to this capture (time origin: this capture); a frame
             // without a measurement re-bases the last one on its own capture time.
-            m.breathing = self.rebased_model(capture_ns);
+            m.breathing = breathing;
         }
         m
-    }
-}
-
-impl FrameProcessor {
-    /// The predictor's model with its time origin moved to `capture_ns`, or the
-    /// constant-velocity kind when the last measurement is older than the filter's coasting
-    /// limit.
-    fn rebased_model(&self, capture_ns: u64) -> trocar_shared::messages::BreathingModel {
-        let Some((t0, m)) = self.predictor.published() else {
-            return Default::default();
-        };
-        let dt = capture_ns.saturating_sub(t0) as f64 * 1e-9;
-        if dt > self.filter.config().max_coast_s {
-            return Default::default();
-        }
-        crate::respiration::shift(&m, dt)
     }
 }
 
@@ -424,7 +383,7 @@ pub fn run(cfg: &VisionConfig, outputs: &mut dyn Outputs, stop: &AtomicBool) -> 
                 detection: res.detection.clone(),
                 t_cam_board: pipe.last_pose,
                 estimate: res.estimate,
-                position_cov: pipe.filter.estimate(frame.capture_ns).map(|e| e.position_cov),
+                position_cov: pipe.motion.filter().estimate(frame.capture_ns).map(|e| e.position_cov),
                 tip_base,
             });
         }
