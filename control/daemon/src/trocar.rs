@@ -636,7 +636,11 @@ mod tests {
         // A late frame freezes that trocar; it is still the unsynchronised capture, so the
         // episode (and its one `clock_unsynchronised` event) does not end with the gap.
         let frozen = t.update(None, c.stamp_ns + t.max_age_ns + 3 * MS);
-        assert!(matches!(frozen.status, TrocarStatus::Frozen { .. }), "{:?}", frozen.status);
+        assert!(
+            matches!(frozen.status, TrocarStatus::Frozen { .. }),
+            "{:?}",
+            frozen.status
+        );
         assert!(frozen.unsynchronised);
         // Once vision's offset is usable, the next frame (captured 33 ms later) is predicted
         // again, its step checked as a re-acquisition (the clocks changed).
