@@ -416,6 +416,11 @@ pub fn run(cfg: &VisionConfig, outputs: &mut dyn Outputs, stop: &AtomicBool) -> 
     }
     sink.finish()?;
     let mut stats = stats.finish(trocar_shared::clock::monotonic_ns());
+    stats.estimation = Some(crate::stats::EstimationReport {
+        refined: pipe.refined,
+        refine_fallbacks: pipe.refine_fallbacks,
+        noise_scale: pipe.motion.filter().noise_scale().into(),
+    });
     stats.recording = recorder.map(VisionRecorder::finish);
     stats.clock_sync = outputs.clock_report();
     tracing::info!(?stats, "vision service stopped");

@@ -46,6 +46,27 @@ pub struct RunStats {
     pub recording: Option<crate::recording::RecordingReport>,
     /// The clock exchange with the daemon (None over iceoryx2: one host, one clock).
     pub clock_sync: Option<crate::clock_client::ClockReport>,
+    /// Frames published with a periodic respiratory model (docs/vision.md, "Respiratory motion
+    /// predictor").
+    #[serde(default)]
+    pub breathing_model_frames: u64,
+    /// What the pose refinement and the filter did over the run (None before the service
+    /// fills it in).
+    #[serde(default)]
+    pub estimation: Option<EstimationReport>,
+}
+
+/// What vision's estimation learned and fell back to over a run.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EstimationReport {
+    /// Poses refined on the image's edges, and poses whose refinement fell back to the corner
+    /// pose (docs/vision.md, "Dense refinement after PnP").
+    pub refined: u64,
+    pub refine_fallbacks: u64,
+    /// The filter's final scales of the pose covariance along its principal axes, smallest
+    /// first (1: the covariance is as noisy as claimed; 16: the measurements are 4× noisier
+    /// than it says; docs/vision.md, "Measurement noise matched to the innovations").
+    pub noise_scale: [f64; 3],
 }
 
 impl RunStats {
@@ -61,6 +82,13 @@ impl RunStats {
                 e.p50, e.p95, e.max, e.n
             );
         }
+        if let Some(e) = &self.estimation {
+            s += &format!(
+                "; refined {}, fell back {}; noise scale {:.1} / {:.1} / {:.1}",
+                e.refined, e.refine_fallbacks, e.noise_scale[0], e.noise_scale[1], e.noise_scale[2]
+            );
+        }
+        s += &format!("; breathing model on {} frames", self.breathing_model_frames);
         s
     }
 
@@ -105,6 +133,9 @@ impl StatsRecorder {
             self.counts.tracking += 1;
         } else if est.status == EstimateStatus::Lost.code() {
             self.counts.lost += 1;
+        }
+        if est.breathing.is_periodic() {
+            self.counts.breathing_model_frames += 1;
         }
         self.processing_ms
             .push(published_ns.saturating_sub(est.capture_ns) as f64 * 1e-6);
@@ -160,6 +191,11 @@ mod tests {
                 } else {
                     EstimateStatus::Tracking.code()
                 },
+                // Three frames carry a periodic respiratory model.
+                breathing: trocar_shared::messages::BreathingModel {
+                    kind: u32::from(i % 3 == 0) * trocar_shared::respiration::MODEL_PERIODIC,
+                    ..Default::default()
+                },
                 ..TrocarEstimate::default()
             };
             r.frame(&est, Some(&truth), est.capture_ns + (i + 1) * 1_000_000);
@@ -167,6 +203,7 @@ mod tests {
         r.unreadable();
         let s = r.finish(2_000_000_000);
         assert_eq!((s.frames, s.tracking, s.lost, s.errors), (10, 9, 2, 1));
+        assert_eq!(s.breathing_model_frames, 4, "frames 0, 3, 6 and 9");
         assert!((s.duration_s - 1.0).abs() < 1e-12 && (s.fps - 10.0).abs() < 1e-9);
         assert!((s.processing_ms.max - 10.0).abs() < 1e-9, "{:?}", s.processing_ms);
         let e = s.trocar_error_mm.unwrap();

@@ -222,6 +222,19 @@ fn run_writes_stats_json_with_tracking_and_sub_half_millimetre_trocar_error() {
     }
     assert_eq!(v["frames"], 30);
     assert!(v["tracking"].as_u64().unwrap() > 0, "{v}");
+    // Every tracked pose was refined or fell back; 1 s is too short to learn a breath.
+    let e = &v["estimation"];
+    let (refined, fell_back) = (e["refined"].as_u64().unwrap(), e["refine_fallbacks"].as_u64().unwrap());
+    assert!(
+        refined + fell_back >= v["tracking"].as_u64().unwrap() && refined > 0,
+        "{v}"
+    );
+    let scales = e["noise_scale"].as_array().unwrap();
+    assert!(
+        scales.len() == 3 && scales.iter().all(|s| s.as_f64().unwrap() >= 1.0),
+        "{v}"
+    );
+    assert_eq!(v["breathing_model_frames"], 0, "{v}");
     let p50 = v["trocar_error_mm"]["p50"].as_f64().unwrap();
     eprintln!("stats: {v}");
     assert!(p50 < 0.5, "trocar error p50 {p50} mm");
