@@ -70,6 +70,19 @@ fn vision_over_iceoryx2_tracks_the_breathing_trocar_and_keeps_the_rcm_within_the
         "capture→torque p50 {p50} µs, capture→publish {hop} µs"
     );
     assert!(run.dir.join("report.md").is_file() && run.dir.join("truth.png").is_file());
+    // Every figure the report links is there (daemon/errors.png went missing once the daemon
+    // binary stopped plotting).
+    let report = std::fs::read_to_string(run.dir.join("report.md")).unwrap();
+    let linked: Vec<&str> = report
+        .split("](")
+        .skip(1)
+        .filter_map(|rest| rest.split(')').next())
+        .filter(|l| l.ends_with(".png"))
+        .collect();
+    assert!(linked.contains(&"daemon/errors.png"), "{linked:?}");
+    for l in &linked {
+        assert!(run.dir.join(l).is_file(), "report.md links {l}, which is missing");
+    }
     // Vision's recording beside the daemon's (its content: vision/tests/recording.rs).
     let vision_stats = s.vision.as_ref().expect("vision's run statistics");
     let recorded = vision_stats.recording.expect("vision's recording report");

@@ -95,6 +95,8 @@ pub struct CycleRow {
     pub mode: String,
     pub safety: String,
     pub trocar: [f64; 3],
+    /// The daemon's own view: ‖X_d − X‖ and the RCM error against the trocar it used.
+    pub tip_error_m: f64,
     pub rcm_error_m: f64,
 }
 
@@ -113,6 +115,7 @@ pub fn read_cycles(path: &Path) -> Result<Vec<CycleRow>> {
             mode: f.text(2),
             safety: f.text(3),
             trocar: [f.parse(10)?, f.parse(11)?, f.parse(12)?],
+            tip_error_m: f.parse(13)?,
             rcm_error_m: f.parse(14)?,
         })
     })
@@ -300,6 +303,32 @@ pub fn write_report(folder: &RunFolder) -> Result<Summary> {
         ],
     )
     .map_err(|e| anyhow!("truth.png: {e}"))?;
+    // The daemon's view over teleop (its binary links no plotting crate): from its cycles.csv,
+    // on the same clock and time origin as truth.png. Before teleop there is no trocar to
+    // measure an RCM error against.
+    let cycles: Vec<CycleRow> = read_cycles(&folder.daemon_dir.join("cycles.csv"))?
+        .into_iter()
+        .filter(CycleRow::is_teleop)
+        .collect();
+    let tc = |c: &CycleRow| (c.mono_ns as f64 - t0 as f64) * 1e-9;
+    let tip: Vec<(f64, f64)> = cycles.iter().map(|c| (tc(c), c.tip_error_m * 1e3)).collect();
+    let rcm_used: Vec<(f64, f64)> = cycles.iter().map(|c| (tc(c), c.rcm_error_m * 1e3)).collect();
+    let ranges = trocar_control::plots::write_stacked(
+        &folder.daemon_dir.join("errors.png"),
+        &[
+            (&tip, "daemon: tip error ‖X_d − X‖", "mm"),
+            (&rcm_used, "daemon: RCM error against the trocar it used", "mm"),
+        ],
+    )
+    .map_err(|e| anyhow!("daemon/errors.png: {e}"))?;
+    let mut plots = String::from("errors.png: x = time from sim-robot's start [s], as truth.png\n");
+    for ((lo, hi), what) in ranges
+        .iter()
+        .zip(["top: tip error ‖X_d − X‖", "bottom: RCM error against the trocar used"])
+    {
+        let _ = writeln!(plots, "  {what}: y = [{lo:.4}, {hi:.4}] mm");
+    }
+    std::fs::write(folder.daemon_dir.join("plots.txt"), plots)?;
 
     let mut r = String::new();
     let o = &folder.options;
@@ -438,8 +467,8 @@ pub fn write_report(folder: &RunFolder) -> Result<Summary> {
     );
     let _ = writeln!(
         r,
-        "![daemon errors](daemon/errors.png)\n\n`daemon/errors.png`: the daemon's view (tip error, RCM error \
-         against the estimate; axis ranges in `daemon/plots.txt`).\n"
+        "![daemon errors](daemon/errors.png)\n\n`daemon/errors.png`: the daemon's view over teleop (tip error, RCM \
+         error against the estimate; axis ranges in `daemon/plots.txt`).\n"
     );
     if dir.join("vision/frame_strip.png").is_file() {
         let _ = writeln!(
