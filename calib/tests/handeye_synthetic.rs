@@ -27,11 +27,7 @@ fn t_flange_board() -> Isometry3<f64> {
     )
 }
 
-fn gauss(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = rng.random_range(1e-12..1.0);
-    let u2: f64 = rng.random_range(0.0..1.0);
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-}
+use trocar_vision::render::standard_normal as gauss;
 
 /// `n` paired (T_base_flange, measured T_cam_board): board poses chosen in front of the camera
 /// (0.5–0.8 m, tilted up to 35° about random axes, rolled ±60°) so every view sees the board;

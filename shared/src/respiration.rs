@@ -52,6 +52,21 @@ pub fn periodic_part(model: &BreathingModel) -> BreathingModel {
     }
 }
 
+/// The breath's own motion from `h1` to `h2` (s after the model's capture) beyond what
+/// constant velocity at `h1` predicts: `(P(h₂) − P(h₁) − P′(h₁)·(h₂ − h₁), P′(h₂) − P′(h₁))`, P
+/// the harmonics of `model` alone ([`periodic_part`]) — the known input of vision's aided
+/// filter and the curvature of the respiratory model's increment form.
+pub fn periodic_curvature(model: &BreathingModel, h1: f64, h2: f64) -> ([f64; 3], [f64; 3]) {
+    let periodic = periodic_part(model);
+    let (p1, v1, _) = evaluate(&periodic, h1);
+    let (p2, v2, _) = evaluate(&periodic, h2);
+    let dt = h2 - h1;
+    (
+        std::array::from_fn(|i| p2[i] - p1[i] - v1[i] * dt),
+        std::array::from_fn(|i| v2[i] - v1[i]),
+    )
+}
+
 /// The same trajectory with its time origin moved `dt` s later: `shift(m, dt)` at h equals
 /// `m` at `h + dt` (a frame without a measurement republishes the last model on its capture).
 pub fn shift(model: &BreathingModel, dt: f64) -> BreathingModel {
@@ -293,6 +308,15 @@ mod tests {
                 assert!((v[i] - num).abs() < 1e-8, "velocity h {h} axis {i}");
             }
             assert!((s - (1e-4 + 1e-3 * h)).abs() < 1e-15);
+            // The curvature ignores the constant and the trend, and is what is left of the
+            // series after its value and slope at h.
+            let (dp, dv) = periodic_curvature(&m, h, h + 0.4);
+            let (p2, v2, _) = evaluate(&m, h + 0.4);
+            for i in 0..3 {
+                let cv = p[i] + v[i] * 0.4;
+                assert!((dp[i] - (p2[i] - cv)).abs() < 1e-15, "curvature at {h}");
+                assert!((dv[i] - (v2[i] - v[i])).abs() < 1e-15, "velocity change at {h}");
+            }
             let moved = shift(&m, 0.4);
             let (pm, vm, _) = evaluate(&moved, h);
             let (pd, vd, _) = evaluate(&m, h + 0.4);

@@ -12,7 +12,7 @@
 use crate::report::{truth_trocar_at, TruthRow};
 use anyhow::{Context, Result};
 use nalgebra::{Matrix3, Vector3};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use serde::Serialize;
 use std::path::Path;
 use trocar_daemon::metrics::RunMetrics;
@@ -229,11 +229,7 @@ fn profile_truth(profile: &Profile) -> impl Fn(f64) -> Vector3<f64> + '_ {
 pub fn simulate_on(truth: impl Fn(f64) -> Vector3<f64>, stream: &Stream, config: FilterConfig) -> Comparison {
     let (noise, claimed) = (Vector3::from(stream.noise_m), Vector3::from(stream.claimed_m));
     let mut rng = rand::rngs::StdRng::seed_from_u64(stream.seed);
-    let mut normal = move || {
-        let u1: f64 = rng.random_range(1e-12..1.0);
-        let u2: f64 = rng.random_range(0.0..1.0);
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    };
+    let mut normal = move || trocar_vision::render::standard_normal(&mut rng);
     let mut motion = TrocarMotion::new(config);
     let t0_ns = 1_000_000_000u64;
     let ns = |t: f64| t0_ns + (t * 1e9) as u64;

@@ -197,8 +197,9 @@ fn read_json(path: &Path) -> Result<Value> {
     serde_json::from_str(&text).with_context(|| format!("parse {}", path.display()))
 }
 
-/// Computes the summary of a finished run, with sim-robot's ground truth (`truth.csv`).
-pub fn summarize(folder: &RunFolder, truth: &[TruthRow]) -> Result<Summary> {
+/// Computes the summary of a finished run, with sim-robot's ground truth (`truth.csv`) and the
+/// daemon's `cycles.csv`.
+pub fn summarize(folder: &RunFolder, truth: &[TruthRow], cycles: &[CycleRow]) -> Result<Summary> {
     let metrics = RunMetrics::read(&folder.daemon_dir.join("metrics.json"))?;
     let teleop = &metrics.teleop;
     let window = teleop.mono_ns.map(|[a, b]| (a, b));
@@ -219,8 +220,7 @@ pub fn summarize(folder: &RunFolder, truth: &[TruthRow]) -> Result<Summary> {
         && rcm_true_mm.max <= GOAL_RCM_MAX_MM
         && tip_ok
         && wall_force_n.rmse <= GOAL_FORCE_RMS_N;
-    let cycles = read_cycles(&folder.daemon_dir.join("cycles.csv"))?;
-    let trocar_estimate_error_mm = mm(&Stats::of(&trocar_errors(&cycles, truth)));
+    let trocar_estimate_error_mm = mm(&Stats::of(&trocar_errors(cycles, truth)));
     let latency = &metrics.timing.vision_latency;
     let vision_stats = folder.dir.join("vision-stats.json");
     let vision = match vision_stats.exists() {
@@ -283,7 +283,8 @@ fn lat_row(out: &mut String, name: &str, v: &HistogramSummary) {
 /// Writes `summary.json`, `truth.png` and `report.md`; returns the summary.
 pub fn write_report(folder: &RunFolder) -> Result<Summary> {
     let truth = read_truth(&folder.truth_csv)?;
-    let s = summarize(folder, &truth)?;
+    let cycles = read_cycles(&folder.daemon_dir.join("cycles.csv"))?;
+    let s = summarize(folder, &truth, &cycles)?;
     let dir = &folder.dir;
     std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(&s)?)?;
     let t0 = truth.first().map_or(0, |r| r.mono_ns);
@@ -306,13 +307,10 @@ pub fn write_report(folder: &RunFolder) -> Result<Summary> {
     // The daemon's view over teleop (its binary links no plotting crate): from its cycles.csv,
     // on the same clock and time origin as truth.png. Before teleop there is no trocar to
     // measure an RCM error against.
-    let cycles: Vec<CycleRow> = read_cycles(&folder.daemon_dir.join("cycles.csv"))?
-        .into_iter()
-        .filter(CycleRow::is_teleop)
-        .collect();
+    let teleop: Vec<&CycleRow> = cycles.iter().filter(|c| c.is_teleop()).collect();
     let tc = |c: &CycleRow| (c.mono_ns as f64 - t0 as f64) * 1e-9;
-    let tip: Vec<(f64, f64)> = cycles.iter().map(|c| (tc(c), c.tip_error_m * 1e3)).collect();
-    let rcm_used: Vec<(f64, f64)> = cycles.iter().map(|c| (tc(c), c.rcm_error_m * 1e3)).collect();
+    let tip: Vec<(f64, f64)> = teleop.iter().map(|c| (tc(c), c.tip_error_m * 1e3)).collect();
+    let rcm_used: Vec<(f64, f64)> = teleop.iter().map(|c| (tc(c), c.rcm_error_m * 1e3)).collect();
     let ranges = trocar_control::plots::write_stacked(
         &folder.daemon_dir.join("errors.png"),
         &[

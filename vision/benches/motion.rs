@@ -5,19 +5,16 @@
 use std::time::Instant;
 
 use nalgebra::{Matrix3, Vector3};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use trocar_shared::respiration::Waveform;
 use trocar_vision::dataset::percentile;
 use trocar_vision::filter::FilterConfig;
 use trocar_vision::motion::TrocarMotion;
+use trocar_vision::render::standard_normal;
 
 fn main() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let mut normal = move || {
-        let u1: f64 = rng.random_range(1e-12..1.0);
-        let u2: f64 = rng.random_range(0.0..1.0);
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    };
+    let mut normal = move || standard_normal(&mut rng);
     let w = Waveform::default();
     let noise = Vector3::new(0.8e-5, 2.7e-5, 2.1e-4);
     let claimed = Vector3::new(0.95e-5, 0.57e-5, 5.2e-5);

@@ -8,7 +8,7 @@ use nalgebra::Isometry3;
 use trocar_vision::board::{Board, BoardSpec};
 use trocar_vision::dataset::{camera_1080p, camera_720p, default_trocar_in_board, percentile, View};
 use trocar_vision::detect::{Detector, DetectorConfig};
-use trocar_vision::filter::{FilterConfig, TrocarFilter};
+use trocar_vision::filter::FilterConfig;
 use trocar_vision::overlay::{DrawPath, Hud, Overlay};
 use trocar_vision::paths::paper_paths;
 use trocar_vision::phantom::Breathing;
@@ -66,13 +66,7 @@ fn main() {
             let chain = FrameChain::new(Isometry3::identity(), default_trocar_in_board(&board));
             let mut pose = PoseConfig::default();
             pose.refine.enabled = refine;
-            let mut pipe = FrameProcessor::new(
-                det,
-                intr.clone(),
-                pose,
-                chain,
-                TrocarFilter::new(FilterConfig::default()),
-            );
+            let mut pipe = FrameProcessor::new(det, intr.clone(), pose, chain, FilterConfig::default());
             let overlay = Overlay::new(intr.clone(), paths.clone(), 300);
             let mut ms = Vec::with_capacity(reps);
             let mut lost = 0;

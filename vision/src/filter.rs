@@ -203,7 +203,7 @@ pub struct TrocarFilter {
     /// The scales sₖ of the measurement covariance along its principal axes, smallest axis
     /// first (module doc); 1 until the innovations say more.
     noise_scale: Vector3<f64>,
-    /// The breathing model's periodic part driving the prediction, and its time origin.
+    /// The breathing model whose periodic part drives the prediction, and its time origin.
     aid: Option<(u64, BreathingModel)>,
 }
 
@@ -225,14 +225,7 @@ impl TrocarFilter {
     /// constant and trend are ignored), or stops doing so (`None`, or a model that is not
     /// periodic). Module doc.
     pub fn aid_with(&mut self, model: Option<(u64, BreathingModel)>) {
-        self.aid = model
-            .filter(|(_, m)| m.is_periodic())
-            .map(|(t, m)| (t, trocar_shared::respiration::periodic_part(&m)));
-    }
-
-    /// True while a breathing model drives the prediction.
-    pub fn aided(&self) -> bool {
-        self.aid.is_some()
+        self.aid = model.filter(|(_, m)| m.is_periodic());
     }
 
     /// The scales of vision's measurement covariance the innovations call for along its
@@ -320,11 +313,10 @@ impl TrocarFilter {
         let mut q = self.config.process_noise;
         if let Some((origin, m)) = &self.aid {
             let h = |t: u64| (t as f64 - *origin as f64) * 1e-9;
-            let (p1, v1, _) = trocar_shared::respiration::evaluate(m, h(from_ns));
-            let (p2, v2, _) = trocar_shared::respiration::evaluate(m, h(to_ns));
+            let (dp, dv) = trocar_shared::respiration::periodic_curvature(m, h(from_ns), h(to_ns));
             for i in 0..3 {
-                u[i] = p2[i] - p1[i] - v1[i] * dt;
-                u[3 + i] = v2[i] - v1[i];
+                u[i] = dp[i];
+                u[3 + i] = dv[i];
             }
             q = self.config.process_noise_aided;
         }
@@ -373,10 +365,14 @@ impl TrocarFilter {
             return UpdateOutcome::Rejected { mahalanobis2: d2 };
         }
         // Down-weighted beyond the gate (module doc).
-        let weighted = r * (d2 / self.config.gate_chi2);
-        let (r, s_inv) = match (p.fixed_view::<3, 3>(0, 0) + weighted).try_inverse() {
-            Some(s_inv) if d2 > self.config.gate_chi2 => (weighted, s_inv),
-            _ => (r, s_inv),
+        let (r, s_inv) = if d2 > self.config.gate_chi2 {
+            let weighted = r * (d2 / self.config.gate_chi2);
+            match (p.fixed_view::<3, 3>(0, 0) + weighted).try_inverse() {
+                Some(s_inv) => (weighted, s_inv),
+                None => (r, s_inv),
+            }
+        } else {
+            (r, s_inv)
         };
         // K = P Hᵀ S⁻¹ (6×3); Joseph form keeps P symmetric positive definite.
         let k: SMatrix<f64, 6, 3> = p.fixed_view::<6, 3>(0, 0) * s_inv;
@@ -452,18 +448,8 @@ pub fn fit_sine(t: &[f64], y: &[f64], omega: f64) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::render::standard_normal as normal;
     use rand::SeedableRng;
-    use rand_distr_like::normal;
-
-    /// Box–Muller so the test needs no extra crate.
-    mod rand_distr_like {
-        use rand::Rng;
-        pub fn normal(rng: &mut impl Rng) -> f64 {
-            let u1: f64 = rng.random_range(1e-12..1.0);
-            let u2: f64 = rng.random_range(0.0..1.0);
-            (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-        }
-    }
 
     struct Track {
         rms_mm: f64,

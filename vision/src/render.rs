@@ -285,6 +285,14 @@ impl Renderer {
     }
 }
 
+/// One standard-normal sample (Box–Muller, cosine branch): the renderer's image noise, and the
+/// measurement noise of vision's tests and benches, from one seeded stream.
+pub fn standard_normal(rng: &mut impl Rng) -> f64 {
+    let u1: f64 = rng.random_range(1e-12..1.0);
+    let u2: f64 = rng.random_range(0.0..1.0);
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
 fn apply_effects(img: &mut Mat, intr: &Intrinsics, e: &Effects) -> opencv::Result<()> {
     let (w, h) = (intr.width as usize, intr.height as usize);
     if e.gain != 1.0 || e.offset != 0.0 || e.gradient != [0.0, 0.0] {
@@ -325,9 +333,7 @@ fn apply_effects(img: &mut Mat, intr: &Intrinsics, e: &Effects) -> opencv::Resul
     if e.noise_sigma > 0.0 {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(e.seed);
         for v in img.data_typed_mut::<f32>()? {
-            let u1: f64 = rng.random_range(1e-12..1.0);
-            let u2: f64 = rng.random_range(0.0..1.0);
-            *v += (e.noise_sigma * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32;
+            *v += (e.noise_sigma * standard_normal(&mut rng)) as f32;
         }
     }
     Ok(())

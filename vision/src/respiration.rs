@@ -332,14 +332,10 @@ impl RespiratoryPredictor {
                 self.ms_model = blend(self.ms_model, e * e);
                 if let Some(a) = prior {
                     // The increment form from the filter's last state (module doc, step 5).
-                    let periodic = periodic_part(&m);
                     let h = |t: u64| (t as f64 - t0 as f64) * 1e-9;
-                    let (pa, va, _) = respiration::evaluate(&periodic, h(a.anchor_ns));
-                    let (pt, _, _) = respiration::evaluate(&periodic, h(t_ns));
+                    let (curvature, _) = respiration::periodic_curvature(&m, h(a.anchor_ns), h(t_ns));
                     let dt = h(t_ns) - h(a.anchor_ns);
-                    let increment = a.anchor
-                        + a.anchor_velocity * dt
-                        + (Vector3::from(pt) - Vector3::from(pa) - Vector3::from(va) * dt);
+                    let increment = a.anchor + a.anchor_velocity * dt + Vector3::from(curvature);
                     self.ms_increment = blend(self.ms_increment, (z - increment).norm_squared());
                 }
             }
@@ -621,18 +617,14 @@ fn basis(omega: f64, h: f64) -> Basis {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::{Rng, SeedableRng};
+    use rand::SeedableRng;
     use trocar_shared::respiration::Waveform;
 
     /// 30 fps measurements of `10 mm · w(t)` along z with 0.15 mm noise per axis; calls `each`
     /// with (t, the predictor after this frame, truth at t + 25 ms, the model published).
     fn run(w: Waveform, seconds: f64, mut each: impl FnMut(f64, &RespiratoryPredictor, Vector3<f64>, BreathingModel)) {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
-        let mut normal = move || {
-            let u1: f64 = rng.random_range(1e-12..1.0);
-            let u2: f64 = rng.random_range(0.0..1.0);
-            (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-        };
+        let mut normal = move || crate::render::standard_normal(&mut rng);
         let truth = |t: f64| Vector3::new(0.1, 0.2, 0.3 + 0.010 * w.displacement(t).0);
         let mut p = RespiratoryPredictor::new(PredictorConfig::default());
         let mut filter = crate::filter::TrocarFilter::new(Default::default());
@@ -691,11 +683,7 @@ mod tests {
             0.003 * (b(u(14.0)) + b(u(30.0)))
         };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-        let mut normal = move || {
-            let u1: f64 = rng.random_range(1e-12..1.0);
-            let u2: f64 = rng.random_range(0.0..1.0);
-            (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-        };
+        let mut normal = move || crate::render::standard_normal(&mut rng);
         let w = Waveform::default();
         let truth = |t: f64| Vector3::new(0.1, 0.2 + bump(t), 0.3 + 0.010 * w.displacement(t).0 + bump(t));
         // The published model against the filter alone (the constant-velocity prediction the

@@ -21,7 +21,7 @@ use crate::board::Board;
 use crate::clock_client::{ClockClient, ClockReport};
 use crate::config::VisionConfig;
 use crate::detect::{Detection, Detector};
-use crate::filter::{TrocarFilter, UpdateOutcome};
+use crate::filter::{FilterConfig, UpdateOutcome};
 use crate::intrinsics::Intrinsics;
 use crate::motion::TrocarMotion;
 use crate::overlay::{DrawPath, Hud, Overlay};
@@ -66,7 +66,7 @@ impl FrameProcessor {
         intrinsics: Intrinsics,
         pose: PoseConfig,
         chain: FrameChain,
-        filter: TrocarFilter,
+        filter: FilterConfig,
     ) -> Self {
         let refiner = Refiner::new(detector.board()).expect("a built board has an edge model");
         FrameProcessor {
@@ -77,7 +77,7 @@ impl FrameProcessor {
             intrinsics,
             pose_config: pose,
             chain,
-            motion: TrocarMotion::new(*filter.config()),
+            motion: TrocarMotion::new(filter),
             last_pose: None,
         }
     }
@@ -199,7 +199,7 @@ pub fn build(cfg: &VisionConfig) -> anyhow::Result<(FrameProcessor, Board, Vec<D
         .iter()
         .map(DrawPath::from_spec)
         .collect::<Result<Vec<_>, _>>()?;
-    let pipeline = FrameProcessor::new(detector, intr, cfg.pose, chain, TrocarFilter::new(cfg.filter));
+    let pipeline = FrameProcessor::new(detector, intr, cfg.pose, chain, cfg.filter);
     Ok((pipeline, board, paths))
 }
 

@@ -12,7 +12,7 @@ use trocar_vision::board::{Board, BoardSpec};
 use trocar_vision::config::VisionConfig;
 use trocar_vision::dataset::{default_trocar_in_board, View};
 use trocar_vision::detect::{Detector, DetectorConfig};
-use trocar_vision::filter::{fit_sine, FilterConfig, TrocarFilter};
+use trocar_vision::filter::{fit_sine, FilterConfig};
 use trocar_vision::intrinsics::Intrinsics;
 use trocar_vision::phantom::Breathing;
 use trocar_vision::pose::PoseConfig;
@@ -30,13 +30,7 @@ fn small_camera() -> Intrinsics {
 fn pipeline(intr: &Intrinsics, board: &Board, t_base_cam: Isometry3<f64>) -> FrameProcessor {
     let chain = FrameChain::new(t_base_cam, default_trocar_in_board(board));
     let det = Detector::new(board.clone(), DetectorConfig::default()).unwrap();
-    FrameProcessor::new(
-        det,
-        intr.clone(),
-        PoseConfig::default(),
-        chain,
-        TrocarFilter::new(FilterConfig::default()),
-    )
+    FrameProcessor::new(det, intr.clone(), PoseConfig::default(), chain, FilterConfig::default())
 }
 
 #[test]
