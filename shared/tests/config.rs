@@ -8,7 +8,9 @@ use trocar_shared::{Config, MessageKind, TransportKind};
 
 /// A key file `name` with `bytes` and `mode` in a per-test directory.
 fn key_file(test: &str, name: &str, bytes: &[u8], mode: u32) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("trocar-shared-{}-{test}", std::process::id()));
+    // Under target/ (cargo's per-package scratch for integration tests), not /tmp: the keys
+    // and configs a test writes go with `cargo clean` instead of piling up in /tmp.
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("trocar-shared-{}-{test}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let p = dir.join(name);
     std::fs::write(&p, bytes).unwrap();

@@ -117,7 +117,9 @@ impl Rig {
                 rest: View::new(0.4, 20.0, 30.0),
                 breathing: Default::default(),
                 effects: Default::default(),
-                supersample: 2,
+                // Exact pixel area: 2 × 2 point samples put the board's edges on a ½ px grid,
+                // 0.18 mm RMS of depth at the trocar where exact coverage gives 0.09.
+                supersample: trocar_vision::render::EXACT_AREA,
                 realtime: true,
                 world: Some(WorldConfig {
                     iox_prefix: world_prefix.into(),

@@ -94,6 +94,9 @@ pub enum SourceConfig {
         breathing: Breathing,
         #[serde(default)]
         effects: Effects,
+        /// Edge-pixel model of the renderer: 0 = the exact area the pixel sees (the default, as a
+        /// real sensor integrates), S = 1..=16 = S × S point samples (cheaper for S ≤ 2, but
+        /// snaps edges to a 1/S px grid: docs/vision.md, "Renderer").
         #[serde(default = "default_supersample")]
         supersample: usize,
         /// Pace frames at `fps` in real time (false: as fast as possible).
@@ -113,7 +116,7 @@ fn default_rest() -> View {
     View::new(0.4, 20.0, 30.0)
 }
 fn default_supersample() -> usize {
-    4
+    crate::render::EXACT_AREA
 }
 fn default_true() -> bool {
     true
@@ -321,8 +324,11 @@ impl VisionConfig {
             {
                 return fail("source.fps", format!("must be in (0, 1000] (got {fps})"));
             }
-            SourceConfig::Synthetic { supersample, .. } if !(1..=16).contains(supersample) => {
-                return fail("source.supersample", "must be in 1..=16");
+            SourceConfig::Synthetic { supersample, .. } if !(0..=16).contains(supersample) => {
+                return fail(
+                    "source.supersample",
+                    format!("must be 0 (exact pixel area) or 1..=16 point samples per axis (got {supersample})"),
+                );
             }
             SourceConfig::Camera { device, .. } if *device < 0 => return fail("source.device", "must be >= 0"),
             SourceConfig::Synthetic { world: Some(w), .. } => w.validate()?,
@@ -436,6 +442,51 @@ separation_m = 0.006
             "kind = \"synthetic\"\n[source.world]\nwait_s = -1.0",
         ));
         assert!(e.contains("source.world.wait_s: must be > 0"), "{e}");
+        let e = refused(&BASE.replace("kind = \"synthetic\"", "kind = \"synthetic\"\nsupersample = 17"));
+        assert!(
+            e.contains("source.supersample: must be 0 (exact pixel area) or 1..=16"),
+            "{e}"
+        );
+        // The breathing filter's keys, each with the value its rule refuses.
+        for (key, value, rule) in [
+            (
+                "reject_chi2",
+                "10.0",
+                "filter.reject_chi2: must be finite and >= gate_chi2",
+            ),
+            (
+                "noise_scale_frames",
+                "0.5",
+                "filter.noise_scale_frames: must be finite and >= 1",
+            ),
+            (
+                "noise_scale_max",
+                "nan",
+                "filter.noise_scale_max: must be finite and >= 1",
+            ),
+            (
+                "process_noise_aided",
+                "0.0",
+                "filter.process_noise_aided: must be finite and > 0",
+            ),
+            (
+                "max_consecutive_rejects",
+                "0",
+                "filter.max_consecutive_rejects: must be >= 1",
+            ),
+        ] {
+            let e = refused(&format!("{BASE}[filter]\n{key} = {value}\n"));
+            assert!(e.contains(rule), "{key} = {value}: {e}");
+        }
+    }
+
+    #[test]
+    fn the_synthetic_camera_integrates_exact_pixel_areas_by_default() {
+        let c = VisionConfig::from_toml(BASE).unwrap();
+        let SourceConfig::Synthetic { supersample, .. } = c.source else {
+            panic!("{:?}", c.source)
+        };
+        assert_eq!(supersample, crate::render::EXACT_AREA);
     }
 
     #[test]

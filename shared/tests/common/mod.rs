@@ -129,7 +129,9 @@ pub fn unhex(hex: &str) -> Vec<u8> {
 
 /// A per-test scratch directory.
 pub fn scratch(test: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("trocar-shared-{}-{test}", std::process::id()));
+    // Under target/ (cargo's per-package scratch for integration tests), not /tmp: the keys
+    // and configs a test writes go with `cargo clean` instead of piling up in /tmp.
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("trocar-shared-{}-{test}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     dir
 }
