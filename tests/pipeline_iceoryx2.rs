@@ -50,6 +50,25 @@ fn vision_over_iceoryx2_tracks_the_breathing_trocar_and_keeps_the_rcm_within_the
     );
     assert!(corr > 0.98, "daemon trocar vs true trocar correlation {corr}");
     assert!(s.trocar_estimate_error_mm.rmse < 1.0, "{}", run.brief());
+    // The trocar used is also scored without the nurse's push (from 12 s, inside this run's
+    // teleop): a strict subset of the ticks, the push's among those left out.
+    let all = s.trocar_prediction.as_ref().expect("the run's replay log");
+    let calm = s
+        .trocar_prediction_without_push
+        .as_ref()
+        .expect("ticks with no hand on the arm");
+    assert!(
+        calm.ticks > all.ticks / 2 && calm.ticks < all.ticks,
+        "{} of {}",
+        calm.ticks,
+        all.ticks
+    );
+    assert!(
+        calm.model_mm.max <= all.model_mm.max,
+        "{:?} vs {:?}",
+        calm.model_mm,
+        all.model_mm
+    );
 
     // The goals, against the true trocar.
     assert!(s.rcm_true_mm.rmse <= report::GOAL_RCM_RMSE_MM, "{}", run.brief());

@@ -27,7 +27,7 @@ pub struct DemoArgs {
     /// The AR task path (002's teleoperation tasks, 60 × 30 mm).
     #[arg(long, value_enum, default_value_t = PathSpec::HalfEllipse)]
     pub task: PathSpec,
-    /// Teleop controller (default: scenarios/pipeline.toml's `ihrcc` with its gains); any
+    /// Teleop controller (default: scenarios/pipeline.toml's `secs` with its gains); any
     /// other name runs with the paper's gains.
     #[arg(long, value_enum)]
     pub controller: Option<trocar_controllers::ControllerName>,
@@ -178,14 +178,15 @@ pub fn run(args: DemoArgs) -> Result<()> {
     );
     if let Some(p) = &s.trocar_prediction {
         println!(
-            "  trocar used vs true, RMS / p95 / max: respiratory model {:.3} / {:.3} / {:.3} mm, constant velocity {:.3} / {:.3} / {:.3} mm ({:.0} % of ticks on the model)",
-            p.model_mm.rmse,
-            p.model_mm.p95,
-            p.model_mm.max,
-            p.constant_velocity_mm.rmse,
-            p.constant_velocity_mm.p95,
-            p.constant_velocity_mm.max,
+            "  trocar used vs true, RMS / p95 / max: {} ({:.0} % of ticks on the model)",
+            p.side_by_side_mm(),
             p.model_share * 100.0
+        );
+    }
+    if let Some(p) = &s.trocar_prediction_without_push {
+        println!(
+            "  … without the nurse's push (the breathing alone): {}",
+            p.side_by_side_mm()
         );
     }
     println!("  report: {}", folder.dir.join("report.md").display());

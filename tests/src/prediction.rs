@@ -33,6 +33,19 @@ pub struct Comparison {
     pub model_share: f64,
 }
 
+impl Comparison {
+    /// "respiratory model RMS / p95 / max mm, constant velocity RMS / p95 / max mm", for the
+    /// demo's summary line and its report.
+    pub fn side_by_side_mm(&self) -> String {
+        let three = |s: &Stats| format!("{:.3} / {:.3} / {:.3}", s.rmse, s.p95, s.max);
+        format!(
+            "respiratory model {} mm, constant velocity {} mm",
+            three(&self.model_mm),
+            three(&self.constant_velocity_mm)
+        )
+    }
+}
+
 /// Runs both trackers over `(now_ns, arrival)` ticks, scoring ticks where `truth` is known
 /// and `score` holds.
 fn compare(
@@ -77,6 +90,22 @@ fn compare(
 
 /// The side-by-side comparison on a finished run's daemon folder, over its teleop window.
 pub fn replay_side_by_side(daemon: &Path, truth: &[TruthRow]) -> Result<Comparison> {
+    replay_side_by_side_where(daemon, truth, |_| true)
+}
+
+/// [`replay_side_by_side`] on the teleop ticks where no hand pushes the arm (the true hand
+/// force is zero in the truth row after the tick): the breathing alone, without the nurse's
+/// push, which moves the wall off any breathing model.
+pub fn replay_side_by_side_without_push(daemon: &Path, truth: &[TruthRow]) -> Result<Comparison> {
+    replay_side_by_side_where(daemon, truth, |t| {
+        truth
+            .get(truth.partition_point(|r| r.mono_ns <= t))
+            .is_some_and(|r| r.hand_force_n == 0.0)
+    })
+}
+
+/// [`replay_side_by_side`] scoring only the teleop ticks `keep` accepts.
+fn replay_side_by_side_where(daemon: &Path, truth: &[TruthRow], keep: impl Fn(u64) -> bool) -> Result<Comparison> {
     let metrics = RunMetrics::read(&daemon.join("metrics.json"))?;
     let [a, b] = metrics.teleop.mono_ns.context("the run has no teleop window")?;
     let records = trocar_daemon::replay::read_replay_log(&daemon.join(trocar_daemon::replay::REPLAY_FILE))?;
@@ -92,7 +121,7 @@ pub fn replay_side_by_side(daemon: &Path, truth: &[TruthRow]) -> Result<Comparis
     Ok(compare(
         ticks,
         |t| truth_trocar_at(truth, t).map(Vector3::from),
-        |t| t >= a && t <= b,
+        |t| t >= a && t <= b && keep(t),
         config.trocar.max_age_ms,
     ))
 }
@@ -363,5 +392,9 @@ mod on_a_run {
         let periodic = estimates.iter().filter(|e| e.value.breathing.is_periodic()).count();
         eprintln!("{} estimates, {periodic} with a periodic model", estimates.len());
         eprintln!("{:#?}", replay_side_by_side(&dir.join("daemon"), &truth).unwrap());
+        eprintln!(
+            "without the push: {:#?}",
+            replay_side_by_side_without_push(&dir.join("daemon"), &truth).unwrap()
+        );
     }
 }

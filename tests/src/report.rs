@@ -169,6 +169,8 @@ pub struct Summary {
     /// side by side on this run's recorded inputs (`crate::prediction`; `None` without a
     /// replay log).
     pub trocar_prediction: Option<crate::prediction::Comparison>,
+    /// The same on the teleop ticks with no hand on the arm (the breathing alone).
+    pub trocar_prediction_without_push: Option<crate::prediction::Comparison>,
     /// Breathing motion of the true trocar in the window (peak to peak, mm).
     pub trocar_motion_mm: f64,
     pub latency_capture_to_torque_us: HistogramSummary,
@@ -250,6 +252,9 @@ pub fn summarize(folder: &RunFolder, truth: &[TruthRow], cycles: &[CycleRow]) ->
         rcm_used_mm: mm(&teleop.rcm_error_m),
         trocar_estimate_error_mm,
         trocar_prediction: crate::prediction::replay_side_by_side(&folder.daemon_dir, truth).ok(),
+        trocar_prediction_without_push: crate::prediction::replay_side_by_side_without_push(&folder.daemon_dir, truth)
+            .ok()
+            .filter(|c| c.ticks > 0),
         trocar_motion_mm: if motion.is_finite() { motion * 1e3 } else { 0.0 },
         latency_capture_to_torque_us: latency.capture_to_torque_us,
         latency_capture_to_publish_us: latency.capture_to_publish_us,
@@ -409,6 +414,15 @@ pub fn write_report(folder: &RunFolder) -> Result<Summary> {
             p.constant_velocity_mm.rmse,
             p.constant_velocity_mm.p95,
             p.constant_velocity_mm.max
+        );
+    }
+    if let Some(p) = &s.trocar_prediction_without_push {
+        let _ = writeln!(
+            r,
+            "Without the nurse's push ({} teleop ticks with no hand on the arm: the breathing alone), RMS / p95 / \
+             max: {}.",
+            p.ticks,
+            p.side_by_side_mm()
         );
     }
     let _ = writeln!(

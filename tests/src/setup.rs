@@ -318,10 +318,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_demo_runs_the_stiff_ihrcc_of_the_results() {
+    fn the_demo_runs_the_vision_loop_secs_of_the_results_on_the_elastic_plant() {
         let scenario = Scenario::from_toml_str(PIPELINE_SCENARIO, Path::new(".")).unwrap();
-        let stiff: toml::Table = trocar_control::reproduce::IHRCC_STIFF.parse().unwrap();
-        assert_eq!(scenario.spec.controller.name, "ihrcc");
-        assert_eq!(scenario.spec.controller.gains, stiff);
+        let gains: toml::Table = trocar_control::reproduce::SECS_VISION.parse().unwrap();
+        assert_eq!(scenario.spec.controller.name, "secs");
+        assert_eq!(scenario.spec.controller.gains, gains);
+        assert_eq!(scenario.spec.drive.model, trocar_sim::plant::DriveModel::Elastic);
     }
 }

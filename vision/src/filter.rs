@@ -87,8 +87,8 @@ pub struct FilterConfig {
 impl Default for FilterConfig {
     fn default() -> Self {
         FilterConfig {
-            process_noise: 2e-5,
-            process_noise_aided: 5e-6,
+            process_noise: 2e-4,
+            process_noise_aided: 5e-5,
             measurement_std_floor_m: 5e-5,
             gate_chi2: 16.27,
             reject_chi2: 400.0,
@@ -578,14 +578,14 @@ mod tests {
         assert_eq!(pessimistic, Vector3::repeat(1.0), "vision's claim is a lower bound");
     }
 
-    /// The largest position error while a 2 mm push (a 0.25 s raised-cosine ramp along y, from
-    /// 10 s) moves a still trocar measured with an honest 0.1 mm, and how many measurements
-    /// were refused then.
+    /// The largest position error while a 3 mm push (a 0.1 s raised-cosine ramp along y, from
+    /// 10 s: a nurse's shove, 47 mm/s at its peak) moves a still trocar measured with an honest
+    /// 0.1 mm, and how many measurements were refused then.
     fn push_error(config: FilterConfig) -> (f64, usize) {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let mut f = TrocarFilter::new(config);
         let r = Matrix3::identity() * 1e-8;
-        let push = |t: f64| 0.002 * (0.5 - 0.5 * (std::f64::consts::PI * ((t - 10.0) / 0.25).clamp(0.0, 1.0)).cos());
+        let push = |t: f64| 0.003 * (0.5 - 0.5 * (std::f64::consts::PI * ((t - 10.0) / 0.1).clamp(0.0, 1.0)).cos());
         let (mut worst, mut refused) = (0.0f64, 0);
         for k in 0..30 * 12 {
             let t = k as f64 / 30.0;

@@ -124,30 +124,37 @@ impl BoardTexture {
         let (j0, j1) = vertex_cells
             .iter()
             .fold((usize::MAX, 0), |(a, b), c| (a.min(c.1), b.max(c.1)));
-        // Cell i spans [xs[i−1], xs[i]); the outermost cells reach past the quad's box.
-        let edge = |v: &[f64], i: usize, low: bool| match (low, i) {
-            (true, 0) => f64::NEG_INFINITY,
-            (true, _) => v[i - 1],
-            (false, _) if i == v.len() => f64::INFINITY,
-            (false, _) => v[i],
-        };
+        // Cell i spans [xs[i−1], xs[i]) (xs[−1] = −∞, xs[len] = +∞).
         let nx = self.xs.len() + 1;
         let mut acc = 0.0;
         if i0 == i1 && j0 == j1 {
             return self.cells[j0 * nx + i0] as f64;
         }
-        // Vertical strips first, then each strip's cells: every clip is one or two lines.
+        // Vertical strips first, then each strip's cells. The quad lies within the outer cells'
+        // far sides, so only the lines between its cells are clipped against, and the last
+        // cell of each strip takes what the others left.
+        let inner = |v: &[f64], k: usize, first: usize, last: usize| {
+            let lo = if k == first { f64::NEG_INFINITY } else { v[k - 1] };
+            let hi = if k == last { f64::INFINITY } else { v[k] };
+            (lo, hi)
+        };
         for i in i0..=i1 {
-            let strip = Clip::of(quad).between(0, edge(&self.xs, i, true), edge(&self.xs, i, false));
+            let (x0, x1) = inner(&self.xs, i, i0, i1);
+            let strip = Clip::of(quad).between(0, x0, x1);
             if strip.n < 3 {
                 continue;
             }
-            for j in j0..=j1 {
-                let cell = strip.between(1, edge(&self.ys, j, true), edge(&self.ys, j, false));
+            let mut left = polygon_area(&strip.p[..strip.n]);
+            for j in j0..j1 {
+                let (y0, y1) = inner(&self.ys, j, j0, j1);
+                let cell = strip.between(1, y0, y1);
                 if cell.n >= 3 {
-                    acc += polygon_area(&cell.p[..cell.n]) * self.cells[j * nx + i] as f64;
+                    let area = polygon_area(&cell.p[..cell.n]);
+                    acc += area * self.cells[j * nx + i] as f64;
+                    left -= area;
                 }
             }
+            acc += left.max(0.0) * self.cells[j1 * nx + i] as f64;
         }
         acc / total
     }

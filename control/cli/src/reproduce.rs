@@ -113,9 +113,10 @@ const SAFETY: &[Variant] = &[paper("ccc"), paper("secs")];
 /// Every controller with the papers' gains, `ihrcc` with a stiffer RCM task and swivel spring,
 /// and [`SECS_GOALS`], the gain set that meets the goals; docs/results.md says which goals each
 /// meets.
-/// `ihrcc (stiff)` ([`IHRCC_STIFF`]) was removed: in the hardware envelope it saturates the
-/// torque in 95 % of the cycles (tip error 60 mm; control/cli/tests/envelope_gains.rs), and so
-/// does the same structure at the KRC's 5 000 N/m.
+/// `ihrcc (stiff)` (stiff tip and RCM tasks, 15 000 N/m, the demo's set until session 13) was
+/// removed: in the hardware envelope it saturates the torque in 95 % of the cycles (tip error
+/// 60 mm; control/cli/tests/envelope_gains.rs), and so does the same structure at the KRC's
+/// 5 000 N/m.
 const GOALS: &[Variant] = &[
     paper("decoupled"),
     paper("neural-admittance"),
@@ -222,15 +223,8 @@ pub const SECS_VISION_LABEL: &str = "secs (vision loop)";
 /// on the goals scenario in and out of the hardware envelope, and on a demo-like world with 60 ms
 /// of latency in the envelope (control/cli/tests/goals.rs); the price, on the true trocar: RCM
 /// ≈ 1.0 mm RMS and 2 N of wall force on the goals scenario (K_x = 300 Nm/rad meets them
-/// there, and diverges on the estimate).
+/// there, and diverges on the estimate). The pipeline demo's set (scenarios/pipeline.toml).
 pub const SECS_VISION: &str = "stiffness = [3000.0, 3000.0, 3000.0, 25.0, 25.0, 25.0]\ndamping = [30.0, 30.0, 30.0, 5.0, 5.0, 5.0]\nroll_damping = 0.06\nfuzzy.rate = [2.0, 2.0, 2.0, 0.1, 0.1, 0.1]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n";
-
-/// `ihrcc` with stiff tip and RCM tasks, critically damped for ≈ 2 kg / 1 kg: the gains of the
-/// pipeline demo (scenarios/pipeline.toml, docs/pipeline.md, tests/src/setup.rs). Not a shipped
-/// `reproduce` variant any more: it diverges in the hardware envelope (see `GOALS`); kept only
-/// for the pipeline until [`SECS_VISION`] passes the pipeline's process tests reliably
-/// (docs/controllers.md, "The vision loop").
-pub const IHRCC_STIFF: &str = "tip_stiffness = [15000.0, 15000.0, 15000.0]\ntip_damping = [346.0, 346.0, 346.0]\nrcm_stiffness = [15000.0, 15000.0, 15000.0]\nrcm_damping = [245.0, 245.0, 245.0]\nfuzzy.bound = [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n";
 
 /// The experiments, in report order.
 pub const EXPERIMENTS: &[Experiment] = &[

@@ -228,27 +228,39 @@ fn secs_with_a_compliant_rcm_orientation_is_stable_on_the_vision_like_estimate()
             }
         }
     }
-    let demo_world = |envelope: Envelope, delay_ms: f64| {
+    let demo_world_predicted = |envelope: Envelope, delay_ms: f64, predict: bool| {
         let vision = scenario_file("goals_vision.toml", Envelope::None).spec.trocar;
         let s = scenario_file("pipeline.toml", envelope);
         let mut spec = s.spec.clone();
-        // The demo itself still runs Simulator I's rigid plant (for `ihrcc (stiff)`).
-        spec.drive.model = trocar_sim::plant::DriveModel::Elastic;
+        assert_eq!(
+            spec.drive.model,
+            trocar_sim::plant::DriveModel::Elastic,
+            "the demo's plant"
+        );
         spec.trocar.estimate_rate_hz = vision.estimate_rate_hz;
         spec.trocar.estimate_delay_ms = delay_ms;
         spec.trocar.estimate_noise_m = vision.estimate_noise_m;
-        spec.trocar.estimate_predict = vision.estimate_predict;
+        spec.trocar.estimate_predict = predict && vision.estimate_predict;
         // The AR task the demo's operator follows (tests/src/rig.rs): 60 × 30 mm, 10 s a pass.
         let r = &mut spec.reference;
         (r.path, r.width_m, r.height_m, r.period_s) = ("half_ellipse".into(), 0.06, 0.03, 10.0);
         Scenario::from_spec(spec, s.source.clone(), &s.base_dir).unwrap()
     };
-    for m in seeds(&demo_world(Envelope::Hardware, 60.0), "secs", SECS_VISION) {
-        let s = format!("demo world, envelope, 60 ms, {}", summary(&m));
-        eprintln!("{s}");
-        stable(&m, &s);
-        assert!(m.rcm_error_m.rmse <= GoalsMet::RCM_RMSE_M, "{s}: RCM RMSE");
-        assert!(m.wall_force_n.rmse <= GoalsMet::FORCE_RMS_N, "{s}: force RMS");
+    let demo_world = |envelope: Envelope, delay_ms: f64| demo_world_predicted(envelope, delay_ms, true);
+    // Predicted to the tick (a synchronised clock), and as the camera saw it (no clock offset:
+    // `pipeline_udp_unsynchronised`), where the estimate is its latency plus its own age late.
+    for (predict, label) in [(true, "predicted"), (false, "not predicted")] {
+        for m in seeds(
+            &demo_world_predicted(Envelope::Hardware, 60.0, predict),
+            "secs",
+            SECS_VISION,
+        ) {
+            let s = format!("demo world, envelope, 60 ms, {label}, {}", summary(&m));
+            eprintln!("{s}");
+            stable(&m, &s);
+            assert!(m.rcm_error_m.rmse <= GoalsMet::RCM_RMSE_M, "{s}: RCM RMSE");
+            assert!(m.wall_force_n.rmse <= GoalsMet::FORCE_RMS_N, "{s}: force RMS");
+        }
     }
     let goal_gains = &seeds(&demo_world(Envelope::None, 35.0), "secs", SECS_GOALS)[0];
     eprintln!("SECS_GOALS on the demo world, 35 ms: {}", summary(goal_gains));
