@@ -2,7 +2,7 @@
 //! tick, with vision's respiratory model and with the constant-velocity model side by side on
 //! the same inputs — the daemon's own [`TrocarTracker`] run twice, once per [`Prediction`].
 //!
-//! * [`replay_side_by_side`]: on a pipeline run's recorded inputs (`daemon/inputs.bin`: every
+//! * [`RunReplay`]: on a pipeline run's recorded inputs (`daemon/inputs.bin`: every
 //!   `TrocarEstimate` as it arrived, each tick's clock) against sim-robot's `truth.csv`, over
 //!   the teleop window. One run, real rendered images, real transport.
 //! * [`simulate`]: the same comparison on a synthetic measurement stream (truth + noise at the
@@ -88,42 +88,62 @@ fn compare(
     }
 }
 
-/// The side-by-side comparison on a finished run's daemon folder, over its teleop window.
-pub fn replay_side_by_side(daemon: &Path, truth: &[TruthRow]) -> Result<Comparison> {
-    replay_side_by_side_where(daemon, truth, |_| true)
+/// A finished run's recorded daemon inputs (`daemon/inputs.bin`), its teleop window and the
+/// daemon's estimate age limit, read once and scored on any subset of the teleop ticks.
+pub struct RunReplay {
+    pub records: Vec<trocar_daemon::tick_io::ReplayRecord>,
+    teleop_ns: [u64; 2],
+    max_age_ms: f64,
 }
 
-/// [`replay_side_by_side`] on the teleop ticks where no hand pushes the arm (the true hand
-/// force is zero in the truth row after the tick): the breathing alone, without the nurse's
-/// push, which moves the wall off any breathing model.
-pub fn replay_side_by_side_without_push(daemon: &Path, truth: &[TruthRow]) -> Result<Comparison> {
-    replay_side_by_side_where(daemon, truth, |t| {
-        truth
-            .get(truth.partition_point(|r| r.mono_ns <= t))
-            .is_some_and(|r| r.hand_force_n == 0.0)
-    })
-}
+impl RunReplay {
+    /// Reads the daemon folder of a finished run.
+    pub fn read(daemon: &Path) -> Result<Self> {
+        let metrics = RunMetrics::read(&daemon.join("metrics.json"))?;
+        let teleop_ns = metrics.teleop.mono_ns.context("the run has no teleop window")?;
+        let records = trocar_daemon::replay::read_replay_log(&daemon.join(trocar_daemon::replay::REPLAY_FILE))?;
+        let config = trocar_daemon::DaemonConfig::load(&daemon.join("config.toml"))?;
+        Ok(RunReplay {
+            records,
+            teleop_ns,
+            max_age_ms: config.trocar.max_age_ms,
+        })
+    }
 
-/// [`replay_side_by_side`] scoring only the teleop ticks `keep` accepts.
-fn replay_side_by_side_where(daemon: &Path, truth: &[TruthRow], keep: impl Fn(u64) -> bool) -> Result<Comparison> {
-    let metrics = RunMetrics::read(&daemon.join("metrics.json"))?;
-    let [a, b] = metrics.teleop.mono_ns.context("the run has no teleop window")?;
-    let records = trocar_daemon::replay::read_replay_log(&daemon.join(trocar_daemon::replay::REPLAY_FILE))?;
-    let config = trocar_daemon::DaemonConfig::load(&daemon.join("config.toml"))?;
-    let ticks = records.iter().map(|r| {
-        let c = r
-            .input
-            .arrivals
-            .trocar
-            .map(|s| TrocarCandidate::from_estimate(&s.value, s.arrival_ns));
-        (r.input.now_ns, c)
-    });
-    Ok(compare(
-        ticks,
-        |t| truth_trocar_at(truth, t).map(Vector3::from),
-        |t| t >= a && t <= b && keep(t),
-        config.trocar.max_age_ms,
-    ))
+    /// The side-by-side comparison over the teleop window.
+    pub fn side_by_side(&self, truth: &[TruthRow]) -> Comparison {
+        self.side_by_side_where(truth, |_| true)
+    }
+
+    /// [`RunReplay::side_by_side`] on the teleop ticks where no hand pushes the arm (the true
+    /// hand force is zero in the truth row after the tick): the breathing alone, without the
+    /// nurse's push, which moves the wall off any breathing model.
+    pub fn side_by_side_without_push(&self, truth: &[TruthRow]) -> Comparison {
+        self.side_by_side_where(truth, |t| {
+            truth
+                .get(truth.partition_point(|r| r.mono_ns <= t))
+                .is_some_and(|r| r.hand_force_n == 0.0)
+        })
+    }
+
+    /// Scores only the teleop ticks `keep` accepts.
+    fn side_by_side_where(&self, truth: &[TruthRow], keep: impl Fn(u64) -> bool) -> Comparison {
+        let [a, b] = self.teleop_ns;
+        let ticks = self.records.iter().map(|r| {
+            let c = r
+                .input
+                .arrivals
+                .trocar
+                .map(|s| TrocarCandidate::from_estimate(&s.value, s.arrival_ns));
+            (r.input.now_ns, c)
+        });
+        compare(
+            ticks,
+            |t| truth_trocar_at(truth, t).map(Vector3::from),
+            |t| t >= a && t <= b && keep(t),
+            self.max_age_ms,
+        )
+    }
 }
 
 /// A breathing profile of the offline comparison.
@@ -387,14 +407,11 @@ mod on_a_run {
     fn side_by_side_on_a_run() {
         let dir = std::path::PathBuf::from(std::env::var("TROCAR_RUN").expect("TROCAR_RUN"));
         let truth = crate::report::read_truth(&dir.join("truth.csv")).unwrap();
-        let records = trocar_daemon::replay::read_replay_log(&dir.join("daemon").join("inputs.bin")).unwrap();
-        let estimates: Vec<_> = records.iter().filter_map(|r| r.input.arrivals.trocar).collect();
+        let replay = RunReplay::read(&dir.join("daemon")).unwrap();
+        let estimates: Vec<_> = replay.records.iter().filter_map(|r| r.input.arrivals.trocar).collect();
         let periodic = estimates.iter().filter(|e| e.value.breathing.is_periodic()).count();
         eprintln!("{} estimates, {periodic} with a periodic model", estimates.len());
-        eprintln!("{:#?}", replay_side_by_side(&dir.join("daemon"), &truth).unwrap());
-        eprintln!(
-            "without the push: {:#?}",
-            replay_side_by_side_without_push(&dir.join("daemon"), &truth).unwrap()
-        );
+        eprintln!("{:#?}", replay.side_by_side(&truth));
+        eprintln!("without the push: {:#?}", replay.side_by_side_without_push(&truth));
     }
 }

@@ -223,6 +223,8 @@ pub fn summarize(folder: &RunFolder, truth: &[TruthRow], cycles: &[CycleRow]) ->
         && tip_ok
         && wall_force_n.rmse <= GOAL_FORCE_RMS_N;
     let trocar_estimate_error_mm = mm(&Stats::of(&trocar_errors(cycles, truth)));
+    // The recorded inputs, read once for both side-by-side scores (None without a replay log).
+    let replay = crate::prediction::RunReplay::read(&folder.daemon_dir).ok();
     let latency = &metrics.timing.vision_latency;
     let vision_stats = folder.dir.join("vision-stats.json");
     let vision = match vision_stats.exists() {
@@ -251,9 +253,10 @@ pub fn summarize(folder: &RunFolder, truth: &[TruthRow], cycles: &[CycleRow]) ->
         tip_tracking_mm: mm(&teleop.tip_error_m),
         rcm_used_mm: mm(&teleop.rcm_error_m),
         trocar_estimate_error_mm,
-        trocar_prediction: crate::prediction::replay_side_by_side(&folder.daemon_dir, truth).ok(),
-        trocar_prediction_without_push: crate::prediction::replay_side_by_side_without_push(&folder.daemon_dir, truth)
-            .ok()
+        trocar_prediction: replay.as_ref().map(|r| r.side_by_side(truth)),
+        trocar_prediction_without_push: replay
+            .as_ref()
+            .map(|r| r.side_by_side_without_push(truth))
             .filter(|c| c.ticks > 0),
         trocar_motion_mm: if motion.is_finite() { motion * 1e3 } else { 0.0 },
         latency_capture_to_torque_us: latency.capture_to_torque_us,
@@ -403,17 +406,11 @@ pub fn write_report(folder: &RunFolder) -> Result<Summary> {
     if let Some(p) = &s.trocar_prediction {
         let _ = writeln!(
             r,
-            "\nSide by side on the same recorded inputs ({} teleop ticks): with vision's respiratory model RMS \
-             {:.3} / p95 {:.3} / max {:.3} mm ({:.0} % of the ticks on the model), with the constant-velocity \
-             model RMS {:.3} / p95 {:.3} / max {:.3} mm.",
+            "\nSide by side on the same recorded inputs ({} teleop ticks, {:.0} % of them on vision's respiratory \
+             model), RMS / p95 / max: {}.",
             p.ticks,
-            p.model_mm.rmse,
-            p.model_mm.p95,
-            p.model_mm.max,
             p.model_share * 100.0,
-            p.constant_velocity_mm.rmse,
-            p.constant_velocity_mm.p95,
-            p.constant_velocity_mm.max
+            p.side_by_side_mm()
         );
     }
     if let Some(p) = &s.trocar_prediction_without_push {

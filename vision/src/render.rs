@@ -87,9 +87,23 @@ impl BoardTexture {
     /// The cell index of a board point.
     #[inline]
     pub fn cell(&self, x: f64, y: f64) -> u32 {
-        let i = self.xs.partition_point(|&v| v <= x);
-        let j = self.ys.partition_point(|&v| v <= y);
+        self.index((
+            self.xs.partition_point(|&v| v <= x),
+            self.ys.partition_point(|&v| v <= y),
+        ))
+    }
+
+    /// The index of cell (i, j): row-major over the (len(xs) + 1) columns.
+    #[inline]
+    fn index(&self, (i, j): (usize, usize)) -> u32 {
         (j * (self.xs.len() + 1) + i) as u32
+    }
+
+    /// Cell (i, j) of an index ([`BoardTexture::index`] inverted).
+    #[inline]
+    fn column_row(&self, cell: u32) -> (usize, usize) {
+        let nx = self.xs.len() + 1;
+        (cell as usize % nx, cell as usize / nx)
     }
 
     #[inline]
@@ -106,9 +120,7 @@ impl BoardTexture {
     /// orientation): Σ value · area(quad ∩ cell) / area(quad) over the cells its bounding box
     /// touches.
     pub fn mean_over(&self, quad: &[[f64; 2]; 4]) -> f64 {
-        let nx = self.xs.len() + 1;
-        let cells = quad.map(|[x, y]| self.cell(x, y) as usize);
-        self.mean_over_cells(quad, cells.map(|c| (c % nx, c / nx)))
+        self.mean_over_cells(quad, quad.map(|[x, y]| self.column_row(self.cell(x, y))))
     }
 
     /// [`BoardTexture::mean_over`] given the cell (i, j) of each vertex: the vertices span the
@@ -124,12 +136,12 @@ impl BoardTexture {
         let (j0, j1) = vertex_cells
             .iter()
             .fold((usize::MAX, 0), |(a, b), c| (a.min(c.1), b.max(c.1)));
-        // Cell i spans [xs[i−1], xs[i]) (xs[−1] = −∞, xs[len] = +∞).
-        let nx = self.xs.len() + 1;
-        let mut acc = 0.0;
+        let value = |i: usize, j: usize| self.value_of_cell(self.index((i, j))) as f64;
         if i0 == i1 && j0 == j1 {
-            return self.cells[j0 * nx + i0] as f64;
+            return value(i0, j0);
         }
+        // Cell i spans [xs[i−1], xs[i]) (xs[−1] = −∞, xs[len] = +∞).
+        let mut acc = 0.0;
         // Vertical strips first, then each strip's cells. The quad lies within the outer cells'
         // far sides, so only the lines between its cells are clipped against, and the last
         // cell of each strip takes what the others left.
@@ -150,11 +162,11 @@ impl BoardTexture {
                 let cell = strip.between(1, y0, y1);
                 if cell.n >= 3 {
                     let area = polygon_area(&cell.p[..cell.n]);
-                    acc += area * self.cells[j * nx + i] as f64;
+                    acc += area * value(i, j);
                     left -= area;
                 }
             }
-            acc += left.max(0.0) * self.cells[j1 * nx + i] as f64;
+            acc += left.max(0.0) * value(i, j1);
         }
         acc / total
     }
@@ -387,7 +399,7 @@ impl Renderer {
             .map(|b| {
                 b.map_or(MISS, |(bx, by)| {
                     hint = (walk_to(&tex.xs, bx, hint.0), walk_to(&tex.ys, by, hint.1));
-                    (hint.1 * (tex.xs.len() + 1) + hint.0) as u32
+                    tex.index(hint)
                 })
             })
             .collect();
@@ -407,19 +419,17 @@ impl Renderer {
                 ];
                 let c0 = corner_cells[k[0]];
                 let uniform = c0 != MISS && k[1..].iter().all(|&q| corner_cells[q] == c0);
-                // Counter-clockwise in the image: (i, j), (i+1, j), (i+1, j+1), (i, j+1).
+                // The footprint's corners counter-clockwise in the image: (i, j), (i+1, j),
+                // (i+1, j+1), (i, j+1).
+                let ccw = [k[0], k[1], k[3], k[2]];
                 let footprint = || -> Option<[[f64; 2]; 4]> {
-                    let b = [k[0], k[1], k[3], k[2]].map(|q| corner_board[q]);
+                    let b = ccw.map(|q| corner_board[q]);
                     Some([b[0]?, b[1]?, b[2]?, b[3]?].map(|(x, y)| [x, y]))
                 };
                 data[j * w + i] = if uniform {
                     tex.value_of_cell(c0) as f32
                 } else if let Some(quad) = exact.then(footprint).flatten() {
-                    let nx = tex.xs.len() + 1;
-                    let cells = [k[0], k[1], k[3], k[2]]
-                        .map(|q| corner_cells[q] as usize)
-                        .map(|c| (c % nx, c / nx));
-                    tex.mean_over_cells(&quad, cells) as f32
+                    tex.mean_over_cells(&quad, ccw.map(|q| tex.column_row(corner_cells[q]))) as f32
                 } else {
                     let [p00, p10, p01, p11] = k.map(|q| self.corners[q]);
                     let mut acc = 0.0;
