@@ -31,6 +31,10 @@ pub struct Comparison {
     pub constant_velocity_mm: Stats,
     /// Fraction of the ticks predicted with the respiratory model (the rest fell back).
     pub model_share: f64,
+    /// The model's worst ticks, worst first: (tick time ns, error mm); a diagnostic, not
+    /// written to summary.json.
+    #[serde(skip)]
+    pub worst_ticks: Vec<(u64, f64)>,
 }
 
 impl Comparison {
@@ -46,6 +50,9 @@ impl Comparison {
     }
 }
 
+/// How many of the worst ticks [`Comparison::worst_ticks`] keeps.
+const WORST_TICKS: usize = 2000;
+
 /// Runs both trackers over `(now_ns, arrival)` ticks, scoring ticks where `truth` is known
 /// and `score` holds.
 fn compare(
@@ -57,7 +64,7 @@ fn compare(
     let gate = TrocarGateConfig::default();
     let mut model = TrocarTracker::new(max_age_ms, 500.0, true, gate).with_prediction(Prediction::Breathing);
     let mut cv = TrocarTracker::new(max_age_ms, 500.0, true, gate).with_prediction(Prediction::ConstantVelocity);
-    let (mut em, mut ec) = (Vec::new(), Vec::new());
+    let (mut em, mut ec, mut at) = (Vec::new(), Vec::new(), Vec::new());
     let mut seeded = false;
     let mut on_model = 0u64;
     for (now, c) in ticks {
@@ -76,11 +83,16 @@ fn compare(
         }
         if let Some(t) = truth(now) {
             em.push((um.position - t).norm() * 1e3);
+            at.push(now);
             ec.push((uc.position - t).norm() * 1e3);
             on_model += model.model_ticks - before;
         }
     }
+    let mut worst: Vec<(u64, f64)> = at.into_iter().zip(em.iter().copied()).collect();
+    worst.sort_by(|a, b| b.1.total_cmp(&a.1));
+    worst.truncate(WORST_TICKS);
     Comparison {
+        worst_ticks: worst,
         ticks: em.len(),
         model_share: on_model as f64 / em.len().max(1) as f64,
         model_mm: Stats::of(&em),
@@ -413,5 +425,18 @@ mod on_a_run {
         eprintln!("{} estimates, {periodic} with a periodic model", estimates.len());
         eprintln!("{:#?}", replay.side_by_side(&truth));
         eprintln!("without the push: {:#?}", replay.side_by_side_without_push(&truth));
+        let start = truth.first().map_or(0, |r| r.mono_ns);
+        let mut listed: Vec<u64> = Vec::new();
+        for (t, e) in replay.side_by_side(&truth).worst_ticks {
+            // One line per event: ticks within 0.2 s of a listed one are the same excursion.
+            if listed.iter().any(|&l| t.abs_diff(l) < 200_000_000) {
+                continue;
+            }
+            listed.push(t);
+            eprintln!(
+                "worst: t = {:.3} s (sim-robot's clock), {e:.3} mm",
+                (t - start) as f64 * 1e-9
+            );
+        }
     }
 }

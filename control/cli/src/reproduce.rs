@@ -203,11 +203,13 @@ pub const SECS_GOALS_LABEL: &str = "secs (fast adaptation)";
 /// derived M_Θ, and two changes (docs/controllers.md, "The goals: SECS with a faster
 /// compensator"): the fuzzy rates γ 6.7× (position) and 10× (orientation) the paper's, so the
 /// compensator's integral time constant is ≈ 0.45 s / 0.3 s instead of ≈ 3 s and it follows the
-/// drive friction and the gravity error along the path; and 001's stiffer swivel spring (k_ψ 600,
-/// d_ψ 20) so the 20 N nurse does not push ψ out of the band. Stable in the hardware envelope
+/// drive friction and the gravity error along the path; and a stiffer swivel spring that starts
+/// softly (k_ψ 300, d_ψ 20, ρ 0.2, onset 0.2: 30 N at the band's edge against Table I's 9 N) so
+/// the 20 N nurse does not push ψ out of the band, and reaching the spring does not kick the
+/// tip ("Swivel onset"). Stable in the hardware envelope
 /// with 2× margin on γ (control/cli/tests/goals.rs) — but, like every `ccc`/`secs` gain set, not
 /// with a vision-like trocar estimate (30 Hz, 35 ms late): a known failure pinned there.
-pub const SECS_GOALS: &str = "fuzzy.rate = [2.0, 2.0, 2.0, 0.3, 0.3, 0.3]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n";
+pub const SECS_GOALS: &str = "fuzzy.rate = [2.0, 2.0, 2.0, 0.3, 0.3, 0.3]\nswivel.k_psi = 300.0\nswivel.d_psi = 20.0\nswivel.rho = 0.2\nswivel.onset = 0.2\n";
 
 /// Label of [`SECS_VISION`] in docs/results.md.
 pub const SECS_VISION_LABEL: &str = "secs (vision loop)";
@@ -217,14 +219,14 @@ pub const SECS_VISION_LABEL: &str = "secs (vision loop)";
 /// (K_x rows 4–6: 300 → 25 Nm/rad, ≈ 2 500 N/m at a trocar 10 cm up the shaft, about the wall's
 /// contact stiffness instead of 15× it) so the shaft no longer drags the trocar it chases with the
 /// estimate's delay; the orientation fuzzy rate 0.3 → 0.1 (its integral re-stiffens the aim);
-/// D_x's rotation rows 3.5 → 5 Nm·s/rad; and the tool roll, which R_d leaves free, damped for its
+/// D_x's rotation rows 3.5 → 5 Nm·s/rad; the same swivel spring; and the tool roll, which R_d leaves free, damped for its
 /// own inertia (0.06 Nm·s/rad) instead of by D_x, which made joint 7 oscillate at the control rate
 /// behind the FRI round trip (docs/controllers.md, "The vision loop"). Stable with the estimate
 /// on the goals scenario in and out of the hardware envelope, and on a demo-like world with 60 ms
 /// of latency in the envelope (control/cli/tests/goals.rs); the price, on the true trocar: RCM
-/// ≈ 1.0 mm RMS and 2 N of wall force on the goals scenario (K_x = 300 Nm/rad meets them
+/// ≈ 0.95 mm RMS and 1.9 N of wall force on the goals scenario (K_x = 300 Nm/rad meets them
 /// there, and diverges on the estimate). The pipeline demo's set (scenarios/pipeline.toml).
-pub const SECS_VISION: &str = "stiffness = [3000.0, 3000.0, 3000.0, 25.0, 25.0, 25.0]\ndamping = [30.0, 30.0, 30.0, 5.0, 5.0, 5.0]\nroll_damping = 0.06\nfuzzy.rate = [2.0, 2.0, 2.0, 0.1, 0.1, 0.1]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n";
+pub const SECS_VISION: &str = "stiffness = [3000.0, 3000.0, 3000.0, 25.0, 25.0, 25.0]\ndamping = [30.0, 30.0, 30.0, 5.0, 5.0, 5.0]\nroll_damping = 0.06\nfuzzy.rate = [2.0, 2.0, 2.0, 0.1, 0.1, 0.1]\nswivel.k_psi = 300.0\nswivel.d_psi = 20.0\nswivel.rho = 0.2\nswivel.onset = 0.2\n";
 
 /// The experiments, in report order.
 pub const EXPERIMENTS: &[Experiment] = &[

@@ -269,3 +269,70 @@ fn secs_with_a_compliant_rcm_orientation_is_stable_on_the_vision_like_estimate()
         "precondition: SECS_GOALS diverges on the demo's world"
     );
 }
+
+/// The swivel spring's soft onset ([`SECS_VISION`]'s `swivel.onset`, docs/controllers.md,
+/// "Swivel onset") on the demo's world (`pipeline.toml`: the 15 N nurse push on the elastic
+/// plant, the true trocar), every seed: the same spring without the onset stops the elbow
+/// abruptly when ψ reaches the activation point, and the deceleration reaches the RCM. Claim:
+/// the RCM error max with the onset is at most 0.85 × the one without (measured 0.423 vs
+/// 0.574 mm, 0.74 ×), and in the hardware envelope no larger;
+/// precondition: the push drives ψ at least 0.04 rad past the activation point in both runs (the
+/// spring engaged: 12 N at k_ψ 300 without the onset); and with the onset ψ stays in its band.
+#[test]
+fn a_soft_swivel_onset_keeps_the_push_from_kicking_the_rcm() {
+    let gains: toml::Table = SECS_VISION.parse().unwrap();
+    let swivel = |key: &str| gains["swivel"][key].as_float().unwrap();
+    let world = |envelope| scenario_file("pipeline.toml", envelope);
+    let band_max = world(Envelope::None).spec.swivel.band_max_rad.unwrap();
+    let (onset, activation) = (swivel("onset"), band_max - swivel("rho"));
+    assert!(onset > 0.0, "SECS_VISION has a soft onset");
+    let without_onset =
+        format!("{SECS_VISION}swivel.onset = 0.0\n").replace(&format!("swivel.onset = {onset:?}\n"), "");
+    for envelope in [Envelope::None, Envelope::Hardware] {
+        let soft = seeds(&world(envelope), "secs", SECS_VISION);
+        let abrupt = seeds(&world(envelope), "secs", &without_onset);
+        for (s, a) in soft.iter().zip(&abrupt) {
+            let label = format!("{envelope:?}: with the onset {}; without {}", summary(s), summary(a));
+            eprintln!("{label}");
+            for m in [s, a] {
+                assert!(divergence(m).is_empty(), "{label}: divergent");
+                assert!(
+                    m.swivel_rad.max >= activation + 0.04,
+                    "{label}: precondition, ψ max {}",
+                    m.swivel_rad.max
+                );
+            }
+            assert_eq!(s.swivel_rad.time_outside_band_s, 0.0, "{label}: ψ left the band");
+            // In the envelope the largest RCM error is elsewhere (the soft joints' sway under
+            // the push: 0.64 vs 0.65 mm): there the onset only must not make it worse.
+            let margin = if envelope == Envelope::None { 0.85 } else { 1.0 };
+            assert!(s.rcm_error_m.max <= margin * a.rcm_error_m.max, "{label}: RCM max");
+        }
+    }
+}
+
+/// The soft joint limits (`trocar_controllers::soft_limits`, docs/controllers.md, "Soft joint
+/// limits") on the goals scenario, seeds 0–4: every controller that leaves the swivel free
+/// (`decoupled`, `neural-admittance`, `dcac`, `ccc`) stays off its end stops and stable by the
+/// divergence rule; precondition, the ablation (`soft_joint_limits = false`): the 20 N nurse
+/// pushes each of them into an end stop (≥ 1 s of end-stop cycles) on every seed. ψ leaves the
+/// band in both (these controllers have no swivel term): what the limits buy is a stable arm,
+/// not the band.
+#[test]
+fn soft_joint_limits_keep_the_free_swivel_controllers_off_their_end_stops() {
+    let goals = scenario(Envelope::None);
+    for name in ["decoupled", "neural-admittance", "dcac", "ccc"] {
+        let soft = seeds(&goals, name, "");
+        let hard = seeds(&goals, name, "soft_joint_limits = false");
+        for (s, h) in soft.iter().zip(&hard) {
+            let label = format!("{name}: soft limits {}; without {}", summary(s), summary(h));
+            eprintln!("{label}");
+            assert!(
+                h.event_cycles("joint_end_stop") >= 1000,
+                "{label}: precondition, end stop without"
+            );
+            assert_eq!(s.event_cycles("joint_end_stop"), 0, "{label}: end stop");
+            assert!(divergence(s).is_empty(), "{label}: divergent {:?}", divergence(s));
+        }
+    }
+}

@@ -84,6 +84,8 @@ pub struct ArmState {
     pub coriolis: Joints,
     /// ĝ(q) of the controller's model (the KRC adds its own on hardware).
     pub gravity: Joints,
+    /// Each joint's signed depth in its soft-limit zone (rad; `soft_limits::depth`).
+    pub limit_depth: Joints,
 }
 
 impl ArmState {
@@ -159,6 +161,7 @@ impl ArmModel {
             mass_inverse,
             coriolis: dynamics.coriolis,
             gravity: dynamics.gravity,
+            limit_depth: super::soft_limits::depth(q, &model.limits),
         }
     }
 }

@@ -6,10 +6,23 @@ use crate::interface::SwivelBand;
 use nalgebra::SMatrix;
 use trocar_model::projector::task_projection;
 
-/// Joint damping −D q̇ passed through `projector` (the lowest-priority null space), so it damps
-/// the redundant motions (tool roll, leftover swivel) without touching the tasks.
-pub fn null_space_damping(projector: &SMatrix<f64, 7, 7>, damping: &[f64; 7], qd: &Joints) -> Joints {
-    projector * (-Joints::from_row_slice(damping).component_mul(qd))
+/// Joint damping −D q̇ and the soft joint limits (`soft_limits.rs`) passed through `projector`
+/// (the lowest-priority null space), so they damp the redundant motions (tool roll, leftover
+/// swivel) and keep them off the end stops without touching the tasks. `soft_limits` false: the
+/// damping alone (the ablation).
+pub fn null_space_joint_terms(
+    projector: &SMatrix<f64, 7, 7>,
+    damping: &[f64; 7],
+    soft_limits: bool,
+    arm: &ArmState,
+    qd: &Joints,
+) -> Joints {
+    let limits = if soft_limits {
+        super::soft_limits::torque(&arm.limit_depth, qd)
+    } else {
+        Joints::zeros()
+    };
+    projector * (-Joints::from_row_slice(damping).component_mul(qd) + limits)
 }
 
 /// Ĉ(q, q̇) q̇ from the controller's model when enabled (000 eq. 27; the KRC adds ĝ).
@@ -40,6 +53,7 @@ pub fn swivel_spring(band: &SwivelBand, gains: &super::gains::SwivelGains) -> Sw
         margin: gains.rho,
         stiffness: gains.k_psi,
         damping: gains.d_psi,
+        onset: gains.onset,
     }
 }
 

@@ -34,7 +34,7 @@
 //! - The roll about the tool axis is free in R_d, so it neither drives nor receives compensation.
 
 use super::arm::{ArmState, Joints};
-use super::common::{coriolis_feedforward, null_space_damping, nullspace_or_identity, swivel_spring, MM};
+use super::common::{coriolis_feedforward, null_space_joint_terms, nullspace_or_identity, swivel_spring, MM};
 use super::fuzzy::{fuzzy_basis, AdaptiveFuzzy};
 use super::gains::PoseGains;
 use super::impedance::{orientation_error, pose_wrench, Gains3};
@@ -251,7 +251,7 @@ impl Controller for PoseCompliance {
         arm.j_tip.transpose() * wrench
             + tau_extra
             + coriolis_feedforward(g.coriolis_compensation, arm)
-            + null_space_damping(&n6, &g.null_damping, qd)
+            + null_space_joint_terms(&n6, &g.null_damping, g.soft_joint_limits, arm, qd)
     }
 }
 

@@ -22,7 +22,7 @@
 
 use super::admittance::{AdmittanceGains, AdmittanceModel};
 use super::arm::{ArmState, Differentiator, Joints};
-use super::common::{lateral_rows, null_space_damping, nullspace_or_identity, stack_lateral};
+use super::common::{lateral_rows, null_space_joint_terms, nullspace_or_identity, stack_lateral};
 use super::gains::DecoupledGains;
 use super::observer::MomentumObserver;
 use super::rbf::{rbf_basis_per_input, RbfNetwork, RbfSettings};
@@ -248,7 +248,7 @@ impl Controller for DecoupledAdmittance {
         } else {
             Joints::zeros()
         };
-        tau_t + tau_n + coriolis_ff + null_space_damping(&n2, &g.null_damping, qd)
+        tau_t + tau_n + coriolis_ff + null_space_joint_terms(&n2, &g.null_damping, g.soft_joint_limits, arm, qd)
     }
 }
 

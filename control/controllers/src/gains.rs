@@ -131,6 +131,11 @@ pub struct SwivelGains {
     pub d_psi: f64,
     /// ρ: margin inside the band edges where the force starts (rad); ≥ 0.
     pub rho: f64,
+    /// Width of the spring's soft onset (rad); ≥ 0. 0 is 002's spring, full stiffness from the
+    /// activation point; w > 0 ramps the stiffness from 0 to k_ψ (and the damping from 0 to d_ψ)
+    /// over the first w past it, so an elbow that arrives fast is slowed gradually
+    /// (docs/controllers.md, "Swivel onset").
+    pub onset: f64,
 }
 
 impl Default for SwivelGains {
@@ -139,6 +144,7 @@ impl Default for SwivelGains {
             k_psi: 150.0,
             d_psi: 5.0,
             rho: 0.06,
+            onset: 0.0,
         }
     }
 }
@@ -231,6 +237,9 @@ pub struct DecoupledGains {
     /// Joint damping in the null space of the tip and the wrist's lateral rows (Nm·s/rad); see
     /// [`DEFAULT_NULL_DAMPING`].
     pub null_damping: [f64; 7],
+    /// Soft joint limits (`soft_limits.rs`, not in the papers) through the same null space; on by
+    /// default, `false` for the ablation.
+    pub soft_joint_limits: bool,
 }
 
 impl Default for DecoupledGains {
@@ -253,6 +262,7 @@ impl Default for DecoupledGains {
             admittance_excludes_shaft_force: true,
             coriolis_compensation: true,
             null_damping: DEFAULT_NULL_DAMPING,
+            soft_joint_limits: true,
         }
     }
 }
@@ -302,6 +312,9 @@ pub struct HierarchicalGains {
     pub coriolis_compensation: bool,
     /// Joint damping in N_{T,W}ᵀ, the deepest null space (Nm·s/rad); see [`DEFAULT_NULL_DAMPING`].
     pub null_damping: [f64; 7],
+    /// Soft joint limits (`soft_limits.rs`, not in the papers) through the same null space; on by
+    /// default, `false` for the ablation.
+    pub soft_joint_limits: bool,
 }
 
 /// `ihrcc`'s bound M_Θ on each row of Θ (N; rows 0–2 θ_X of the tip task, rows 3–5 θ_N of the
@@ -329,6 +342,7 @@ impl Default for HierarchicalGains {
             compensator: true,
             coriolis_compensation: true,
             null_damping: DEFAULT_NULL_DAMPING,
+            soft_joint_limits: true,
         }
     }
 }
@@ -336,7 +350,8 @@ impl Default for HierarchicalGains {
 fn validate_swivel(s: &SwivelGains) -> Result<(), GainsError> {
     non_negative("swivel.k_psi", &[s.k_psi])?;
     non_negative("swivel.d_psi", &[s.d_psi])?;
-    non_negative("swivel.rho", &[s.rho])
+    non_negative("swivel.rho", &[s.rho])?;
+    non_negative("swivel.onset", &[s.onset])
 }
 
 fn validate_fuzzy(f: &FuzzyConfig) -> Result<(), GainsError> {
@@ -393,6 +408,9 @@ pub struct PoseGains {
     /// Joint damping in N₆ᵀ, the null space of the 6-D tip task (Nm·s/rad); see
     /// [`DEFAULT_NULL_DAMPING`].
     pub null_damping: [f64; 7],
+    /// Soft joint limits (`soft_limits.rs`, not in the papers) through the same null space; on by
+    /// default, `false` for the ablation.
+    pub soft_joint_limits: bool,
     /// Damping of the tool roll about its own axis (Nm·s/rad), in place of D_x's rotation rows
     /// there; `None` (the paper): D_x damps all three rotation rates. R_d leaves the roll free
     /// (002 eq. 3), so its damping only has to be sized for the roll's own inertia (joint 7,
@@ -425,6 +443,7 @@ impl Default for PoseGains {
             external_torque_cutoff_hz: 1.0,
             coriolis_compensation: true,
             null_damping: DEFAULT_NULL_DAMPING,
+            soft_joint_limits: true,
             roll_damping: None,
         }
     }
@@ -489,5 +508,18 @@ mod tests {
         let e = parse::<PoseGains>("roll_damping = -0.1").unwrap_err();
         assert_eq!(e.field(), "gains.roll_damping");
         assert!(e.rule().contains("≥ 0"), "{e}");
+    }
+
+    #[test]
+    fn the_swivel_onset_is_002s_spring_unless_written_and_must_not_be_negative() {
+        assert_eq!(parse::<PoseGains>("").unwrap().swivel.onset, 0.0);
+        assert_eq!(
+            parse::<HierarchicalGains>("swivel.onset = 0.2").unwrap().swivel.onset,
+            0.2
+        );
+        for bad in ["-0.1", "nan"] {
+            let e = parse::<PoseGains>(&format!("swivel.onset = {bad}")).unwrap_err();
+            assert_eq!(e.field(), "gains.swivel.onset", "{bad}");
+        }
     }
 }

@@ -14,7 +14,7 @@
 
 use super::arm::{ArmState, Differentiator, Joints};
 use super::common::{
-    coriolis_feedforward, lateral_rows, null_space_damping, nullspace_or_identity, stack_lateral, swivel_spring, MM,
+    coriolis_feedforward, lateral_rows, null_space_joint_terms, nullspace_or_identity, stack_lateral, swivel_spring, MM,
 };
 use super::fuzzy::{fuzzy_basis, AdaptiveFuzzy};
 use super::gains::HierarchicalGains;
@@ -160,7 +160,7 @@ impl Controller for HierarchicalRcm {
             + tau_n
             + tau_swivel
             + coriolis_feedforward(g.coriolis_compensation, arm)
-            + null_space_damping(&n_tw, &g.null_damping, qd)
+            + null_space_joint_terms(&n_tw, &g.null_damping, g.soft_joint_limits, arm, qd)
     }
 }
 

@@ -34,6 +34,7 @@ pub mod observer;
 pub mod rbf;
 pub mod rcm;
 pub mod registry;
+pub mod soft_limits;
 pub mod swivel_force;
 #[cfg(test)]
 mod test_fixtures;

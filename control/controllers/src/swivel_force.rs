@@ -9,6 +9,11 @@
 //! - 002 switches the force on at the band edge with a step k_ψρ. We switch it on ρ *before* the
 //!   edge and aim at that point (ψ_target = ψ_minf + ρ or ψ_maxf − ρ), so the force starts at
 //!   zero and is continuous: zero inside [ψ_minf + ρ, ψ_maxf − ρ], restoring outside.
+//! - Optionally (`onset` w > 0, not in 002) the spring's stiffness ramps from 0 to k_ψ over the
+//!   first w past the activation point, and the damping with it: the force is then C¹ in ψ and
+//!   continuous in ψ̇. With a stiff spring the elbow, arriving at the nurse's pace, is otherwise
+//!   stopped within a few hundredths of a radian, and that deceleration leaks into the tip and
+//!   the RCM through the elastic joints (docs/controllers.md, "Swivel onset").
 
 use nalgebra::Vector3;
 
@@ -25,6 +30,8 @@ pub struct SwivelSpring {
     pub stiffness: f64,
     /// d_ψ (N·s/rad): damping on ψ̇ outside the active band.
     pub damping: f64,
+    /// w (rad): width of the soft onset past the activation point; 0 = 002's spring.
+    pub onset: f64,
 }
 
 impl SwivelSpring {
@@ -32,12 +39,34 @@ impl SwivelSpring {
     pub fn force_magnitude(&self, psi: f64, psi_dot: f64) -> f64 {
         let low = self.min + self.margin;
         let high = self.max - self.margin;
-        if psi < low {
-            self.stiffness * (low - psi) - self.damping * psi_dot
+        // δ ≥ 0: how far ψ is past the activation point; `restoring` points back into the band.
+        let (depth, restoring) = if psi < low {
+            (low - psi, 1.0)
         } else if psi > high {
-            self.stiffness * (high - psi) - self.damping * psi_dot
+            (psi - high, -1.0)
         } else {
-            0.0
+            return 0.0;
+        };
+        restoring * self.spring(depth) - self.damping_share(depth) * self.damping * psi_dot
+    }
+
+    /// Spring force at depth δ: k_ψ δ (002 eq. 6), or with an onset w the integral of a
+    /// stiffness ramping 0 → k_ψ over [0, w]: k_ψ δ²/2w inside it, k_ψ (δ − w/2) beyond.
+    fn spring(&self, depth: f64) -> f64 {
+        let w = self.onset;
+        if depth >= w {
+            self.stiffness * (depth - w / 2.0)
+        } else {
+            self.stiffness * depth * depth / (2.0 * w)
+        }
+    }
+
+    /// Share of d_ψ applied at depth δ: 1, or δ/w inside an onset w.
+    fn damping_share(&self, depth: f64) -> f64 {
+        if depth >= self.onset {
+            1.0
+        } else {
+            depth / self.onset
         }
     }
 
@@ -83,6 +112,7 @@ mod tests {
             margin: 0.06,
             stiffness: 150.0,
             damping: 5.0,
+            onset: 0.0,
         }
     }
 
@@ -99,6 +129,45 @@ mod tests {
         assert!(b.force_magnitude(0.44 + 1e-9, 0.0).abs() < 1e-6);
         // Damping opposes the swivel velocity outside.
         assert!(b.force_magnitude(0.6, 1.0) < b.force_magnitude(0.6, 0.0));
+    }
+
+    #[test]
+    fn a_soft_onset_is_smooth_at_both_ends_and_the_spring_beyond_it() {
+        let w = 0.1;
+        let b = SwivelSpring { onset: w, ..band() };
+        let high = 0.44;
+        // The force and its slope are continuous where the force starts (ψ = 0.44) and where
+        // the ramp ends (0.54); 002's spring (onset 0) jumps in slope from 0 to k_ψ at 0.44.
+        let slope = |s: &SwivelSpring, psi: f64| {
+            (s.force_magnitude(psi + 1e-7, 0.0) - s.force_magnitude(psi - 1e-7, 0.0)) / 2e-7
+        };
+        for edge in [high, high + w] {
+            let (below, above) = (slope(&b, edge - 1e-4), slope(&b, edge + 1e-4));
+            assert!(
+                (below - above).abs() < 150.0 * 2e-3 / w,
+                "slope at {edge}: {below} vs {above}"
+            );
+        }
+        assert!(slope(&b, high + 1e-4).abs() < 1.0, "starts with zero stiffness");
+        assert!(
+            (slope(&band(), high + 1e-4) + 150.0).abs() < 1e-3,
+            "002's spring starts at k_ψ"
+        );
+        // Beyond the ramp: 002's spring shifted by w/2 (the force the ramp did not build).
+        let psi = 0.6;
+        assert!((b.force_magnitude(psi, 0.0) + 150.0 * (psi - high - w / 2.0)).abs() < 1e-12);
+        // Symmetric at the lower edge.
+        assert!((b.force_magnitude(-psi, 0.0) + b.force_magnitude(psi, 0.0)).abs() < 1e-12);
+        // The damping ramps in with the stiffness: none at the activation point, half at w/2,
+        // all of d_ψ beyond w.
+        let damping = |s: &SwivelSpring, psi: f64| s.force_magnitude(psi, 0.0) - s.force_magnitude(psi, 1.0);
+        assert!(damping(&b, high + 1e-9).abs() < 1e-6);
+        assert!((damping(&b, high + w / 2.0) - 2.5).abs() < 1e-9);
+        assert!((damping(&b, psi) - 5.0).abs() < 1e-12);
+        assert!(
+            (damping(&band(), high + 1e-9) - 5.0).abs() < 1e-12,
+            "002's damping steps on"
+        );
     }
 
     #[test]

@@ -114,6 +114,12 @@ pub struct ControllerConfig {
     pub name: ControllerName,
     /// Its gains (`None`: the controller's defaults).
     pub gains: Option<toml::Table>,
+    /// Bumpless teleop entry (`entry_hold.rs`): at entry the daemon adds the load the KRC's
+    /// model misses (−τ̂_ext, low-passed) to the controller's torque and fades it out with this
+    /// time constant (s), while the controller's compensator takes it over; 0 = off.
+    pub entry_hold_s: f64,
+    /// Bound of that held torque per joint (Nm): a hand still on the arm at entry is not held.
+    pub entry_hold_max_nm: f64,
 }
 
 impl Default for ControllerConfig {
@@ -121,6 +127,8 @@ impl Default for ControllerConfig {
         Self {
             name: ControllerName::Ihrcc,
             gains: None,
+            entry_hold_s: 1.0,
+            entry_hold_max_nm: 5.0,
         }
     }
 }
@@ -417,6 +425,14 @@ impl DaemonConfig {
                 "\"krc\" needs the fri backend (the packet carries M and g)",
             );
         }
+        let c = &self.controller;
+        if !(c.entry_hold_s.is_finite() && (0.0..=60.0).contains(&c.entry_hold_s)) {
+            return fail(
+                "controller.entry_hold_s",
+                format!("must be 0..=60 s, 0 = off (got {})", c.entry_hold_s),
+            );
+        }
+        positive("controller.entry_hold_max_nm", c.entry_hold_max_nm)?;
         positive("operator.scale", self.operator.scale)?;
         positive("operator.master_max_age_ms", self.operator.master_max_age_ms)?;
         positive("operator.path_period_s", self.operator.path_period_s)?;

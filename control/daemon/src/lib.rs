@@ -28,6 +28,7 @@ pub mod channels;
 pub mod cli;
 pub mod config;
 pub mod ctl;
+pub mod entry_hold;
 pub mod inputs;
 pub mod log;
 pub mod metrics;

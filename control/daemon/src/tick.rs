@@ -18,6 +18,7 @@
 
 use super::blackbox::{BlackBox, CycleRecord};
 use super::config::{DaemonConfig, OperatorSource, StartMode, TrocarSource};
+use super::entry_hold::EntryHold;
 use super::inputs::{Operator, ScriptedPath};
 use super::log::{LogProducer, LogRecord, RegistrationRecord, StatsRecord};
 use super::path_follower::PathFollower;
@@ -161,6 +162,8 @@ pub struct Tick {
     controller: Box<dyn Controller + Send>,
     controller_name: ControllerName,
     hold: JointPdGravity,
+    /// The load carried over at teleop entry, fading out.
+    entry_hold: EntryHold,
     shaper: TorqueShaper,
     pub blackbox: BlackBox,
     supervisor: Supervisor,
@@ -288,6 +291,7 @@ impl Tick {
                 Joints::from(JointPdGravity::DEFAULT_KD),
                 false,
             ),
+            entry_hold: EntryHold::new(config.controller.entry_hold_s, config.controller.entry_hold_max_nm, dt),
             arm_model,
             arm,
             controller,
@@ -833,9 +837,15 @@ impl Tick {
         self.mode = mode;
         self.mode_since_s = self.time_s;
         self.shaper.hand_over();
+        self.entry_hold.stop();
         match mode {
             Mode::Teleop => {
                 self.controller.reset();
+                if self.entry_hold.start(self.time_s) {
+                    // Blend from what holds the arm now (the KRC's hold or stiction carried
+                    // −τ̂_ext), not from our last command (zero outside teleop).
+                    self.shaper.hand_over_from(self.entry_hold.torque(self.time_s));
+                }
                 self.operator.start(&self.arm.tip, self.time_s);
                 let psi = self.arm.swivel.angle;
                 self.swivel_band = Some(self.fixed_band.unwrap_or(SwivelBand::around(psi)));
@@ -860,8 +870,13 @@ impl Tick {
             swivel_band: self.swivel_band.unwrap_or(SwivelBand::around(obs.kin.swivel)),
             dt: self.dt,
         };
+        if obs.finite {
+            self.entry_hold.observe(&obs.state.tau_ext_estimate);
+        }
         let tau_cmd = match self.mode {
-            Mode::Teleop if obs.finite => self.controller.step(&obs.state, &self.arm, &inputs),
+            Mode::Teleop if obs.finite => {
+                self.controller.step(&obs.state, &self.arm, &inputs) + self.entry_hold.torque(self.time_s)
+            }
             Mode::SafeStop if obs.finite && self.stop_style == StopStyle::HoldPose => {
                 self.hold.step(&obs.state, &self.arm, &inputs)
             }

@@ -52,6 +52,13 @@ impl TorqueShaper {
         self.blend_left = self.limits.blend_ticks;
     }
 
+    /// [`TorqueShaper::hand_over`] from `from` instead of the torque last sent: teleop entry
+    /// blends from the torque that holds the arm (`entry_hold.rs`).
+    pub fn hand_over_from(&mut self, from: Joints) {
+        self.blend_from = from;
+        self.blend_left = self.limits.blend_ticks;
+    }
+
     pub fn blending(&self) -> bool {
         self.blend_left > 0
     }
@@ -140,5 +147,21 @@ mod tests {
         s.hand_over();
         let (first, _) = s.shape(&Joints::from_element(-5.0));
         assert!((first[0] - 5.0).abs() < 0.01, "first blended torque {first}");
+        // From another torque (the load at teleop entry): the blend starts there, within the
+        // rate limit of the torque last sent.
+        s.hand_over_from(Joints::from_element(-4.5));
+        let (next, _) = s.shape(&Joints::from_element(-5.0));
+        assert!(
+            (next[0] - (first[0] - 1.0)).abs() < 1e-12,
+            "rate-limited toward -4.5: {next}"
+        );
+        for _ in 0..9 {
+            s.shape(&Joints::from_element(-5.0));
+        }
+        assert!(
+            (s.last()[0] + 4.5).abs() < 0.05,
+            "at the start of the blend: {}",
+            s.last()
+        );
     }
 }

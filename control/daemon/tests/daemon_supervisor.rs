@@ -369,6 +369,13 @@ fn config_errors_name_the_field() {
     let err = DaemonConfig::from_toml_str("[robot]\nkrc_addr = \"192.168.0.20\"\n", base).unwrap_err();
     assert_eq!(err.field, "robot.krc_addr");
     assert!(err.rule.contains("ip:port"), "{err}");
+    for bad in ["-1.0", "nan", "61.0"] {
+        let err = DaemonConfig::from_toml_str(&format!("[controller]\nentry_hold_s = {bad}\n"), base).unwrap_err();
+        assert_eq!(err.field, "controller.entry_hold_s", "{bad}");
+        assert!(err.rule.contains("0 = off"), "{err}");
+    }
+    let err = DaemonConfig::from_toml_str("[controller]\nentry_hold_max_nm = 0.0\n", base).unwrap_err();
+    assert_eq!(err.field, "controller.entry_hold_max_nm");
 }
 
 /// A daemon config file and a scenario file that break a rule: the error (one type,

@@ -88,6 +88,35 @@ pub const TEST_COMM_TIMEOUT: &str = "comm_timeout_ms = 250.0";
 
 /// Start the daemon (FRI backend on an ephemeral port) with `extra` TOML appended.
 pub fn start_daemon(dir: &Path, prefix: &str, duration_s: f64, robot_extra: &str, extra: &str) -> Daemon {
+    start_daemon_on(&World::default(), dir, prefix, duration_s, robot_extra, extra)
+}
+
+/// The scenario both processes load and the daemon's `[controller]` table.
+pub struct World {
+    pub scenario: PathBuf,
+    /// The body of the daemon's `[controller]` table (TOML).
+    pub controller: String,
+}
+
+impl Default for World {
+    /// 001's teleop with `ihrcc` at its paper gains.
+    fn default() -> Self {
+        Self {
+            scenario: scenario(),
+            controller: "name = \"ihrcc\"".into(),
+        }
+    }
+}
+
+/// [`start_daemon`] in `world`.
+pub fn start_daemon_on(
+    world: &World,
+    dir: &Path,
+    prefix: &str,
+    duration_s: f64,
+    robot_extra: &str,
+    extra: &str,
+) -> Daemon {
     let run_dir = dir.join("run");
     let robot_extra = if robot_extra.contains("comm_timeout_ms") {
         robot_extra.to_string()
@@ -102,7 +131,7 @@ backend = "fri"
 fri_bind = "127.0.0.1:0"
 scenario = "{scenario}"
 [controller]
-name = "ihrcc"
+{controller}
 [start]
 mode = "teleop"
 [run]
@@ -112,7 +141,8 @@ duration_s = {duration_s}
 service_prefix = "{prefix}"
 {extra}
 "#,
-        scenario = scenario().display(),
+        scenario = world.scenario.display(),
+        controller = world.controller,
         run = run_dir.display(),
     );
     let path = dir.join("daemon.toml");
@@ -139,10 +169,15 @@ service_prefix = "{prefix}"
 
 /// Start `sim-robot` against `port` with extra arguments.
 pub fn start_robot(dir: &Path, port: u16, prefix: &str, duration_s: f64, extra: &[&str]) -> Child {
+    start_robot_on(&World::default(), dir, port, prefix, duration_s, extra)
+}
+
+/// [`start_robot`] in `world`.
+pub fn start_robot_on(world: &World, dir: &Path, port: u16, prefix: &str, duration_s: f64, extra: &[&str]) -> Child {
     let mut child = Command::new(BIN)
         .arg("sim-robot")
         .arg("--scenario")
-        .arg(scenario())
+        .arg(&world.scenario)
         .args(["--remote", &format!("127.0.0.1:{port}")])
         .args(["--duration-s", &duration_s.to_string()])
         .args(["--iox-prefix", prefix])
@@ -228,12 +263,31 @@ pub fn run_pair_with(
     daemon_extra: &str,
     robot_args: &[&str],
 ) -> Outcome {
+    run_pair_on(
+        &World::default(),
+        name,
+        duration_s,
+        robot_extra,
+        daemon_extra,
+        robot_args,
+    )
+}
+
+/// [`run_pair_with`] in `world`.
+pub fn run_pair_on(
+    world: &World,
+    name: &str,
+    duration_s: f64,
+    robot_extra: &str,
+    daemon_extra: &str,
+    robot_args: &[&str],
+) -> Outcome {
     let dir = temp_dir(name);
     let prefix = prefix(name);
-    let mut daemon = start_daemon(&dir, &prefix, duration_s, robot_extra, daemon_extra);
+    let mut daemon = start_daemon_on(world, &dir, &prefix, duration_s, robot_extra, daemon_extra);
     let mut args = vec!["--publish-trocar-hz", "100"];
     args.extend_from_slice(robot_args);
-    let mut robot = start_robot(&dir, daemon.port, &prefix, duration_s + 30.0, &args);
+    let mut robot = start_robot_on(world, &dir, daemon.port, &prefix, duration_s + 30.0, &args);
     wait_exit(&mut daemon.child, Duration::from_secs_f64(duration_s + 30.0), "daemon");
     terminate(&mut robot, "sim-robot");
     let events = std::fs::read_to_string(daemon.dir.join("events.jsonl"))
