@@ -22,8 +22,8 @@ use trocar_sim::{RunOptions, Scenario};
 /// Measured with the papers' gains (Controllers II, docs/controllers.md): on the 000 line the
 /// wall force peaks at 30.3–32.8 N (limit 30 N) at the path's abrupt stop (t ≈ 1.1 s) once the
 /// command is two cycles late and the joints are soft — the teleoperator's stop has no
-/// deceleration ramp, a scenario fix; the wrist-RBF variant (not the paper's network) also
-/// diverges on the sine. The helix entries of Simulator II's list are fixed (the 000 helix plays
+/// deceleration ramp, a scenario fix. The wrist-RBF variant (not the paper's network) also
+/// diverged on the sine until its offset was bounded (`rbf_wrist_max_offset_m`, session 14). The helix entries of Simulator II's list are fixed (the 000 helix plays
 /// at a speed the arm can reach). On `goals_vision` (the trocar estimate as the pipeline delivers
 /// it) the pose controllers at 002's orientation stiffness diverge already without the envelope —
 /// the shaft drags the trocar it aims at (docs/controllers.md, "The vision loop"; pinned in
@@ -34,7 +34,6 @@ const KNOWN_FAILURES: &[(&str, &str)] = &[
     ("000_line", "neural-admittance (compensator off)"),
     ("000_line", "neural-admittance (unscaled inputs)"),
     ("000_line", "neural-admittance (wrist RBF)"),
-    ("000_sine", "neural-admittance (wrist RBF)"),
     ("goals_vision", "ccc"),
     ("goals_vision", "secs"),
     ("goals_vision", "secs (fast adaptation)"),

@@ -233,7 +233,9 @@ impl Controller for DecoupledAdmittance {
             Some((settings, _, net)) if g.rbf_on_wrist => {
                 let xi = rbf_basis_per_input(settings, &rbf_input(g, &wrist0, &arm.wrist, &arm.wrist_velocity));
                 net.update(settings, &xi, &(r2d - arm.wrist), dt);
-                r2d + net.output(&xi)
+                let offset = net.output(&xi);
+                let max = g.rbf_wrist_max_offset_m;
+                r2d + offset * (max / offset.norm().max(max))
             }
             _ => r2d,
         };

@@ -121,6 +121,9 @@ pub trait Validate {
 /// uses) has no damping at all. Small enough for joint 7's ≈ 2·10⁻⁴ kg·m² at 1 kHz.
 pub const DEFAULT_NULL_DAMPING: [f64; 7] = [2.0, 2.0, 1.0, 1.0, 0.3, 0.1, 0.02];
 
+/// [`DecoupledGains::rbf_wrist_max_offset_m`]'s default (m): see docs/controllers.md, departure 20.
+pub const RBF_WRIST_MAX_OFFSET_M: f64 = 0.02;
+
 /// Swivel safety force (002 eq. 6; 001/002 Table I: k_ψ 150, d_ψ 5, ρ 0.06).
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -223,6 +226,9 @@ pub struct DecoupledGains {
     /// Also compensate the wrist (RCM) task with its own RBF network: not in 000, the labelled
     /// variant `neural-admittance (wrist RBF)` of `reproduce` (docs/controllers.md, 20).
     pub rbf_on_wrist: bool,
+    /// Largest offset the wrist network may add to the wrist target (m; `rbf_on_wrist` only):
+    /// the wall opposes the wrist task, so an unbounded offset learns to push the shaft into it.
+    pub rbf_wrist_max_offset_m: f64,
     /// RBF inputs Z = ((r₁ − r₁,₀) / s_r, ṙ₁ / s_v): s_r (m) and s_v (m/s) map the workspace the
     /// 000 paths use (±0.1 m from the start r₁,₀, ±0.15 m/s) onto the centres −3 … 3.5.
     pub rbf_position_scale_m: f64,
@@ -257,6 +263,7 @@ impl Default for DecoupledGains {
             rbf_rate: 0.2,
             rbf_leakage: 0.05,
             rbf_on_wrist: false,
+            rbf_wrist_max_offset_m: RBF_WRIST_MAX_OFFSET_M,
             rbf_position_scale_m: 0.1 / 3.0,
             rbf_velocity_scale_m_s: 0.05,
             admittance_excludes_shaft_force: true,
@@ -282,6 +289,7 @@ impl Validate for DecoupledGains {
         non_negative("rbf_leakage", &[self.rbf_leakage])?;
         positive("rbf_position_scale_m", &[self.rbf_position_scale_m])?;
         positive("rbf_velocity_scale_m_s", &[self.rbf_velocity_scale_m_s])?;
+        positive("rbf_wrist_max_offset_m", &[self.rbf_wrist_max_offset_m])?;
         non_negative("null_damping", &self.null_damping)
     }
 }
@@ -508,6 +516,18 @@ mod tests {
         let e = parse::<PoseGains>("roll_damping = -0.1").unwrap_err();
         assert_eq!(e.field(), "gains.roll_damping");
         assert!(e.rule().contains("≥ 0"), "{e}");
+    }
+
+    #[test]
+    fn the_wrist_networks_offset_bound_must_be_positive() {
+        assert_eq!(
+            parse::<DecoupledGains>("").unwrap().rbf_wrist_max_offset_m,
+            RBF_WRIST_MAX_OFFSET_M
+        );
+        for bad in ["0.0", "-0.01", "inf"] {
+            let e = parse::<DecoupledGains>(&format!("rbf_wrist_max_offset_m = {bad}")).unwrap_err();
+            assert_eq!(e.field(), "gains.rbf_wrist_max_offset_m", "{bad}");
+        }
     }
 
     #[test]
