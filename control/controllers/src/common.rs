@@ -25,6 +25,18 @@ pub fn null_space_joint_terms(
     projector * (-Joints::from_row_slice(damping).component_mul(qd) + limits)
 }
 
+/// A spring whose stiffness ramps from 0 to `stiffness` over the first `width` of `depth` ≥ 0
+/// (C¹ where it starts): k δ²/2w inside the ramp, k (δ − w/2) beyond; `width` 0 is the plain
+/// spring k δ. Returns the spring force and the share of the full damping to apply at that
+/// depth (δ/w inside the ramp, 1 beyond). The swivel onset and the soft joint limits use it.
+pub fn ramped_spring(stiffness: f64, width: f64, depth: f64) -> (f64, f64) {
+    if depth >= width {
+        (stiffness * (depth - width / 2.0), 1.0)
+    } else {
+        (stiffness * depth * depth / (2.0 * width), depth / width)
+    }
+}
+
 /// Ĉ(q, q̇) q̇ from the controller's model when enabled (000 eq. 27; the KRC adds ĝ).
 pub fn coriolis_feedforward(enabled: bool, arm: &ArmState) -> Joints {
     if enabled {

@@ -6,6 +6,7 @@
 //! 20 N nurse until a wrist joint meets its end stop (docs/controllers.md, "Soft joint limits").
 
 use super::arm::Joints;
+use super::common::ramped_spring;
 use trocar_model::JointLimits;
 
 /// Width of the zone before each limit where the spring acts (rad).
@@ -40,14 +41,9 @@ pub fn torque(depth: &Joints, qd: &Joints) -> Joints {
         if d == 0.0 {
             return 0.0;
         }
-        let a = d.abs();
-        let spring = if a <= ZONE_RAD {
-            STIFFNESS[i] * a * a / (2.0 * ZONE_RAD)
-        } else {
-            STIFFNESS[i] * (a - ZONE_RAD / 2.0)
-        };
+        let (spring, damping_share) = ramped_spring(STIFFNESS[i], ZONE_RAD, d.abs());
         let toward = if qd[i] * d > 0.0 { qd[i] } else { 0.0 };
-        -spring * d.signum() - DAMPING[i] * (a / ZONE_RAD).min(1.0) * toward
+        -spring * d.signum() - DAMPING[i] * damping_share * toward
     })
 }
 

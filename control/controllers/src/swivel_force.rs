@@ -15,6 +15,7 @@
 //!   stopped within a few hundredths of a radian, and that deceleration leaks into the tip and
 //!   the RCM through the elastic joints (docs/controllers.md, "Swivel onset").
 
+use super::common::ramped_spring;
 use nalgebra::Vector3;
 
 /// The safe swivel band and the spring-damper that defends it.
@@ -47,27 +48,9 @@ impl SwivelSpring {
         } else {
             return 0.0;
         };
-        restoring * self.spring(depth) - self.damping_share(depth) * self.damping * psi_dot
-    }
-
-    /// Spring force at depth δ: k_ψ δ (002 eq. 6), or with an onset w the integral of a
-    /// stiffness ramping 0 → k_ψ over [0, w]: k_ψ δ²/2w inside it, k_ψ (δ − w/2) beyond.
-    fn spring(&self, depth: f64) -> f64 {
-        let w = self.onset;
-        if depth >= w {
-            self.stiffness * (depth - w / 2.0)
-        } else {
-            self.stiffness * depth * depth / (2.0 * w)
-        }
-    }
-
-    /// Share of d_ψ applied at depth δ: 1, or δ/w inside an onset w.
-    fn damping_share(&self, depth: f64) -> f64 {
-        if depth >= self.onset {
-            1.0
-        } else {
-            depth / self.onset
-        }
+        // 002 eq. 6's spring k_ψ δ, or with an onset w a stiffness ramping 0 → k_ψ over [0, w].
+        let (spring, damping_share) = ramped_spring(self.stiffness, self.onset, depth);
+        restoring * spring - damping_share * self.damping * psi_dot
     }
 
     /// Whether ψ is inside the safe band proper.
