@@ -31,10 +31,10 @@ pub struct Comparison {
     pub constant_velocity_mm: Stats,
     /// Fraction of the ticks predicted with the respiratory model (the rest fell back).
     pub model_share: f64,
-    /// The model's worst ticks, worst first: (tick time ns, error mm); a diagnostic, not
-    /// written to summary.json.
+    /// The model's error at every scored tick, in time order: (tick time ns, error mm); for
+    /// [`Comparison::worst_excursions`], not written to summary.json.
     #[serde(skip)]
-    pub worst_ticks: Vec<(u64, f64)>,
+    pub model_errors: Vec<(u64, f64)>,
 }
 
 impl Comparison {
@@ -48,10 +48,24 @@ impl Comparison {
             three(&self.constant_velocity_mm)
         )
     }
-}
 
-/// How many of the worst ticks [`Comparison::worst_ticks`] keeps.
-const WORST_TICKS: usize = 2000;
+    /// The model's worst moments, worst first: the worst tick of each excursion, where ticks
+    /// closer than `separation_ns` to a worse listed one belong to its excursion; at most `n`.
+    pub fn worst_excursions(&self, separation_ns: u64, n: usize) -> Vec<(u64, f64)> {
+        let mut by_error = self.model_errors.clone();
+        by_error.sort_by(|a, b| b.1.total_cmp(&a.1));
+        let mut listed: Vec<(u64, f64)> = Vec::new();
+        for (t, e) in by_error {
+            if listed.len() == n {
+                break;
+            }
+            if listed.iter().all(|&(l, _)| t.abs_diff(l) >= separation_ns) {
+                listed.push((t, e));
+            }
+        }
+        listed
+    }
+}
 
 /// Runs both trackers over `(now_ns, arrival)` ticks, scoring ticks where `truth` is known
 /// and `score` holds.
@@ -88,11 +102,8 @@ fn compare(
             on_model += model.model_ticks - before;
         }
     }
-    let mut worst: Vec<(u64, f64)> = at.into_iter().zip(em.iter().copied()).collect();
-    worst.sort_by(|a, b| b.1.total_cmp(&a.1));
-    worst.truncate(WORST_TICKS);
     Comparison {
-        worst_ticks: worst,
+        model_errors: at.into_iter().zip(em.iter().copied()).collect(),
         ticks: em.len(),
         model_share: on_model as f64 / em.len().max(1) as f64,
         model_mm: Stats::of(&em),
@@ -368,6 +379,24 @@ pub fn offline_table(stream: &Stream) -> String {
 mod tests {
     use super::*;
 
+    #[test]
+    fn the_worst_excursions_list_one_tick_per_event_worst_first() {
+        const MS: u64 = 1_000_000;
+        // Two events (around 100 ms and 900 ms) and a lesser one at 500 ms.
+        let errors = [(90, 0.3), (100, 0.9), (110, 0.8), (500, 0.4), (890, 0.5), (900, 0.7), (905, 0.6)];
+        let c = Comparison {
+            ticks: errors.len(),
+            model_mm: Stats::of(&[]),
+            constant_velocity_mm: Stats::of(&[]),
+            model_share: 1.0,
+            model_errors: errors.iter().map(|&(t, e)| (t * MS, e)).collect(),
+        };
+        assert_eq!(c.worst_excursions(50 * MS, 10), vec![(100 * MS, 0.9), (900 * MS, 0.7), (500 * MS, 0.4)]);
+        assert_eq!(c.worst_excursions(50 * MS, 2).len(), 2);
+        // Closer than the separation: the same event; farther: listed apart.
+        assert_eq!(c.worst_excursions(5 * MS, 10)[1], (110 * MS, 0.8));
+    }
+
     /// `cargo test --release -p trocar-pipeline --lib print_offline_table -- --ignored
     /// --nocapture`: the offline table of docs/pipeline.md.
     #[test]
@@ -423,16 +452,13 @@ mod on_a_run {
         let estimates: Vec<_> = replay.records.iter().filter_map(|r| r.input.arrivals.trocar).collect();
         let periodic = estimates.iter().filter(|e| e.value.breathing.is_periodic()).count();
         eprintln!("{} estimates, {periodic} with a periodic model", estimates.len());
-        eprintln!("{:#?}", replay.side_by_side(&truth));
-        eprintln!("without the push: {:#?}", replay.side_by_side_without_push(&truth));
+        let whole = replay.side_by_side(&truth);
+        let without_push = replay.side_by_side_without_push(&truth);
+        eprintln!("whole teleop ({} ticks): {}", whole.ticks, whole.side_by_side_mm());
+        eprintln!("without the push ({} ticks): {}", without_push.ticks, without_push.side_by_side_mm());
         let start = truth.first().map_or(0, |r| r.mono_ns);
-        let mut listed: Vec<u64> = Vec::new();
-        for (t, e) in replay.side_by_side(&truth).worst_ticks {
-            // One line per event: ticks within 0.2 s of a listed one are the same excursion.
-            if listed.iter().any(|&l| t.abs_diff(l) < 200_000_000) {
-                continue;
-            }
-            listed.push(t);
+        // One line per excursion: ticks within 0.2 s of a worse listed one are the same event.
+        for (t, e) in whole.worst_excursions(200_000_000, 10) {
             eprintln!(
                 "worst: t = {:.3} s (sim-robot's clock), {e:.3} mm",
                 (t - start) as f64 * 1e-9

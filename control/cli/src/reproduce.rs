@@ -25,6 +25,25 @@ pub struct Experiment {
     pub controllers: &'static [Variant],
     /// 000 Table I numbers for (baseline, compensated), as printed (units as in the paper).
     pub paper_numbers: Option<PaperRow>,
+    /// What the paper claims here and whether our runs show it (None: not a paper experiment).
+    pub claim: Option<&'static Claim>,
+    /// Gain sets kept out of the results table because they diverge on this experiment by a
+    /// known, documented cause: run and reported apart, so that the finding stays visible and a
+    /// fix shows (their own test pins the divergence).
+    pub known_failures: &'static [Variant],
+    /// Why [`Experiment::known_failures`] diverge (one sentence for the report).
+    pub known_failures_why: &'static str,
+}
+
+/// A paper's claim on an experiment: the ratios the report prints and our verdict, which the
+/// claims tests enforce with their margins (control/sim/tests/claims_*.rs, controller_claims.rs).
+pub struct Claim {
+    /// The claim, in the paper's words where it has them.
+    pub paper_says: &'static str,
+    /// `(proposed, baseline)` labels: the report prints proposed / baseline of each metric.
+    pub pairs: &'static [(&'static str, &'static str)],
+    /// Whether the claim reproduces, with the test that says so; where it does not, why.
+    pub verdict: &'static str,
 }
 
 /// A controller with its gains: `gains` is TOML for `[controller.gains]` ("" = the paper's).
@@ -108,7 +127,21 @@ const HUMAN_ROBOT: &[Variant] = &[
         name: "ihrcc",
         gains: "compensator = false\n",
     },
+    Variant {
+        label: IHRCC_FAST_RCM_LABEL,
+        name: "ihrcc",
+        gains: IHRCC_FAST_RCM,
+    },
 ];
+
+/// Label of [`IHRCC_FAST_RCM`] in docs/results.md.
+pub const IHRCC_FAST_RCM_LABEL: &str = "ihrcc (fast RCM adaptation)";
+
+/// `ihrcc` with the RCM compensator's rate γ (rows 4–6) 100× 001 Table I's 0.03: at Table I's rate
+/// it adapts in ≈ 8 s, while DCAC's wall force reverses along the teleoperated paths within 1–3 s,
+/// so it cannot narrow d or ‖F_e‖ (docs/controllers.md, "IHRCC and DCAC", rate ablation: d falls
+/// monotonically with the rate up to 1000×, stable). Everything else is Table I's.
+pub const IHRCC_FAST_RCM: &str = "fuzzy.rate = [0.3, 0.3, 0.3, 3.0, 3.0, 3.0]\n";
 const SAFETY: &[Variant] = &[paper("ccc"), paper("secs")];
 /// Every controller with the papers' gains, `ihrcc` with a stiffer RCM task and swivel spring,
 /// and [`SECS_GOALS`], the gain set that meets the goals; docs/results.md says which goals each
@@ -136,10 +169,13 @@ const GOALS: &[Variant] = &[
     },
     SECS_VISION_VARIANT,
 ];
-/// The goals scenario with the trocar estimate as the pipeline delivers it: the controllers that
-/// hold on the truth, the two `secs` gain sets, and `ccc` (docs/controllers.md, "The vision loop").
-const GOALS_VISION: &[Variant] = &[
-    paper("ihrcc"),
+/// The goals scenario with the trocar estimate as the pipeline delivers it: `ihrcc` with the
+/// paper's gains and the gain set made for a camera's estimate (docs/controllers.md, "The vision
+/// loop").
+const GOALS_VISION: &[Variant] = &[paper("ihrcc"), SECS_VISION_VARIANT];
+/// … and the gain sets at 002's orientation stiffness, which diverge there (the finding that made
+/// [`SECS_VISION`]; pinned in control/cli/tests/goals.rs).
+const GOALS_VISION_FAILURES: &[Variant] = &[
     paper("ccc"),
     paper("secs"),
     Variant {
@@ -147,7 +183,6 @@ const GOALS_VISION: &[Variant] = &[
         name: "secs",
         gains: SECS_GOALS,
     },
-    SECS_VISION_VARIANT,
 ];
 const SECS_VISION_VARIANT: Variant = Variant {
     label: SECS_VISION_LABEL,
@@ -228,6 +263,53 @@ pub const SECS_VISION_LABEL: &str = "secs (vision loop)";
 /// there, and diverges on the estimate). The pipeline demo's set (scenarios/pipeline.toml).
 pub const SECS_VISION: &str = "stiffness = [3000.0, 3000.0, 3000.0, 25.0, 25.0, 25.0]\ndamping = [30.0, 30.0, 30.0, 5.0, 5.0, 5.0]\nroll_damping = 0.06\nfuzzy.rate = [2.0, 2.0, 2.0, 0.1, 0.1, 0.1]\nswivel.k_psi = 300.0\nswivel.d_psi = 20.0\nswivel.rho = 0.2\nswivel.onset = 0.2\n";
 
+/// 000 Table I, on the paper's 5 Hz RCM motion.
+const CLAIM_000_TABLE_I: Claim = Claim {
+    paper_says: "000 Table I: the neural compensator lowers the trajectory RMSE (line 6.4×, sine 2.4×, helix 1.6×) and the RCM RMSE (1.13×, 1.09×, 1.06×) against the null network.",
+    pairs: &[
+        ("neural-admittance", "decoupled"),
+        ("neural-admittance (wrist RBF)", "decoupled"),
+    ],
+    verdict: "Trajectory: reproduces, weaker (tip RMSE ≤ 0.95 × on the line, ≤ 0.9 × on the helix, only \"not worse\" on the sine, 5 seeds; `claims_000.rs`): the network learns the slow part of the shaft's disturbance, not its 5 Hz part, 25× above its learning bandwidth. RCM: **does not reproduce**, and no network on the tip reference can show it on this plant: `decoupled` with the tip stiffness doubled tracks the tip 1.9–2.1× better than the baseline and its RCM RMSE is 3–24 % *higher* (5 seeds, every 000 path), where 000 claims 6–13 % lower (ablation `a_more_accurate_tip_buys_no_rcm_accuracy_on_any_000_experiment`). Holding the tip closer to its path pulls the shaft harder against the trocar. The wrist network (not in 000) is the one variant that acts on the RCM error (docs/controllers.md, \"Neural admittance and decoupled\").",
+};
+/// 000's paths under realistic breathing (the paper has no such rows).
+const CLAIM_000_BREATHING: Claim = Claim {
+    paper_says: "000's claim carried to realistic breathing (10 mm, 4 s; not in the paper): the neural compensator lowers the trajectory RMSE, and the RCM RMSE.",
+    pairs: &[
+        ("neural-admittance", "decoupled"),
+        ("neural-admittance (wrist RBF)", "decoupled"),
+    ],
+    verdict: "Trajectory: reproduces, tip RMSE ≤ 0.7 × the baseline's on every path and seed (`claims_000.rs`). RCM: does not reproduce, for the reason of the Table I rows (the tip-stiffness ablation covers these paths too).",
+};
+/// 001 Fig. 10.
+const CLAIM_001_PUSH: Claim = Claim {
+    paper_says: "001 Fig. 10: with a nurse guiding the elbow, IHRCC constrains the swivel angle to the safe area while DCAC does not, and the tip error, d and ‖F_e‖ converge to a smaller area.",
+    pairs: &[
+        ("ihrcc", "dcac"),
+        ("ihrcc (no compensator)", "dcac"),
+        (IHRCC_FAST_RCM_LABEL, "dcac"),
+    ],
+    verdict: "Reproduces (5 seeds, `claims_001.rs`): DCAC ≥ 3 s outside the band, IHRCC ≤ 0.05 s; tip RMSE ≤ 0.6 ×, RCM RMSE and ‖F_e‖ RMS ≤ 0.8 × DCAC's. The swivel term alone keeps the band; the compensators halve the tip error again.",
+};
+/// 001 Fig. 11.
+const CLAIM_001_TELEOP: Claim = Claim {
+    paper_says: "001 Fig. 11: on three teleoperated tracking tasks IHRCC improves the tip accuracy, and d and ‖F_e‖ stay in a smaller range than DCAC's.",
+    pairs: &[("ihrcc", "dcac"), (IHRCC_FAST_RCM_LABEL, "dcac")],
+    verdict: "Tip: reproduces with Table I's gains (tip RMSE ≤ 0.9 × DCAC's, 5 seeds). d and ‖F_e‖: with Table I's rate γ = 0.03 on the RCM rows they are within 0–3 % of DCAC's. That compensator adapts in ≈ 8 s, while DCAC's wall force reverses along the path within 1–3 s: its mean over a run is 0.9–1.3 N of 6.4–6.8 N RMS, so a compensator that slow can remove at most 1–2 % of it. At 100× the rate (`ihrcc (fast RCM adaptation)`) d and ‖F_e‖ RMS fall to 0.16–0.37 × DCAC's (≤ 0.5 × asserted, 5 seeds), the tip to 0.60–0.80 ×, stable in the hardware envelope: **the claim reproduces at that rate** (`claims_001.rs`, docs/controllers.md \"IHRCC and DCAC\").",
+};
+/// 002 Fig. 7.
+const CLAIM_002_FIXED: Claim = Claim {
+    paper_says: "002 Fig. 7: under a hand on the elbow at a fixed pose, SECS keeps the swivel angle in the safe band where CCC does not, and the tip and RCM errors converge.",
+    pairs: &[("secs", "ccc")],
+    verdict: "Reproduces (5 seeds, `controller_claims.rs`): CCC ≥ 5 s outside the band, SECS ≤ 0.05 s; tip RMSE ≤ 0.85 × and RCM RMSE ≤ 0.75 × CCC's.",
+};
+/// 002 Fig. 8.
+const CLAIM_002_TASKS: Claim = Claim {
+    paper_says: "002 Fig. 8: on three teleoperated tasks with a hand on the arm, SECS constrains the swivel angle, its errors stay bounded and stable, and its tip accuracy improves on CCC's.",
+    pairs: &[("secs", "ccc")],
+    verdict: "Reproduces (5 seeds, `controller_claims.rs`): SECS within 0.02 rad of the band (CCC ≥ 2 s outside), tip RMSE ≤ 0.95 × and RCM RMSE ≤ CCC's.",
+};
+
 /// The experiments, in report order.
 pub const EXPERIMENTS: &[Experiment] = &[
     Experiment {
@@ -237,6 +319,9 @@ pub const EXPERIMENTS: &[Experiment] = &[
         scenario: "000_line.toml",
         controllers: NEURAL,
         paper_numbers: Some(TABLE_I_LINE),
+        claim: Some(&CLAIM_000_TABLE_I),
+        known_failures: &[],
+        known_failures_why: "",
     },
     Experiment {
         id: "000_sine",
@@ -245,6 +330,9 @@ pub const EXPERIMENTS: &[Experiment] = &[
         scenario: "000_sine.toml",
         controllers: NEURAL,
         paper_numbers: Some(TABLE_I_SINE),
+        claim: Some(&CLAIM_000_TABLE_I),
+        known_failures: &[],
+        known_failures_why: "",
     },
     Experiment {
         id: "000_helix",
@@ -253,6 +341,9 @@ pub const EXPERIMENTS: &[Experiment] = &[
         scenario: "000_helix.toml",
         controllers: NEURAL,
         paper_numbers: Some(TABLE_I_HELIX),
+        claim: Some(&CLAIM_000_TABLE_I),
+        known_failures: &[],
+        known_failures_why: "",
     },
     Experiment {
         id: "000_line_breathing",
@@ -261,6 +352,9 @@ pub const EXPERIMENTS: &[Experiment] = &[
         scenario: "000_line_breathing.toml",
         controllers: NEURAL,
         paper_numbers: None,
+        claim: Some(&CLAIM_000_BREATHING),
+        known_failures: &[],
+        known_failures_why: "",
     },
     Experiment {
         id: "000_sine_breathing",
@@ -269,6 +363,9 @@ pub const EXPERIMENTS: &[Experiment] = &[
         scenario: "000_sine_breathing.toml",
         controllers: NEURAL,
         paper_numbers: None,
+        claim: Some(&CLAIM_000_BREATHING),
+        known_failures: &[],
+        known_failures_why: "",
     },
     Experiment {
         id: "000_helix_breathing",
@@ -277,6 +374,9 @@ pub const EXPERIMENTS: &[Experiment] = &[
         scenario: "000_helix_breathing.toml",
         controllers: NEURAL,
         paper_numbers: None,
+        claim: Some(&CLAIM_000_BREATHING),
+        known_failures: &[],
+        known_failures_why: "",
     },
     Experiment {
         id: "001_nurse_push",
@@ -285,6 +385,9 @@ pub const EXPERIMENTS: &[Experiment] = &[
         scenario: "001_nurse_push.toml",
         controllers: HUMAN_ROBOT,
         paper_numbers: None,
+        claim: Some(&CLAIM_001_PUSH),
+        known_failures: &[],
+        known_failures_why: "",
     },
     Experiment {
         id: "001_teleop",
@@ -293,6 +396,9 @@ pub const EXPERIMENTS: &[Experiment] = &[
         scenario: "001_teleop.toml",
         controllers: HUMAN_ROBOT,
         paper_numbers: None,
+        claim: Some(&CLAIM_001_TELEOP),
+        known_failures: &[],
+        known_failures_why: "",
     },
     Experiment {
         id: "001_teleop_sine",
@@ -301,6 +407,9 @@ pub const EXPERIMENTS: &[Experiment] = &[
         scenario: "001_teleop_sine.toml",
         controllers: HUMAN_ROBOT,
         paper_numbers: None,
+        claim: Some(&CLAIM_001_TELEOP),
+        known_failures: &[],
+        known_failures_why: "",
     },
     Experiment {
         id: "001_teleop_triangle",
@@ -309,6 +418,9 @@ pub const EXPERIMENTS: &[Experiment] = &[
         scenario: "001_teleop_triangle.toml",
         controllers: HUMAN_ROBOT,
         paper_numbers: None,
+        claim: Some(&CLAIM_001_TELEOP),
+        known_failures: &[],
+        known_failures_why: "",
     },
     Experiment {
         id: "002_fixed_pose_hand",
@@ -317,6 +429,9 @@ pub const EXPERIMENTS: &[Experiment] = &[
         scenario: "002_fixed_pose_hand.toml",
         controllers: SAFETY,
         paper_numbers: None,
+        claim: Some(&CLAIM_002_FIXED),
+        known_failures: &[],
+        known_failures_why: "",
     },
     Experiment {
         id: "002_half_ellipse",
@@ -325,6 +440,9 @@ pub const EXPERIMENTS: &[Experiment] = &[
         scenario: "002_half_ellipse.toml",
         controllers: SAFETY,
         paper_numbers: None,
+        claim: Some(&CLAIM_002_TASKS),
+        known_failures: &[],
+        known_failures_why: "",
     },
     Experiment {
         id: "002_sine",
@@ -333,6 +451,9 @@ pub const EXPERIMENTS: &[Experiment] = &[
         scenario: "002_sine.toml",
         controllers: SAFETY,
         paper_numbers: None,
+        claim: Some(&CLAIM_002_TASKS),
+        known_failures: &[],
+        known_failures_why: "",
     },
     Experiment {
         id: "002_triangle",
@@ -341,6 +462,9 @@ pub const EXPERIMENTS: &[Experiment] = &[
         scenario: "002_triangle.toml",
         controllers: SAFETY,
         paper_numbers: None,
+        claim: Some(&CLAIM_002_TASKS),
+        known_failures: &[],
+        known_failures_why: "",
     },
     Experiment {
         id: "goals",
@@ -349,6 +473,9 @@ pub const EXPERIMENTS: &[Experiment] = &[
         scenario: "goals.toml",
         controllers: GOALS,
         paper_numbers: None,
+        claim: None,
+        known_failures: &[],
+        known_failures_why: "",
     },
     Experiment {
         id: "goals_vision",
@@ -358,6 +485,9 @@ pub const EXPERIMENTS: &[Experiment] = &[
         scenario: "goals_vision.toml",
         controllers: GOALS_VISION,
         paper_numbers: None,
+        claim: None,
+        known_failures: GOALS_VISION_FAILURES,
+        known_failures_why: "002 eq. 3 aims the tool straight at the late, noisy estimate with 300 Nm/rad, ≈ 15× the wall's contact stiffness at the trocar: the shaft drags the trocar it aims at and the late estimate closes the loop through the wall (docs/controllers.md, \"The vision loop\"; pinned by `with_a_vision_like_trocar_estimate_the_pose_controllers_diverge_and_ihrcc_does_not`). `secs (vision loop)` is the same controller with the tilt stiffness lowered 12×.",
     },
 ];
 
@@ -381,15 +511,20 @@ pub struct RunResult {
     pub controller: String,
     pub metrics: Metrics,
     pub folder: PathBuf,
+    /// One of the experiment's [`Experiment::known_failures`]: reported apart from the results.
+    pub known_failure: bool,
 }
 
-/// Run one experiment's controllers; each run's folder goes under `out/<id>/<controller>/`.
+/// Run one experiment's controllers, then its known failures; each run's folder goes under
+/// `out/<id>/<controller>/`.
 pub fn run_experiment(exp: &Experiment, scenarios: &Path, out: &Path, options: &RunOptions) -> Result<Vec<RunResult>> {
     let path = scenarios.join(exp.scenario);
     let scenario = Scenario::from_file(&path).context("scenario")?;
-    exp.controllers
-        .iter()
-        .map(|v| {
+    let controllers = exp.controllers.iter().map(|v| (v, false));
+    let known_failures = exp.known_failures.iter().map(|v| (v, true));
+    controllers
+        .chain(known_failures)
+        .map(|(v, known_failure)| {
             let gains: Option<toml::Table> = if v.gains.is_empty() {
                 None
             } else {
@@ -403,6 +538,7 @@ pub fn run_experiment(exp: &Experiment, scenarios: &Path, out: &Path, options: &
                 controller: v.label.to_string(),
                 metrics: run.metrics,
                 folder,
+                known_failure,
             })
         })
         .collect()
@@ -442,41 +578,21 @@ pub fn render(
     for (exp, runs) in results {
         let _ = writeln!(s, "## {} — {}\n", exp.paper, exp.title);
         let _ = writeln!(s, "Scenario `scenarios/{}`.\n", exp.scenario);
-        let _ = writeln!(s, "| controller | tip RMSE | tip p95 | tip max | RCM RMSE | RCM p95 | RCM max | ‖F_e‖ RMS | ‖F_e‖ max | ψ min | ψ max | s outside band | sat % | v-lim % | end stop | chatter % | stability |");
-        let _ = writeln!(
-            s,
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
-        );
-        for r in runs {
-            let m = &r.metrics;
-            let stability = unstable(m).map_or("stable".to_string(), |why| format!("**unstable** ({why})"));
-            let _ = writeln!(
-                s,
-                "| `{}` | {} | {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.3} | {:.3} | {:.2} | {} | {} | {} | {} | {stability} |",
-                r.controller,
-                mm(m.tip_error_m.rmse),
-                mm(m.tip_error_m.p95),
-                mm(m.tip_error_m.max),
-                mm(m.rcm_error_m.rmse),
-                mm(m.rcm_error_m.p95),
-                mm(m.rcm_error_m.max),
-                m.wall_force_n.rmse,
-                m.wall_force_n.max,
-                m.swivel_rad.min,
-                m.swivel_rad.max,
-                m.swivel_rad.time_outside_band_s,
-                pct(m.fraction(m.event_cycles("torque_saturation"))),
-                pct(m.fraction(m.event_cycles("joint_velocity_limit"))),
-                m.event_cycles("joint_end_stop"),
-                pct(m.fraction(m.torque.chatter_cycles)),
-            );
+        let (results_rows, failures): (Vec<&RunResult>, Vec<&RunResult>) = runs.iter().partition(|r| !r.known_failure);
+        render_table(&mut s, &results_rows);
+        if let Some(claim) = exp.claim {
+            render_claim(&mut s, claim, exp.paper_numbers, &results_rows);
+        }
+        if !failures.is_empty() {
+            let _ = writeln!(s, "\n**Known failures, not results** — {}\n", exp.known_failures_why);
+            render_table(&mut s, &failures);
         }
         if exp.paper == "goals" {
             let _ = writeln!(
                 s,
                 "\nGoals (controllers issue): RCM RMSE ≤ 1 mm and max ≤ 3 mm, tip RMSE ≤ 1 mm, ‖F_e‖ RMS ≤ 1 N; an unstable run meets none.\n"
             );
-            for r in runs {
+            for r in &results_rows {
                 let m = &r.metrics;
                 let why = unstable(m);
                 let met = GoalsMet::of(m);
@@ -514,6 +630,77 @@ pub fn render(
         render_sweep(&mut s, sweep, report_dir, command);
     }
     s
+}
+
+/// One results table: accuracy and stability per run.
+fn render_table(s: &mut String, runs: &[&RunResult]) {
+    let _ = writeln!(s, "| controller | tip RMSE | tip p95 | tip max | RCM RMSE | RCM p95 | RCM max | ‖F_e‖ RMS | ‖F_e‖ max | ψ min | ψ max | s outside band | sat % | v-lim % | end stop | chatter % | stability |");
+    let _ = writeln!(
+        s,
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+    );
+    for r in runs {
+        let m = &r.metrics;
+        let stability = unstable(m).map_or("stable".to_string(), |why| format!("**unstable** ({why})"));
+        let _ = writeln!(
+        s,
+        "| `{}` | {} | {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.3} | {:.3} | {:.2} | {} | {} | {} | {} | {stability} |",
+        r.controller,
+        mm(m.tip_error_m.rmse),
+        mm(m.tip_error_m.p95),
+        mm(m.tip_error_m.max),
+        mm(m.rcm_error_m.rmse),
+        mm(m.rcm_error_m.p95),
+        mm(m.rcm_error_m.max),
+        m.wall_force_n.rmse,
+        m.wall_force_n.max,
+        m.swivel_rad.min,
+        m.swivel_rad.max,
+        m.swivel_rad.time_outside_band_s,
+        pct(m.fraction(m.event_cycles("torque_saturation"))),
+        pct(m.fraction(m.event_cycles("joint_velocity_limit"))),
+        m.event_cycles("joint_end_stop"),
+        pct(m.fraction(m.torque.chatter_cycles)),
+        );
+    }
+}
+
+/// proposed / baseline, or "—" when the baseline is zero.
+fn ratio(proposed: f64, baseline: f64) -> String {
+    if baseline > 0.0 {
+        format!("{:.2}", proposed / baseline)
+    } else {
+        "—".to_string()
+    }
+}
+
+/// The paper's claim, our ratios for each (proposed, baseline) pair, and the verdict.
+fn render_claim(s: &mut String, claim: &Claim, paper: Option<PaperRow>, runs: &[&RunResult]) {
+    let _ = writeln!(s, "\n**Claim.** {}\n", claim.paper_says);
+    if let Some(p) = paper {
+        let _ = writeln!(
+            s,
+            "- paper, Neural / Null: trajectory RMSE × {:.2}, RCM RMSE × {:.2}",
+            p.trajectory_rmse.1 / p.trajectory_rmse.0,
+            p.rcm_rmse.1 / p.rcm_rmse.0
+        );
+    }
+    let find = |label: &str| runs.iter().find(|r| r.controller == label).map(|r| &r.metrics);
+    for (proposed, baseline) in claim.pairs {
+        let (Some(a), Some(b)) = (find(proposed), find(baseline)) else {
+            continue;
+        };
+        let _ = writeln!(
+            s,
+            "- ours, `{proposed}` / `{baseline}`: tip RMSE × {}, RCM RMSE × {}, ‖F_e‖ RMS × {}; s outside band {:.2} vs {:.2}",
+            ratio(a.tip_error_m.rmse, b.tip_error_m.rmse),
+            ratio(a.rcm_error_m.rmse, b.rcm_error_m.rmse),
+            ratio(a.wall_force_n.rmse, b.wall_force_n.rmse),
+            a.swivel_rad.time_outside_band_s,
+            b.swivel_rad.time_outside_band_s,
+        );
+    }
+    let _ = writeln!(s, "\n{}", claim.verdict);
 }
 
 /// `p50 / p95 / max` of a distribution, scaled.
@@ -596,6 +783,7 @@ mod tests {
             controller: label.to_string(),
             metrics: m,
             folder: PathBuf::from(label),
+            known_failure: false,
         }
     }
 
@@ -629,5 +817,50 @@ mod tests {
         assert_eq!(stop.matches("**not met (unstable)**").count(), 4, "{stop}");
         assert!(stop.ends_with(" — unstable: end_stop"), "{stop}");
         assert!(!text.contains("## Robustness sweep"));
+    }
+
+    #[test]
+    fn known_failures_are_reported_apart_and_claims_print_their_ratios() {
+        let vision = EXPERIMENTS.iter().find(|e| e.id == "goals_vision").unwrap();
+        let mut diverging = run("secs", 50, 7, 0);
+        diverging.known_failure = true;
+        let text = render(
+            &[(vision, vec![run(SECS_VISION_LABEL, 0, 0, 0), diverging])],
+            None,
+            Path::new(""),
+            "cmd",
+        );
+        let (results, failures) = text
+            .split_once("**Known failures, not results**")
+            .expect("a known-failures table");
+        assert!(results.contains(&format!("| `{SECS_VISION_LABEL}` |")), "{results}");
+        assert!(
+            !results.contains("| `secs` |"),
+            "a known failure in the results table:\n{results}"
+        );
+        assert!(
+            failures.contains("| `secs` |") && failures.contains("**unstable**"),
+            "{failures}"
+        );
+        // The goals lines judge the results only.
+        assert!(!text.contains("- `secs`:"), "{text}");
+
+        let teleop = EXPERIMENTS.iter().find(|e| e.id == "001_teleop").unwrap();
+        let mut dcac = run("dcac", 0, 0, 0);
+        dcac.metrics.tip_error_m.rmse = 2e-3;
+        dcac.metrics.wall_force_n.rmse = 2.0;
+        let text = render(
+            &[(teleop, vec![dcac, run("ihrcc", 0, 0, 0)])],
+            None,
+            Path::new(""),
+            "cmd",
+        );
+        assert_eq!(
+            line(&text, "- ours, `ihrcc` / `dcac`:"),
+            "- ours, `ihrcc` / `dcac`: tip RMSE × 0.25, RCM RMSE × 1.00, ‖F_e‖ RMS × 0.25; s outside band 0.00 vs 0.00"
+        );
+        assert!(text.contains("**Claim.** 001 Fig. 11"), "{text}");
+        // A pair whose run is missing is left out, not printed with made-up numbers.
+        assert!(!text.contains(&format!("`{IHRCC_FAST_RCM_LABEL}` / `dcac`")));
     }
 }

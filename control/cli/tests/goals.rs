@@ -33,9 +33,9 @@ const SEEDS: [u64; 5] = [0, 1, 2, 3, 4];
 /// Each metric must be at most this fraction of its goal.
 const MARGIN: f64 = 0.85;
 /// `SECS_GOALS` with the paper's γ (002 Table I: 0.3 ×3, 0.03 ×3): the ablation.
-const PAPER_RATES: &str = "fuzzy.rate = [0.3, 0.3, 0.3, 0.03, 0.03, 0.03]";
+const PAPER_RATES: [f64; 6] = [0.3, 0.3, 0.3, 0.03, 0.03, 0.03];
 /// `SECS_GOALS` with γ doubled: the stability margin.
-const DOUBLED_RATES: &str = "fuzzy.rate = [4.0, 4.0, 4.0, 0.6, 0.6, 0.6]";
+const DOUBLED_RATES: [f64; 6] = [4.0, 4.0, 4.0, 0.6, 0.6, 0.6];
 
 fn scenario(envelope: Envelope) -> Scenario {
     scenario_file("goals.toml", envelope)
@@ -68,23 +68,27 @@ fn seeds(scenario: &Scenario, name: &str, gains: &str) -> Vec<Metrics> {
         .collect()
 }
 
-/// `secs` with `SECS_GOALS`, its `fuzzy.rate` line replaced by `rates` if given, on every seed
-/// (in parallel, in seed order).
-fn runs(envelope: Envelope, rates: Option<&str>) -> Vec<Metrics> {
-    let scenario = scenario(envelope);
-    let gains: String = SECS_GOALS
-        .lines()
-        .map(|line| match rates {
-            Some(r) if line.starts_with("fuzzy.rate") => r.to_string(),
-            _ => line.to_string(),
-        })
-        .collect::<Vec<_>>()
-        .join("\n");
-    assert!(
-        rates.is_none_or(|r| gains.contains(r)),
-        "SECS_GOALS has no fuzzy.rate line"
-    );
-    seeds(&scenario, "secs", &gains)
+/// `gains` (`[controller.gains]` TOML) with one key, dotted for a sub-table (`swivel.onset`),
+/// set to `value`; the key must already be there, so that a renamed key fails here.
+fn with_gain(gains: &str, key: &str, value: impl Into<toml::Value>) -> String {
+    let mut table: toml::Table = gains.parse().unwrap();
+    let (path, last) = key.rsplit_once('.').map_or((None, key), |(p, l)| (Some(p), l));
+    let parent = match path {
+        Some(p) => table[p].as_table_mut().unwrap_or_else(|| panic!("{p} is not a table")),
+        None => &mut table,
+    };
+    assert!(parent.contains_key(last), "{key} is not in the gains:\n{gains}");
+    parent.insert(last.to_string(), value.into());
+    toml::to_string(&table).unwrap()
+}
+
+/// `secs` with `SECS_GOALS`, its `fuzzy.rate` replaced by `rates` if given, on every seed.
+fn runs(envelope: Envelope, rates: Option<[f64; 6]>) -> Vec<Metrics> {
+    let gains = match rates {
+        Some(r) => with_gain(SECS_GOALS, "fuzzy.rate", toml::Value::Array(r.map(toml::Value::from).into())),
+        None => SECS_GOALS.to_string(),
+    };
+    seeds(&scenario(envelope), "secs", &gains)
 }
 
 fn summary(m: &Metrics) -> String {
@@ -286,8 +290,7 @@ fn a_soft_swivel_onset_keeps_the_push_from_kicking_the_rcm() {
     let band_max = world(Envelope::None).spec.swivel.band_max_rad.unwrap();
     let (onset, activation) = (swivel("onset"), band_max - swivel("rho"));
     assert!(onset > 0.0, "SECS_VISION has a soft onset");
-    let without_onset =
-        format!("{SECS_VISION}swivel.onset = 0.0\n").replace(&format!("swivel.onset = {onset:?}\n"), "");
+    let without_onset = with_gain(SECS_VISION, "swivel.onset", 0.0);
     for envelope in [Envelope::None, Envelope::Hardware] {
         let soft = seeds(&world(envelope), "secs", SECS_VISION);
         let abrupt = seeds(&world(envelope), "secs", &without_onset);

@@ -29,7 +29,7 @@ const SCENARIOS: [&str; 6] = [
 ];
 
 /// `(label, controller, [controller.gains] TOML)`.
-const VARIANTS: [(&str, &str, &str); 3] = [
+const VARIANTS: [(&str, &str, &str); 4] = [
     ("decoupled", "decoupled", ""),
     ("neural-admittance", "neural-admittance", ""),
     // The ablation: the same controller with the compensator off (γ = 0, Ω stays 0).
@@ -37,6 +37,13 @@ const VARIANTS: [(&str, &str, &str); 3] = [
         "neural-admittance (compensator off)",
         "neural-admittance",
         "rbf_rate = 0.0",
+    ),
+    // The tip-accuracy ablation: the baseline with K₁ doubled (and D₁ for the same damping
+    // ratio), an oracle of "a more accurate tip" with no network at all.
+    (
+        "decoupled (tip stiffness ×2)",
+        "decoupled",
+        "tip_stiffness = [6000.0, 6000.0, 6000.0]\ntip_damping = [42.0, 42.0, 42.0]",
     ),
 ];
 
@@ -95,9 +102,11 @@ fn mm(x: f64) -> String {
 #[test]
 fn neural_admittance_and_decoupled_are_stable_on_every_000_experiment() {
     // Simulator II's divergence rule: tip error max > 25 mm, wall force max > 30 N, any end stop,
-    // torque saturation in > 1 % of the cycles, a non-finite state; and beyond it, below.
+    // torque saturation in > 1 % of the cycles, a non-finite state; and beyond it, below. The
+    // paper's controllers and the compensator-off ablation; the tip-stiffness ablation is an
+    // oracle, not a gain set (on the line its wall force peaks at ≈ 30 N, the rule's limit).
     for scenario in SCENARIOS {
-        for (label, _, _) in VARIANTS {
+        for (label, _, _) in &VARIANTS[..3] {
             for seed in SEEDS {
                 let m = run(scenario, label, seed);
                 let what = format!("{scenario} {label} seed {seed}");
@@ -224,5 +233,46 @@ fn the_papers_kinematic_rcm_motion_moves_the_trocar_itself_and_diverges_for_both
             why.contains(&"wall_force"),
             "{controller}: kinematic 5 Hz RCM not divergent: {why:?}"
         );
+    }
+}
+
+/// The tip-stiffness ablation's tip RMSE at most this × `decoupled`'s (a more accurate tip than the
+/// paper's network gives on the 5 Hz paths; measured 0.47–0.53 over the 5 seeds).
+const STIFF_TIP_RATIO: f64 = 0.6;
+/// … while its RCM RMSE stays at least this × `decoupled`'s (measured 1.03–1.24 over the 5 seeds), where
+/// 000 Table I claims at most 1/1.06 = 0.94 × for a network that only moves the tip reference.
+const STIFF_TIP_RCM_FLOOR: f64 = 0.98;
+
+/// Why 000's RCM gain cannot show on this plant (docs/controllers.md, "Neural admittance and
+/// decoupled"): a tip twice as accurate, from a stiffer tip spring rather than a network, buys no
+/// RCM accuracy (it costs some: holding the tip on its path pulls the shaft against the trocar).
+/// So no compensator that acts on the tip reference alone — 000's network — can lower the RCM
+/// RMSE by 000's 6–13 %.
+#[test]
+fn a_more_accurate_tip_buys_no_rcm_accuracy_on_any_000_experiment() {
+    for scenario in SCENARIOS {
+        for seed in SEEDS {
+            let base = run(scenario, "decoupled", seed);
+            let stiff = run(scenario, "decoupled (tip stiffness ×2)", seed);
+            let what = format!("{scenario} seed {seed}");
+            eprintln!(
+                "{what}: stiff tip / decoupled: tip {:.3}, RCM {:.3}",
+                stiff.tip_error_m.rmse / base.tip_error_m.rmse,
+                stiff.rcm_error_m.rmse / base.rcm_error_m.rmse
+            );
+            // Precondition: the ablation does make the tip much more accurate.
+            assert!(
+                stiff.tip_error_m.rmse <= STIFF_TIP_RATIO * base.tip_error_m.rmse,
+                "{what}: stiff tip {} vs {}: the ablation no longer improves the tip",
+                mm(stiff.tip_error_m.rmse),
+                mm(base.tip_error_m.rmse)
+            );
+            assert!(
+                stiff.rcm_error_m.rmse >= STIFF_TIP_RCM_FLOOR * base.rcm_error_m.rmse,
+                "{what}: a stiffer tip lowered the RCM RMSE ({} vs {}): a tip-only compensator could show 000's RCM gain",
+                mm(stiff.rcm_error_m.rmse),
+                mm(base.rcm_error_m.rmse)
+            );
+        }
     }
 }

@@ -2,7 +2,9 @@
 //! KRC torque loop, next-cycle FRI command, Jubien drive friction), over 5 seeds, each claim with
 //! its margin and a precondition that the experiment exercises it (docs/controllers.md, "IHRCC
 //! and DCAC"). Controllers: `dcac` (τ_T1 + τ_N11), `ihrcc` (001 eq. 24) with 001 Table I's gains
-//! and the derived fuzzy bound, and `ihrcc` with `compensator = false` (the ablation).
+//! and the derived fuzzy bound, `ihrcc` with `compensator = false` (the ablation), and `ihrcc`
+//! with the RCM compensator 100× faster (`fuzzy.rate` rows 4–6 3.0 instead of 0.03), the rate at
+//! which 001 Fig. 11's "d and ‖F_e‖ in a smaller range" shows.
 
 mod common;
 
@@ -20,10 +22,13 @@ const TELEOPS: [&str; 3] = ["001_teleop.toml", "001_teleop_sine.toml", "001_tele
 const SCENARIOS: [&str; 4] = [NURSE_PUSH, TELEOPS[0], TELEOPS[1], TELEOPS[2]];
 
 /// A controller of the comparison: (label, registry name, `[controller.gains]` TOML).
-const VARIANTS: [(&str, &str, &str); 3] = [
+const VARIANTS: [(&str, &str, &str); 4] = [
     ("dcac", "dcac", ""),
     ("ihrcc", "ihrcc", ""),
     ("ihrcc-no-compensator", "ihrcc", "compensator = false"),
+    // The same TOML as `reproduce`'s `ihrcc (fast RCM adaptation)` (trocar-control's
+    // IHRCC_FAST_RCM; this crate cannot depend on trocar-control).
+    ("ihrcc-fast-rcm", "ihrcc", "fuzzy.rate = [0.3, 0.3, 0.3, 3.0, 3.0, 3.0]"),
 ];
 
 type Runs = HashMap<(&'static str, &'static str, u64), Metrics>;
@@ -201,6 +206,62 @@ fn on_the_001_teleoperation_tasks_ihrcc_tracks_better_and_keeps_rcm_and_force_wi
                 dcac.wall_force_n.rmse,
                 1.02,
             );
+        }
+    }
+}
+
+/// d and ‖F_e‖ RMS of `ihrcc (fast RCM adaptation)` at most this × DCAC's on the teleoperation
+/// tasks: a "smaller range" by half at least (measured over the 5 seeds: RMSE 0.16 half ellipse,
+/// 0.35–0.37 sine, 0.27–0.28 triangle; max 0.24–0.44; tip 0.60–0.80).
+const FAST_RCM_RATIO: f64 = 0.5;
+
+#[test]
+fn with_a_faster_rcm_compensator_ihrcc_halves_rcm_error_and_wall_force_on_the_001_teleoperation_tasks() {
+    for scenario in TELEOPS {
+        for seed in SEEDS {
+            let dcac = run(scenario, "dcac", seed);
+            let paper_rate = run(scenario, "ihrcc", seed);
+            let fast = run(scenario, "ihrcc-fast-rcm", seed);
+            let what = format!("{scenario} seed {seed}");
+            eprintln!(
+                "{what}: fast / dcac tip {:.3}, RCM RMSE {:.3}, RCM max {:.3}, ‖F_e‖ {:.3}; Table I rate / dcac RCM {:.3}",
+                fast.tip_error_m.rmse / dcac.tip_error_m.rmse,
+                fast.rcm_error_m.rmse / dcac.rcm_error_m.rmse,
+                fast.rcm_error_m.max / dcac.rcm_error_m.max,
+                fast.wall_force_n.rmse / dcac.wall_force_n.rmse,
+                paper_rate.rcm_error_m.rmse / dcac.rcm_error_m.rmse
+            );
+            // Precondition: at Table I's rate the RCM compensator does not narrow d (within 5 %
+            // of DCAC's): the rate is what this variant changes, and what the claim needs.
+            assert!(
+                paper_rate.rcm_error_m.rmse >= 0.95 * dcac.rcm_error_m.rmse,
+                "{what}: Table I's rate already narrows d ({:.3} vs {:.3} mm): this test's premise is gone",
+                paper_rate.rcm_error_m.rmse * 1e3,
+                dcac.rcm_error_m.rmse * 1e3
+            );
+            // Claim (001 Fig. 11): d and ‖F_e‖ in a smaller range, with the tip still better.
+            assert_within(
+                &what,
+                "RCM RMSE",
+                fast.rcm_error_m.rmse,
+                dcac.rcm_error_m.rmse,
+                FAST_RCM_RATIO,
+            );
+            assert_within(
+                &what,
+                "RCM max",
+                fast.rcm_error_m.max,
+                dcac.rcm_error_m.max,
+                FAST_RCM_RATIO,
+            );
+            assert_within(
+                &what,
+                "‖F_e‖ RMS",
+                fast.wall_force_n.rmse,
+                dcac.wall_force_n.rmse,
+                FAST_RCM_RATIO,
+            );
+            assert_within(&what, "tip RMSE", fast.tip_error_m.rmse, dcac.tip_error_m.rmse, 0.9);
         }
     }
 }
