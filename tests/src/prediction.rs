@@ -383,7 +383,15 @@ mod tests {
     fn the_worst_excursions_list_one_tick_per_event_worst_first() {
         const MS: u64 = 1_000_000;
         // Two events (around 100 ms and 900 ms) and a lesser one at 500 ms.
-        let errors = [(90, 0.3), (100, 0.9), (110, 0.8), (500, 0.4), (890, 0.5), (900, 0.7), (905, 0.6)];
+        let errors = [
+            (90, 0.3),
+            (100, 0.9),
+            (110, 0.8),
+            (500, 0.4),
+            (890, 0.5),
+            (900, 0.7),
+            (905, 0.6),
+        ];
         let c = Comparison {
             ticks: errors.len(),
             model_mm: Stats::of(&[]),
@@ -391,7 +399,10 @@ mod tests {
             model_share: 1.0,
             model_errors: errors.iter().map(|&(t, e)| (t * MS, e)).collect(),
         };
-        assert_eq!(c.worst_excursions(50 * MS, 10), vec![(100 * MS, 0.9), (900 * MS, 0.7), (500 * MS, 0.4)]);
+        assert_eq!(
+            c.worst_excursions(50 * MS, 10),
+            vec![(100 * MS, 0.9), (900 * MS, 0.7), (500 * MS, 0.4)]
+        );
         assert_eq!(c.worst_excursions(50 * MS, 2).len(), 2);
         // Closer than the separation: the same event; farther: listed apart.
         assert_eq!(c.worst_excursions(5 * MS, 10)[1], (110 * MS, 0.8));
@@ -455,7 +466,11 @@ mod on_a_run {
         let whole = replay.side_by_side(&truth);
         let without_push = replay.side_by_side_without_push(&truth);
         eprintln!("whole teleop ({} ticks): {}", whole.ticks, whole.side_by_side_mm());
-        eprintln!("without the push ({} ticks): {}", without_push.ticks, without_push.side_by_side_mm());
+        eprintln!(
+            "without the push ({} ticks): {}",
+            without_push.ticks,
+            without_push.side_by_side_mm()
+        );
         let start = truth.first().map_or(0, |r| r.mono_ns);
         // One line per excursion: ticks within 0.2 s of a worse listed one are the same event.
         for (t, e) in whole.worst_excursions(200_000_000, 10) {

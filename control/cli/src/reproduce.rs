@@ -163,6 +163,11 @@ const GOALS: &[Variant] = &[
         gains: "rcm_stiffness = [3000.0, 3000.0, 3000.0]\nrcm_damping = [30.0, 30.0, 30.0]\nfuzzy.bound = [5.0, 5.0, 5.0, 5.0, 5.0, 5.0]\nswivel.k_psi = 600.0\nswivel.d_psi = 20.0\n",
     },
     Variant {
+        label: IHRCC_FAST_RCM_LABEL,
+        name: "ihrcc",
+        gains: IHRCC_FAST_RCM,
+    },
+    Variant {
         label: SECS_GOALS_LABEL,
         name: "secs",
         gains: SECS_GOALS,
@@ -270,7 +275,7 @@ const CLAIM_000_TABLE_I: Claim = Claim {
         ("neural-admittance", "decoupled"),
         ("neural-admittance (wrist RBF)", "decoupled"),
     ],
-    verdict: "Trajectory: reproduces, weaker (tip RMSE ≤ 0.95 × on the line, ≤ 0.9 × on the helix, only \"not worse\" on the sine, 5 seeds; `claims_000.rs`): the network learns the slow part of the shaft's disturbance, not its 5 Hz part, 25× above its learning bandwidth. RCM: **does not reproduce**, and no network on the tip reference can show it on this plant: `decoupled` with the tip stiffness doubled tracks the tip 1.9–2.1× better than the baseline and its RCM RMSE is 3–24 % *higher* (5 seeds, every 000 path), where 000 claims 6–13 % lower (ablation `a_more_accurate_tip_buys_no_rcm_accuracy_on_any_000_experiment`). Holding the tip closer to its path pulls the shaft harder against the trocar. The wrist network (not in 000) is the one variant that acts on the RCM error (docs/controllers.md, \"Neural admittance and decoupled\").",
+    verdict: "Trajectory: reproduces, weaker (tip RMSE ≤ 0.95 × on the line, ≤ 0.9 × on the helix, only \"not worse\" on the sine, 5 seeds; `claims_000.rs`): the network, a function of the tip's state learning in ≈ 0.5 s, can remove only the slow part of the shaft's disturbance, not the 5 Hz trocar's: after its 0.5 s moving mean 0.57 (line) and 0.75 (sine) of the baseline's tip RMS is left, above Table I's 0.16 and 0.42, so those sizes cannot show; on the helix (floor 0.47, paper 0.63, ours 0.83) the shortfall is not explained (docs/controllers.md, \"Why the 5 Hz paths gain less than Table I\"). RCM: **does not reproduce**, and no network on the tip reference can show it on this plant: `decoupled` with the tip stiffness doubled tracks the tip 1.9–2.1× better than the baseline and its RCM RMSE is 3–24 % *higher* (5 seeds, every 000 path), where 000 claims 6–13 % lower (ablation `a_more_accurate_tip_buys_no_rcm_accuracy_on_any_000_experiment`). Holding the tip closer to its path pulls the shaft harder against the trocar. The wrist network (not in 000) is the one variant that acts on the RCM error (docs/controllers.md, \"Neural admittance and decoupled\").",
 };
 /// 000's paths under realistic breathing (the paper has no such rows).
 const CLAIM_000_BREATHING: Claim = Claim {

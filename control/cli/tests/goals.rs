@@ -85,7 +85,11 @@ fn with_gain(gains: &str, key: &str, value: impl Into<toml::Value>) -> String {
 /// `secs` with `SECS_GOALS`, its `fuzzy.rate` replaced by `rates` if given, on every seed.
 fn runs(envelope: Envelope, rates: Option<[f64; 6]>) -> Vec<Metrics> {
     let gains = match rates {
-        Some(r) => with_gain(SECS_GOALS, "fuzzy.rate", toml::Value::Array(r.map(toml::Value::from).into())),
+        Some(r) => with_gain(
+            SECS_GOALS,
+            "fuzzy.rate",
+            toml::Value::Array(r.map(toml::Value::from).into()),
+        ),
         None => SECS_GOALS.to_string(),
     };
     seeds(&scenario(envelope), "secs", &gains)
