@@ -265,3 +265,16 @@ fn with_a_faster_rcm_compensator_ihrcc_halves_rcm_error_and_wall_force_on_the_00
         }
     }
 }
+
+/// `cargo test --release -p trocar-sim --test claims_001 print_the_001_table -- --ignored
+/// --nocapture`: the 5-seed means of docs/controllers.md's 001 tables.
+#[test]
+#[ignore = "prints docs/controllers.md's 001 tables"]
+fn print_the_001_table() {
+    for scenario in SCENARIOS {
+        for (label, _, _) in VARIANTS {
+            let runs = SEEDS.map(|seed| run(scenario, label, seed));
+            eprintln!("{}", common::mean_row(&format!("{scenario} {label}"), runs));
+        }
+    }
+}

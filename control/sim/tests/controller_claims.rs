@@ -82,7 +82,6 @@ fn run_002(scenario: &'static str, controller: &'static str, seed: u64) -> &'sta
     &runs_002()[&(scenario, controller, seed)]
 }
 
-/// How far ψ went beyond the safe band on either side (rad; 0 if it stayed inside).
 /// SECS's RMSE (m) at most `ratio` × CCC's.
 fn assert_secs_within(what: &str, error: &str, secs: f64, ccc: f64, ratio: f64) {
     assert!(
@@ -93,6 +92,7 @@ fn assert_secs_within(what: &str, error: &str, secs: f64, ccc: f64, ratio: f64) 
     );
 }
 
+/// How far ψ went beyond the safe band on either side (rad; 0 if it stayed inside).
 fn excursion(m: &Metrics) -> f64 {
     let s = &m.swivel_rad;
     (s.max - s.band_max).max(s.band_min - s.min).max(0.0)
@@ -213,5 +213,18 @@ fn secs_constrains_the_swivel_and_tracks_better_than_ccc_on_the_002_teleoperatio
             secs_out <= 0.25 * ccc_out,
             "{scenario}: time outside the band over 5 seeds, secs {secs_out:.2} s vs ccc {ccc_out:.2} s"
         );
+    }
+}
+
+/// `cargo test --release -p trocar-sim --test controller_claims print_the_002_table -- --ignored
+/// --nocapture`: the 5-seed means of docs/controllers.md's 002 "Paper vs ours" table.
+#[test]
+#[ignore = "prints docs/controllers.md's 002 table"]
+fn print_the_002_table() {
+    for scenario in SCENARIOS_002 {
+        for controller in ["ccc", "secs"] {
+            let runs = SEEDS_002.map(|seed| run_002(scenario, controller, seed));
+            eprintln!("{}", common::mean_row(&format!("{scenario} {controller}"), runs));
+        }
     }
 }
