@@ -13,10 +13,8 @@ pub fn write_key(path: &Path, byte: &str) {
 /// A UDP transport config on free loopback ports with `command_key` as the command family's
 /// key (commands and replies need their own key, docs/transport.md), and nothing else keyed.
 pub fn udp_transport(command_key: &Path) -> String {
-    let sockets: Vec<std::net::UdpSocket> = (0..6)
-        .map(|_| std::net::UdpSocket::bind("127.0.0.1:0").unwrap())
-        .collect();
-    let port = |i: usize| sockets[i].local_addr().unwrap().port();
+    let ports = trocar_shared::loopback_ports::free_udp_ports(6).unwrap();
+    let port = |i: usize| ports[i];
     format!(
         "transport = \"udp\"\n[udp.keys]\ncommand = \"{}\"\n[udp.ports]\ntrocar_estimate = {}\ntask_path = {}\n\
          control_telemetry = {}\nmaster_state = {}\ncommand = {}\nreply = {}\n",

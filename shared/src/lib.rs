@@ -10,6 +10,8 @@
 //! * [`field_error`] — [`FieldError`], the error of every config loader in the workspace: the
 //!   file, the dotted field and the rule it broke.
 //! * [`staleness`] — the age of the newest sample against a configured limit.
+//! * [`loopback_ports`] — free UDP ports on 127.0.0.1 for processes started together, outside
+//!   the kernel's ephemeral range.
 //! * [`clock_sync`] — the offset and drift between two hosts' monotonic clocks from NTP-style
 //!   exchanges (the estimator; the link does not run the exchange yet, docs/pipeline.md).
 //!
@@ -28,6 +30,7 @@ pub mod field_error;
 pub mod frame;
 pub mod iox;
 pub mod keys;
+pub mod loopback_ports;
 pub mod messages;
 pub mod replay;
 pub mod respiration;

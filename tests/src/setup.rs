@@ -236,12 +236,11 @@ fn transport_config(options: &PipelineOptions, dir: &Path) -> Result<trocar_shar
     t.iceoryx2.service_prefix = options.iox_prefix.clone();
     if options.transport == TransportChoice::Udp {
         t.transport = TransportKind::Udp;
-        // Free ports on loopback, one per message type (bound, read, released).
-        let sockets: Vec<std::net::UdpSocket> = (0..MessageKind::ALL.len())
-            .map(|_| std::net::UdpSocket::bind("127.0.0.1:0"))
-            .collect::<std::io::Result<_>>()?;
-        for (kind, s) in MessageKind::ALL.iter().zip(&sockets) {
-            t.udp.ports.set(*kind, s.local_addr()?.port());
+        // Free ports on loopback, one per message type, outside the ephemeral range (a released
+        // bind(0) port can be taken by another socket before our process binds it).
+        let ports = trocar_shared::loopback_ports::free_udp_ports(MessageKind::ALL.len())?;
+        for (kind, port) in MessageKind::ALL.iter().zip(ports) {
+            t.udp.ports.set(*kind, port);
         }
         // A fresh random key per family, each readable by its owner only (refused otherwise):
         // `psk.hex` is the shared `udp.key_file` (vision and telemetry only — the attacks test

@@ -188,13 +188,9 @@ pub fn family_key_path(test: &str, family: &str) -> String {
         .into_owned()
 }
 
-/// A UDP port that was free a moment ago.
+/// A UDP port that was free a moment ago, outside the ephemeral range (`loopback_ports`).
 pub fn free_port() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+    trocar_shared::loopback_ports::free_udp_ports(1).unwrap()[0]
 }
 
 /// Poll `f` until it returns `Some` or [`TIMEOUT`] passes.
