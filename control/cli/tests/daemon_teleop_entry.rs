@@ -15,13 +15,7 @@ mod daemon_common;
 use daemon_common::*;
 
 fn tip_error_max_mm(entry_hold_s: f64) -> f64 {
-    let world = World {
-        scenario: std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/pipeline.toml"),
-        controller: format!(
-            "name = \"secs\"\nentry_hold_s = {entry_hold_s:?}\n[controller.gains]\n{}",
-            trocar_control::reproduce::SECS_VISION
-        ),
-    };
+    let world = World::demo(&format!("entry_hold_s = {entry_hold_s:?}\n"));
     let name = format!("teleop_entry_{}", (entry_hold_s * 10.0) as u32);
     let out = run_pair_on(&world, &name, 4.0, "", "", &["--command-after-s", "1.0"]);
     assert_eq!(out.metrics["final_mode"], "teleop", "events: {:?}", out.events);

@@ -229,6 +229,13 @@ pub struct SafetyConfig {
     pub rcm_error_m: f64,
     /// Torque hand-over ramp on every mode or reaction change (s).
     pub blend_s: f64,
+    /// At the stop, the KRC's joint stiffness the arm is handed to while the torque ramps to
+    /// zero (Nm/rad, 0..=5000; 0 = none: the arm is left to the KRC's gravity model; docs/safety.md
+    /// F7). 1000 is KRL's default joint stiffness.
+    pub stop_hold_stiffness_nm_rad: f64,
+    /// Bound of the torque that hold takes over from the daemon, per joint (Nm, > 0): the set
+    /// point is offset by it / the stiffness, so a push under way is not carried over whole.
+    pub stop_hold_max_nm: f64,
     /// Cycles kept in the black box and dumped on every safety stop.
     pub blackbox_cycles: usize,
 }
@@ -243,6 +250,8 @@ impl Default for SafetyConfig {
             tracking_error_m: 0.05,
             rcm_error_m: 0.02,
             blend_s: 0.3,
+            stop_hold_stiffness_nm_rad: 1000.0,
+            stop_hold_max_nm: 5.0,
             blackbox_cycles: 1000,
         }
     }
@@ -478,6 +487,15 @@ impl DaemonConfig {
         positive("safety.tracking_error_m", s.tracking_error_m)?;
         positive("safety.rcm_error_m", s.rcm_error_m)?;
         positive("safety.blend_s", s.blend_s)?;
+        if !(s.stop_hold_stiffness_nm_rad.is_finite()
+            && (0.0..=trocar_fri::remote::MAX_HOLD_STIFFNESS).contains(&s.stop_hold_stiffness_nm_rad))
+        {
+            return fail(
+                "safety.stop_hold_stiffness_nm_rad",
+                format!("must be in 0..={}", trocar_fri::remote::MAX_HOLD_STIFFNESS),
+            );
+        }
+        positive("safety.stop_hold_max_nm", s.stop_hold_max_nm)?;
         if !(1..=100_000).contains(&s.blackbox_cycles) {
             return fail("safety.blackbox_cycles", "must be in 1..=100000");
         }

@@ -11,6 +11,8 @@
 //! | `state_machine` | modes, command table, trocar-registration recorder |
 //! | `supervisor` | typed reasons and reactions, the table that joins them, latches and throttles |
 //! | `torque` | the torque shaper: NaN guard, hand-over blend, rate limit, clamp |
+//! | `entry_hold` | bumpless teleop entry: the load the KRC was holding, carried and faded |
+//! | `stop_hold` | the stop's hand-over to the KRC's joint impedance |
 //! | `blackbox` | the last cycles, dumped on every stop |
 //! | `stats` | fixed-bucket histograms of compute time and wake-up jitter |
 //! | `log` | `Copy` log records through a bounded lock-free SPSC ring (`rtrb`) |
@@ -41,6 +43,7 @@ pub mod scene;
 pub mod slew;
 pub mod state_machine;
 pub mod stats;
+pub mod stop_hold;
 pub mod supervisor;
 pub mod tick;
 pub mod tick_io;

@@ -71,7 +71,7 @@ pub fn cycle(
     let link = match &wait {
         Wait::Sample(sample) if sample.link.duplicate => {
             // Answer every measurement, but step the controller once per cycle.
-            robot.write_torque(&tick.shaper().last())?;
+            robot.write_command(&tick.shaper().last(), tick.joint_hold().as_ref())?;
             return Ok(Some(sample.link));
         }
         Wait::Sample(sample) => Some(sample.link),
@@ -95,7 +95,7 @@ pub fn cycle(
     };
     let out = tick.step(&input);
     if let (Some(tau), Wait::Sample(sample)) = (&out.torque, &wait) {
-        let write = robot.write_torque(tau);
+        let write = robot.write_command(tau, out.joint_hold.as_ref());
         let t1 = monotonic_ns();
         tick.stats
             .record(t1 - t0, sample.wakeup_late_ns, t1 > sample.deadline_ns);

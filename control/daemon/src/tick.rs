@@ -22,10 +22,11 @@ use super::entry_hold::EntryHold;
 use super::inputs::{Operator, ScriptedPath};
 use super::log::{LogProducer, LogRecord, RegistrationRecord, StatsRecord};
 use super::path_follower::PathFollower;
-use super::robot::{LinkQuality, LinkStatus, Sample, Wait};
+use super::robot::{JointHold, LinkQuality, LinkStatus, Sample, Wait};
 use super::slew::SlewLimiter;
 use super::state_machine::{decide, Recorder};
 use super::stats::LoopStats;
+use super::stop_hold::StopHold;
 use super::supervisor::{Events, Finding, Findings, Reaction, Reason, Supervisor};
 use super::tick_io::{Stamped, TickInput, TickOutput};
 use super::torque::{TorqueLimits, TorqueShaper};
@@ -164,6 +165,9 @@ pub struct Tick {
     hold: JointPdGravity,
     /// The load carried over at teleop entry, fading out.
     entry_hold: EntryHold,
+    /// The stop's hand-over to the KRC's joint impedance, and this tick's hold.
+    stop_hold: StopHold,
+    joint_hold: Option<JointHold>,
     shaper: TorqueShaper,
     pub blackbox: BlackBox,
     supervisor: Supervisor,
@@ -292,6 +296,8 @@ impl Tick {
                 false,
             ),
             entry_hold: EntryHold::new(config.controller.entry_hold_s, config.controller.entry_hold_max_nm, dt),
+            stop_hold: StopHold::new(s.stop_hold_stiffness_nm_rad, s.stop_hold_max_nm),
+            joint_hold: None,
             arm_model,
             arm,
             controller,
@@ -369,6 +375,7 @@ impl Tick {
                 let (tau_cmd, tau) = self.command(&obs, input.shutdown);
                 self.emit(&obs, &tau_cmd, &tau, &mut out);
                 out.torque = Some(tau);
+                out.joint_hold = self.joint_hold;
             }
         }
         self.supervise_log();
@@ -889,9 +896,16 @@ impl Tick {
             Finding::new(f64::NAN, 0.0, -1),
         );
         if shutdown && !self.shutting_down {
-            // Stopping: blend from the torque the arm has now to zero (never a step).
+            // Stopping: blend from the torque the arm has now to zero (never a step), and where
+            // the daemon was holding the arm, hand it to the KRC's joint impedance meanwhile.
             self.shutting_down = true;
+            let handed_over = self.shaper.last();
             self.shaper.hand_over();
+            let holding =
+                self.mode == Mode::Teleop || (self.mode == Mode::SafeStop && self.stop_style == StopStyle::HoldPose);
+            if holding && obs.finite && obs.link.commanding {
+                self.stop_hold.start(&obs.state.q, &handed_over);
+            }
         }
         let tau = if !obs.link.commanding {
             self.shaper.idle();
@@ -910,6 +924,11 @@ impl Tick {
                 f.set(Reason::TorqueRate, Finding::new(tau_cmd[i], 0.0, -1));
             }
             tau
+        };
+        self.joint_hold = if shutdown && obs.link.commanding {
+            self.stop_hold.at(self.shaper.share())
+        } else {
+            None
         };
         self.decide_and_react(&f);
         (tau_cmd, tau)
@@ -1110,6 +1129,11 @@ impl Tick {
 
     pub fn shaper(&self) -> &TorqueShaper {
         &self.shaper
+    }
+
+    /// The joint-impedance hold sent with the last torque (during the stop).
+    pub fn joint_hold(&self) -> Option<JointHold> {
+        self.joint_hold
     }
 
     pub fn safety(&self) -> SafetyState {

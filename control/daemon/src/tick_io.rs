@@ -3,7 +3,7 @@
 //! clock — so the driver records every input and `trocar-control replay RUN_DIR` re-runs the
 //! tick on them and reproduces every commanded torque bit for bit (copper-rs's replay).
 
-use crate::robot::{Sample, Wait};
+use crate::robot::{JointHold, Sample, Wait};
 use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 use trocar_shared::{Command, ControlTelemetry, MasterState, Reply, TaskPath, TrocarEstimate};
@@ -65,6 +65,8 @@ pub struct TickOutput {
     /// The torque to send (`addJntTrq`, Nm): finite, limited, blended; `None` after a silence
     /// (nothing to answer).
     pub torque: Option<SVector<f64, 7>>,
+    /// During the stop: the joint-impedance hold to send with the torque (`stop_hold.rs`).
+    pub joint_hold: Option<JointHold>,
     pub telemetry: Option<ControlTelemetry>,
     pub replies: [Option<Reply>; MAX_REPLIES],
 }

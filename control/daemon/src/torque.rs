@@ -21,6 +21,8 @@ pub struct TorqueShaper {
     last: Joints,
     blend_from: Joints,
     blend_left: u32,
+    /// The target's share of the last shaped torque (the blend's smoothstep; 1 when not blending).
+    share: f64,
     /// Peak |τ| sent and peak |Δτ| per tick, for metrics.
     pub peak_abs: f64,
     pub peak_step: f64,
@@ -41,6 +43,7 @@ impl TorqueShaper {
             last: Joints::zeros(),
             blend_from: Joints::zeros(),
             blend_left: 0,
+            share: 1.0,
             peak_abs: 0.0,
             peak_step: 0.0,
         }
@@ -74,6 +77,12 @@ impl TorqueShaper {
         self.last
     }
 
+    /// How far the last shaped torque has gone from the hand-over's start to its target
+    /// (0 … 1, the blend's smoothstep; 1 when not blending).
+    pub fn share(&self) -> f64 {
+        self.share
+    }
+
     /// Shape `target` into the torque to send. Never returns a non-finite or over-limit value.
     pub fn shape(&mut self, target: &Joints) -> (Joints, Shaped) {
         let mut info = Shaped::default();
@@ -88,6 +97,9 @@ impl TorqueShaper {
             let s = alpha * alpha * (3.0 - 2.0 * alpha);
             tau = self.blend_from * (1.0 - s) + tau * s;
             self.blend_left -= 1;
+            self.share = s;
+        } else {
+            self.share = 1.0;
         }
         for i in 0..7 {
             let step = tau[i] - self.last[i];

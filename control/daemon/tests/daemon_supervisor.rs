@@ -101,7 +101,7 @@ impl Rig {
         for i in 0..7 {
             assert!(tau[i].abs() <= self.tick.shaper().limits.effort[i] + 1e-9);
         }
-        self.robot.write_torque(&tau).unwrap();
+        self.robot.write_command(&tau, out.joint_hold.as_ref()).unwrap();
         while let Ok(r) = self.log.pop() {
             if let LogRecord::Event { event, .. } = r {
                 let name = |v: serde_json::Value| v.as_str().unwrap().to_string();
@@ -158,10 +158,35 @@ fn the_stop_ramp_is_marked_shutting_down_and_takes_the_torque_to_zero_without_a_
     rig.shutdown = true;
     let step = rig.tick.shaper().limits.step;
     let blend_cycles = (config().safety.blend_s * 1000.0).ceil() as usize;
+    let full_stiffness = config().safety.stop_hold_stiffness_nm_rad;
+    assert!(full_stiffness > 0.0, "the default hands the arm to the KRC");
     let mut cycles = 0;
+    let mut stiffness = 0.0;
+    let mut held_at = None;
     while prev.amax() > 0.0 {
         let tau = rig.step(|_| {});
         cycles += 1;
+        // The KRC's joint impedance takes over as the torque falls: one set point, the stiffness
+        // rising from (almost) nothing to the configured value, never falling back.
+        let hold = rig.tick.joint_hold().expect("a hold with every torque of the stop");
+        assert_eq!(
+            *held_at.get_or_insert(hold.position),
+            hold.position,
+            "the set point moved"
+        );
+        assert!(
+            hold.stiffness[0] >= stiffness,
+            "stiffness fell to {}",
+            hold.stiffness[0]
+        );
+        if cycles == 1 {
+            assert!(
+                hold.stiffness[0] < 0.01 * full_stiffness,
+                "a stiffness step: {}",
+                hold.stiffness[0]
+            );
+        }
+        stiffness = hold.stiffness[0];
         assert!(
             (tau - prev).amax() <= step + 1e-9,
             "torque stepped by {}",
@@ -179,6 +204,10 @@ fn the_stop_ramp_is_marked_shutting_down_and_takes_the_torque_to_zero_without_a_
     assert!(
         cycles > blend_cycles / 2,
         "the ramp took only {cycles} cycles: a step, not a ramp"
+    );
+    assert!(
+        stiffness >= 0.99 * full_stiffness,
+        "the ramp ended at {stiffness} Nm/rad"
     );
 }
 
@@ -376,6 +405,18 @@ fn config_errors_name_the_field() {
     }
     let err = DaemonConfig::from_toml_str("[controller]\nentry_hold_max_nm = 0.0\n", base).unwrap_err();
     assert_eq!(err.field, "controller.entry_hold_max_nm");
+    for bad in ["-1.0", "nan", "5001.0"] {
+        let toml = format!("[safety]\nstop_hold_stiffness_nm_rad = {bad}\n");
+        let err = DaemonConfig::from_toml_str(&toml, base).unwrap_err();
+        assert_eq!(err.field, "safety.stop_hold_stiffness_nm_rad", "{bad}");
+        assert!(err.rule.contains("0..=5000"), "{err}");
+    }
+    assert!(
+        DaemonConfig::from_toml_str("[safety]\nstop_hold_stiffness_nm_rad = 0.0\n", base).is_ok(),
+        "0 = off"
+    );
+    let err = DaemonConfig::from_toml_str("[safety]\nstop_hold_max_nm = 0.0\n", base).unwrap_err();
+    assert_eq!(err.field, "safety.stop_hold_max_nm");
 }
 
 /// A daemon config file and a scenario file that break a rule: the error (one type,

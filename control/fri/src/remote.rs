@@ -9,9 +9,23 @@
 //!   flags are set there already;
 //! - in command mode with drives on, the torque recipe: jntPos = msrJntPos, jntStiffness = 0,
 //!   addJntTrq = τ, flags JNTPOS | JNTSTIFF | JNTTRQ. The KRC adds its own gravity (and dynamics)
-//!   compensation to addJntTrq.
+//!   compensation to addJntTrq;
+//! - the same recipe with a [`JointHold`] (the daemon's stop): jntPos = the hold's position and
+//!   jntStiffness = its stiffness, so the KRC's joint impedance `k (jntPos − q) − D q̇` takes the
+//!   arm over while addJntTrq ramps to zero (docs/safety.md, F7).
 
 use super::codec::{flags, CmdPacket, FriQuality, FriState, Header, MsrPacket, CMD_ID, CMD_SIZE, JOINTS};
+
+/// A joint-impedance hold for the KRC to apply on top of the additional torque: the set point and
+/// the stiffness (Nm/rad) per joint; the KRC's default normalised damping goes with it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointHold {
+    pub position: [f64; JOINTS],
+    pub stiffness: [f64; JOINTS],
+}
+
+/// Largest stiffness a hold may command (Nm/rad): the KRL range's upper end is 5 000.
+pub const MAX_HOLD_STIFFNESS: f64 = 5000.0;
 
 /// What a measurement means for commanding.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -115,6 +129,14 @@ impl FriRemote {
     /// Non-finite torques are never sent: the caller's supervisor must have caught them, and a
     /// zero torque (gravity compensation by the KRC) goes out instead.
     pub fn answer(&mut self, msr: &MsrPacket, torque: &[f64; JOINTS]) -> CmdPacket {
+        self.answer_holding(msr, torque, None)
+    }
+
+    /// [`FriRemote::answer`] with a joint-impedance hold: with [`CommandAuthority::Torque`] the
+    /// set point is `hold.position` and the stiffness `hold.stiffness` (clamped to
+    /// 0..=[`MAX_HOLD_STIFFNESS`]). A hold with a non-finite value is not sent (stiffness 0, as
+    /// without one).
+    pub fn answer_holding(&mut self, msr: &MsrPacket, torque: &[f64; JOINTS], hold: Option<&JointHold>) -> CmdPacket {
         self.send_seq = self.send_seq.wrapping_add(1);
         let mut cmd = CmdPacket {
             head: Header {
@@ -159,6 +181,13 @@ impl FriRemote {
         }
         // Stiffness 0 in both cases: in monitor mode it prepares the bumpless switch to torque.
         cmd.cmd.jnt_stiffness = [0.0; JOINTS];
+        let finite = |h: &&JointHold| h.position.iter().chain(&h.stiffness).all(|x| x.is_finite());
+        if let (CommandAuthority::Torque, Some(h)) = (Self::authority(msr), hold.filter(finite)) {
+            for i in 0..JOINTS {
+                cmd.cmd.jnt_pos[i] = h.position[i] as f32;
+                cmd.cmd.jnt_stiffness[i] = h.stiffness[i].clamp(0.0, MAX_HOLD_STIFFNESS) as f32;
+            }
+        }
         cmd
     }
 }

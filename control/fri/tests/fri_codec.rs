@@ -6,7 +6,7 @@
 
 use proptest::prelude::*;
 use trocar_fri::codec::*;
-use trocar_fri::remote::{CommandAuthority, FriRemote};
+use trocar_fri::remote::{CommandAuthority, FriRemote, JointHold, MAX_HOLD_STIFFNESS};
 
 fn f32_at(buf: &[u8], off: usize) -> f32 {
     f32::from_le_bytes(buf[off..off + 4].try_into().unwrap())
@@ -394,5 +394,41 @@ fn a_nan_joint_position_from_the_wire_is_never_echoed() {
     assert!(
         nan_torque.cmd.add_jnt_trq.iter().all(|t| *t == 0.0),
         "a non-finite torque is never sent"
+    );
+}
+
+#[test]
+fn a_joint_hold_goes_out_in_command_mode_only_finite_and_within_the_krl_range() {
+    let mut remote = FriRemote::new();
+    let command = msr_in(FriState::Command, 0x7F, FriQuality::Perfect);
+    let hold = JointHold {
+        position: [0.1, 0.2, 0.3, -1.0, 0.5, 0.6, 0.7],
+        stiffness: [500.0, 500.0, 500.0, 500.0, 500.0, 9_000.0, -1.0],
+    };
+    let c = remote.answer_holding(&command, &[1.0; 7], Some(&hold));
+    assert_eq!(c.cmd.jnt_pos, hold.position.map(|x| x as f32));
+    assert_eq!(c.cmd.jnt_stiffness[..5], [500.0; 5]);
+    assert_eq!(
+        c.cmd.jnt_stiffness[5], MAX_HOLD_STIFFNESS as f32,
+        "clamped to the KRL range"
+    );
+    assert_eq!(c.cmd.jnt_stiffness[6], 0.0, "never negative");
+    assert_eq!(c.cmd.add_jnt_trq, [1.0; 7], "the torque goes with it");
+    assert_eq!(
+        c.cmd.cmd_flags,
+        flags::TORQUE_RECIPE,
+        "the same recipe: flags change only in monitor"
+    );
+    // In monitor mode the KRC is mirrored, hold or not.
+    let monitor = msr_in(FriState::Monitor, 0x7F, FriQuality::Perfect);
+    let m = remote.answer_holding(&monitor, &[1.0; 7], Some(&hold));
+    assert_eq!(m.cmd.jnt_stiffness, [0.0; 7]);
+    // A hold with a NaN is not sent at all: the plain torque recipe goes out.
+    let mut bad = hold;
+    bad.position[3] = f64::NAN;
+    let n = remote.answer_holding(&command, &[1.0; 7], Some(&bad));
+    assert_eq!(
+        (n.cmd.jnt_pos, n.cmd.jnt_stiffness),
+        (command.data.msr_jnt_pos, [0.0; 7])
     );
 }

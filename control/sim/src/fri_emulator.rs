@@ -16,6 +16,7 @@
 //! - it checks every command: a non-finite or over-limit `addJntTrq` is counted as a bad command
 //!   and replaced by zero (the real KRC would fault).
 
+use crate::krc::{joint_impedance, DEFAULT_JOINT_DAMPING, DEFAULT_JOINT_STIFFNESS};
 use crate::{Scenario, World};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -382,19 +383,21 @@ pub fn run_emulator(
                 report.peak_abs_torque_nm = report.peak_abs_torque_nm.max(add.amax());
                 report.peak_step_nm = report.peak_step_nm.max((add - last_trq).amax());
                 last_trq = add;
-                let mut tau = add;
-                let stiff = c.cmd_flags & flags::JNTSTIFF != 0;
-                let damp = c.cmd_flags & flags::JNTDAMP != 0;
-                for i in 0..7 {
-                    let k = if stiff { f64::from(c.jnt_stiffness[i]) } else { 1000.0 };
-                    let dn = if damp { f64::from(c.jnt_damping[i]) } else { 0.7 };
-                    let q_cmd = if c.cmd_flags & flags::JNTPOS != 0 {
-                        f64::from(c.jnt_pos[i])
+                let commanded = |flag: u32, value: &[f32; 7], default: &Joints| {
+                    if c.cmd_flags & flag != 0 {
+                        Joints::from_fn(|i, _| f64::from(value[i]))
                     } else {
-                        robot.q[i]
-                    };
-                    tau[i] += k * (q_cmd - robot.q[i]) - 2.0 * dn * (k.max(0.0) * mass[(i, i)]).sqrt() * robot.qd[i];
-                }
+                        *default
+                    }
+                };
+                let k = commanded(
+                    flags::JNTSTIFF,
+                    &c.jnt_stiffness,
+                    &Joints::repeat(DEFAULT_JOINT_STIFFNESS),
+                );
+                let dn = commanded(flags::JNTDAMP, &c.jnt_damping, &Joints::repeat(DEFAULT_JOINT_DAMPING));
+                let q_cmd = commanded(flags::JNTPOS, &c.jnt_pos, &robot.q);
+                let tau = add + joint_impedance(&k, &dn, &q_cmd, &robot.q, &robot.qd, &mass.diagonal());
                 rcm_sq += truth.rcm_error * truth.rcm_error;
                 report.rcm_error_max_m = report.rcm_error_max_m.max(truth.rcm_error);
                 tau

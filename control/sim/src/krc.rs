@@ -46,6 +46,28 @@ pub const MAX_COMMAND_DELAY: usize = 8;
 /// CentroEPiaggio `ros_control.src`: `axismaxdeltatrq = {100, 100, 100, 100, 100, 30, 30}`.
 pub const AXIS_MAX_DELTA_TRQ: [f64; 7] = [100.0, 100.0, 100.0, 100.0, 100.0, 30.0, 30.0];
 
+/// KRL's default joint stiffness of JNT_IMP when `cmdFlags` does not command one (Nm/rad).
+pub const DEFAULT_JOINT_STIFFNESS: f64 = 1000.0;
+/// KRL's default normalised joint damping of JNT_IMP (`D = 2 d √(k M_ii)`).
+pub const DEFAULT_JOINT_DAMPING: f64 = 0.7;
+
+/// The KRC's joint-impedance law (JNT_IMP, normalised damping), per joint:
+/// `k (q_cmd − q) − 2 d √(k M_ii) q̇`, with `mass_diag` the diagonal of M(q). The KRC adds it to
+/// `addJntTrq` on top of its gravity compensation; the torque recipe commands k = 0.
+pub fn joint_impedance(
+    stiffness: &Joints,
+    damping: &Joints,
+    q_cmd: &Joints,
+    q: &Joints,
+    qd: &Joints,
+    mass_diag: &Joints,
+) -> Joints {
+    Joints::from_fn(|i, _| {
+        let k = stiffness[i];
+        k * (q_cmd[i] - q[i]) - 2.0 * damping[i] * (k.max(0.0) * mass_diag[i]).sqrt() * qd[i]
+    })
+}
+
 impl Default for KrcConfig {
     fn default() -> Self {
         Self {
@@ -150,6 +172,14 @@ pub struct Krc {
 }
 
 impl Krc {
+    /// The torque of a joint-impedance hold at `q_cmd` with `stiffness` and KRL's default
+    /// damping, at the measured `q`, `qd`, with the KRC's own mass matrix (allocation-free).
+    pub fn hold_torque(&mut self, q_cmd: &Joints, stiffness: &Joints, q: &Joints, qd: &Joints) -> Joints {
+        let mass = self.model.crba(&mut self.data, q);
+        let damping = Joints::repeat(DEFAULT_JOINT_DAMPING);
+        joint_impedance(stiffness, &damping, q_cmd, q, qd, &mass.diagonal())
+    }
+
     pub fn new(model: Model<7>, config: KrcConfig, control_dt: f64, seed: u64) -> Self {
         // Its own stream, so the bias does not shift the per-cycle noise of earlier versions.
         let mut bias = NormalSource::new(seed ^ 0xb1a5_0f5e_7501_0002);

@@ -98,6 +98,21 @@ pub struct World {
     pub controller: String,
 }
 
+impl World {
+    /// The demo's world: `scenarios/pipeline.toml` (its plant's model error on the elastic
+    /// drives) with `secs` at the demo's gains (`SECS_VISION`); `controller_keys` go into the
+    /// daemon's `[controller]` table before the gains.
+    pub fn demo(controller_keys: &str) -> Self {
+        Self {
+            scenario: Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/pipeline.toml"),
+            controller: format!(
+                "name = \"secs\"\n{controller_keys}[controller.gains]\n{}",
+                trocar_control::reproduce::SECS_VISION
+            ),
+        }
+    }
+}
+
 impl Default for World {
     /// 001's teleop with `ihrcc` at its paper gains.
     fn default() -> Self {
@@ -224,6 +239,8 @@ pub fn read_json(path: &Path) -> serde_json::Value {
 
 /// Outcome of one daemon ⇄ sim-robot run.
 pub struct Outcome {
+    /// The daemon's run folder (metrics.json, cycles.csv, events.jsonl, …).
+    pub run_dir: PathBuf,
     pub metrics: serde_json::Value,
     pub emulator: serde_json::Value,
     pub events: Vec<serde_json::Value>,
@@ -296,6 +313,7 @@ pub fn run_pair_on(
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     Outcome {
+        run_dir: daemon.dir.clone(),
         metrics: read_json(&daemon.dir.join("metrics.json")),
         emulator: read_json(&dir.join("emulator.json")),
         events,

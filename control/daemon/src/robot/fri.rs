@@ -1,6 +1,6 @@
 //! The LWR4+ (or `sim-robot`) over FRI: the KRC's measurement packets clock the loop.
 
-use super::{LinkQuality, LinkStatus, Robot, Sample, Wait};
+use super::{JointHold, LinkQuality, LinkStatus, Robot, Sample, Wait};
 use std::io;
 use std::net::SocketAddr;
 use std::time::Duration;
@@ -174,10 +174,10 @@ impl Robot for FriRobot {
         }
     }
 
-    fn write_torque(&mut self, tau: &Joints) -> io::Result<()> {
+    fn write_command(&mut self, tau: &Joints, hold: Option<&JointHold>) -> io::Result<()> {
         let Some(msr) = self.msr.take() else { return Ok(()) };
         let t: [f64; JOINTS] = (*tau).into();
-        let cmd = self.remote.answer(&msr, &t);
+        let cmd = self.remote.answer_holding(&msr, &t, hold);
         self.tau_last = *tau;
         self.server.reply(&cmd)
     }

@@ -15,6 +15,7 @@ pub use sim::SimRobot;
 use serde::{Deserialize, Serialize};
 use std::io;
 use trocar_controllers::interface::{Joints, RobotState, TrocarMotion};
+pub use trocar_fri::remote::JointHold;
 
 /// How good the robot controller says the link is, worst to best (FRI's four `intf.quality`
 /// levels; the in-process simulator is always `Perfect`). Below `Ok` the daemon must not command.
@@ -121,8 +122,14 @@ pub enum Wait {
 pub trait Robot {
     /// Block until the next state (the loop's clock) or a timeout.
     fn wait_state(&mut self) -> io::Result<Wait>;
-    /// Answer the last sample with `tau` (FRI `addJntTrq`, Nm; finite and limited by the caller).
-    fn write_torque(&mut self, tau: &Joints) -> io::Result<()>;
+    /// Answer the last sample with `tau` (FRI `addJntTrq`, Nm; finite and limited by the caller)
+    /// and, during the stop, the joint-impedance `hold` the KRC takes the arm over with
+    /// (`stop_hold.rs`).
+    fn write_command(&mut self, tau: &Joints, hold: Option<&JointHold>) -> io::Result<()>;
+    /// [`Robot::write_command`] without a hold.
+    fn write_torque(&mut self, tau: &Joints) -> io::Result<()> {
+        self.write_command(tau, None)
+    }
     /// Control period (s).
     fn period_s(&self) -> f64;
 }

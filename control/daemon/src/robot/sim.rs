@@ -1,8 +1,8 @@
 //! The in-process simulator as a robot, clocked by absolute-deadline sleeps.
 
-use super::{LinkStatus, Robot, Sample, Wait};
+use super::{JointHold, LinkStatus, Robot, Sample, Wait};
 use std::io;
-use trocar_controllers::interface::Joints;
+use trocar_controllers::interface::{Joints, RobotState};
 use trocar_shared::clock::monotonic_ns;
 use trocar_shared::timing::DeadlineClock;
 use trocar_sim::World;
@@ -12,6 +12,8 @@ pub struct SimRobot {
     pub world: World,
     clock: Option<DeadlineClock>,
     period_ns: u64,
+    /// The last measurement: the KRC's joint impedance of a hold acts on it.
+    measured: RobotState,
 }
 
 impl SimRobot {
@@ -23,6 +25,7 @@ impl SimRobot {
             clock: paced.then(|| DeadlineClock::new(period_ns)),
             world,
             period_ns,
+            measured: RobotState::at_rest(Joints::zeros()),
         }
     }
 }
@@ -33,6 +36,7 @@ impl Robot for SimRobot {
         let now = monotonic_ns();
         let deadline = self.clock.as_ref().map_or(now + self.period_ns, |c| c.deadline_ns());
         let (state, inputs) = self.world.observe();
+        self.measured = state;
         Ok(Wait::Sample(Sample {
             state,
             link: LinkStatus::default(),
@@ -42,8 +46,15 @@ impl Robot for SimRobot {
         }))
     }
 
-    fn write_torque(&mut self, tau: &Joints) -> io::Result<()> {
-        self.world.advance(tau);
+    fn write_command(&mut self, tau: &Joints, hold: Option<&JointHold>) -> io::Result<()> {
+        // A hold is what the KRC adds for the command's joint impedance (as `sim-robot` does).
+        let impedance = hold.map_or(Joints::zeros(), |h| {
+            let (q, qd) = (self.measured.q, self.measured.qd);
+            self.world
+                .krc
+                .hold_torque(&Joints::from(h.position), &Joints::from(h.stiffness), &q, &qd)
+        });
+        self.world.advance(&(tau + impedance));
         Ok(())
     }
 
