@@ -137,11 +137,7 @@ const HUMAN_ROBOT: &[Variant] = &[
 /// Label of [`IHRCC_FAST_RCM`] in docs/results.md.
 pub const IHRCC_FAST_RCM_LABEL: &str = "ihrcc (fast RCM adaptation)";
 
-/// `ihrcc` with the RCM compensator's rate γ (rows 4–6) 100× 001 Table I's 0.03: at Table I's rate
-/// it adapts in ≈ 8 s, while DCAC's wall force reverses along the teleoperated paths within 1–3 s,
-/// so it cannot narrow d or ‖F_e‖ (docs/controllers.md, "IHRCC and DCAC", rate ablation: d falls
-/// monotonically with the rate up to 1000×, stable). Everything else is Table I's.
-pub const IHRCC_FAST_RCM: &str = "fuzzy.rate = [0.3, 0.3, 0.3, 3.0, 3.0, 3.0]\n";
+pub use trocar_controllers::gains::IHRCC_FAST_RCM;
 const SAFETY: &[Variant] = &[paper("ccc"), paper("secs")];
 /// Every controller with the papers' gains, `ihrcc` with a stiffer RCM task and swivel spring,
 /// and [`SECS_GOALS`], the gain set that meets the goals; docs/results.md says which goals each

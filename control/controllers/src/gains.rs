@@ -334,6 +334,13 @@ pub struct HierarchicalGains {
 /// next 5 N). 001 Table I's M_Θ = 0.5 caps the output at 0.24 N, 0.08 mm of tip correction: inert.
 pub const IHRCC_FUZZY_BOUND: [f64; 6] = [25.0, 25.0, 25.0, 20.0, 20.0, 20.0];
 
+/// `[controller.gains]` of `ihrcc (fast RCM adaptation)`: the RCM compensator's rate γ (rows 4–6)
+/// 100× 001 Table I's 0.03. At Table I's rate it adapts in ≈ 8 s, while DCAC's wall force
+/// reverses along the teleoperated paths within 1–3 s, so it cannot narrow d or ‖F_e‖
+/// (docs/controllers.md, "IHRCC and DCAC", rate ablation: d falls monotonically with the rate up
+/// to 1000×, stable). Everything else is Table I's. Run by `reproduce` and the 001 claims tests.
+pub const IHRCC_FAST_RCM: &str = "fuzzy.rate = [0.3, 0.3, 0.3, 3.0, 3.0, 3.0]\n";
+
 impl Default for HierarchicalGains {
     fn default() -> Self {
         Self {

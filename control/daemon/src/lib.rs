@@ -4,7 +4,7 @@
 //! |---|---|
 //! | `config` | TOML config, validated with errors that name the field |
 //! | `rt` | SCHED_FIFO, mlockall, CPU pinning, with clear warnings |
-//! | `robot` | the `Robot` trait (wait for state / write torque): FRI over UDP, in-process simulator |
+//! | `robot` | the `Robot` trait (wait for state / write torque, with the stop's joint hold): FRI over UDP, in-process simulator |
 //! | `inputs` | transport ports, scripted / master operator |
 //! | `trocar` | vision's trocar gated (quality, speed, step), frozen at the last good, predicted on one clock |
 //! | `slew` | the X_d speed limit every operator passes through (path and master jumps) |

@@ -1,8 +1,8 @@
 //! The stop's hand-over to the KRC. Stopping ramps the daemon's torque to zero (`safety.blend_s`)
 //! while the KRC is still in command mode, and what the KRC's gravity model misses (an
 //! instrument heavier than the tool data, heavier links, the wall on the shaft) was until then
-//! held by the controller: without a hand-over the arm sags during the ramp (7.6 mm at the tip
-//! in 0.3 s on the demo's plant, docs/safety.md F7) and goes on sagging after it.
+//! held by the controller: without a hand-over the arm sags during the ramp (7.2–8.3 mm at the
+//! tip in 0.3 s on the demo's plant, docs/safety.md F7) and goes on sagging after it.
 //!
 //! FRI's torque recipe already carries a joint-impedance set point and stiffness (0 while the
 //! daemon commands): the KRC applies `k (jntPos − q) − D q̇` with its normalised damping on top of

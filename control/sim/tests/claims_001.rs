@@ -12,6 +12,7 @@ use common::run_one;
 use rayon::prelude::*;
 use std::collections::HashMap;
 use std::sync::OnceLock;
+use trocar_controllers::gains::IHRCC_FAST_RCM;
 use trocar_sim::metrics::Metrics;
 
 /// The seeds every claim is asserted over.
@@ -26,9 +27,8 @@ const VARIANTS: [(&str, &str, &str); 4] = [
     ("dcac", "dcac", ""),
     ("ihrcc", "ihrcc", ""),
     ("ihrcc-no-compensator", "ihrcc", "compensator = false"),
-    // The same TOML as `reproduce`'s `ihrcc (fast RCM adaptation)` (trocar-control's
-    // IHRCC_FAST_RCM; this crate cannot depend on trocar-control).
-    ("ihrcc-fast-rcm", "ihrcc", "fuzzy.rate = [0.3, 0.3, 0.3, 3.0, 3.0, 3.0]"),
+    // `reproduce`'s `ihrcc (fast RCM adaptation)`.
+    ("ihrcc-fast-rcm", "ihrcc", IHRCC_FAST_RCM),
 ];
 
 type Runs = HashMap<(&'static str, &'static str, u64), Metrics>;
